@@ -1,0 +1,70 @@
+"""``sketchanim convert``: read the strokes and the character, run the pipeline, write."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.options import ConvertOptions
+from sketchanim.engine.pipeline import convert_sketch
+from sketchanim.formats.registry import output_format as pick_output_format
+from sketchanim.formats.registry import read_character, read_sketch, write_clip
+
+
+@dataclass(frozen=True)
+class ConvertSummary:
+    """What ``convert`` tells its user: a few lines of summary and the warnings."""
+
+    lines: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+
+def run_convert(
+    strokes: Path,
+    character_path: Path,
+    output: Path,
+    *,
+    fps: float | None = None,
+    stretch: str = "translate",
+    preserve_volume: bool = False,
+    view: str | None = None,
+    output_format: str | None = None,
+    keep_animations: bool = False,
+) -> ConvertSummary:
+    """Convert one stroke file on one character into one output file."""
+    fmt = pick_output_format(output, output_format)  # fail on a bad output before any work
+    sketch = read_sketch(strokes)
+    character = read_character(character_path)
+    options = ConvertOptions(
+        fps=fps, stretch=stretch, preserve_volume=preserve_volume, default_view=view
+    )
+    try:
+        result = convert_sketch(sketch, character.skeleton, options)
+    except InputError as err:
+        raise err.located(file=str(strokes)) from None
+    write_clip(
+        output,
+        character,
+        result.clip,
+        output=fmt,
+        animation_name=strokes.stem,
+        keep_animations=keep_animations,
+    )
+    clip = result.clip
+    lines = [
+        f"wrote {output}: {clip.n_frames} frame{'s' if clip.n_frames != 1 else ''}, "
+        f"{clip.duration:.3f} s at {clip.fps:g} fps"
+    ]
+    for index, planned in enumerate(result.lines):
+        role = "primary" if index == 0 else "secondary"
+        n = len(planned.keys)
+        lines.append(
+            f"  {role} line {planned.line.label} in view {planned.view.name!r}: "
+            f"{n} key{'s' if n != 1 else ''}"
+        )
+    if stretch == "scale":
+        report = result.report
+        where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""
+        lines.append(f"  --stretch scale: largest shear {report.max_shear_deg:.3f} deg{where}")
+    return ConvertSummary(lines=tuple(lines), warnings=result.warnings)

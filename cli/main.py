@@ -1,0 +1,199 @@
+"""The ``sketchanim`` command line: parse, build options, call the pipeline, report.
+
+Exit statuses: 0 ok, 1 internal error (a bug), 2 usage (click), 3 invalid input data,
+4 cannot write output. Errors are one line on stderr; heavy modules (numpy, scipy,
+pygltflib) are imported inside the commands so ``sketchanim --help`` stays instant.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from sketchanim.engine.errors import SketchanimError
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_INPUT = 3
+EXIT_OUTPUT = 4
+
+STRETCH_CHOICES = ("translate", "scale", "off")
+FORMAT_CHOICES = ("glb", "gltf")
+
+
+def reports_errors(command: F) -> F:
+    """Turn sketchanim's typed errors into one line on stderr and their exit status; any
+    other exception is a bug (exit 1), shown with a traceback only when SKETCHANIM_DEBUG
+    is set."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except SketchanimError as err:
+            click.echo(f"sketchanim: error: {err}", err=True)
+            sys.exit(err.exit_status)
+        except (click.exceptions.Exit, click.ClickException, click.Abort):
+            raise
+        except Exception as err:
+            if os.environ.get("SKETCHANIM_DEBUG"):
+                raise
+            click.echo(
+                f"sketchanim: internal error: {type(err).__name__}: {err} "
+                "(this is a bug; rerun with SKETCHANIM_DEBUG=1 for a traceback)",
+                err=True,
+            )
+            sys.exit(EXIT_INTERNAL)
+
+    return wrapper  # type: ignore[return-value]
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="sketchanim", prog_name="sketchanim")
+def cli() -> None:
+    """Turn sketched strokes (lines of action) into 3D character animation.
+
+    \b
+    Exit statuses: 0 ok, 1 internal error, 2 usage, 3 invalid input data,
+    4 cannot write output.
+    """
+
+
+@cli.command()
+@click.argument("strokes", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-c",
+    "--character",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Rigged character: .glb or .gltf with a skin.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Output file; its suffix (.glb, .gltf) picks the format.",
+)
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, min_open=True, max=10000),
+    default=None,
+    help="Output frame rate (default: the stroke file's fps, else 30).",
+)
+@click.option(
+    "--stretch",
+    type=click.Choice(STRETCH_CHOICES),
+    default="translate",
+    show_default=True,
+    help="Squash and stretch: move child joints along bones (translate), also scale "
+    "the stretched joints (scale), or keep rest lengths (off).",
+)
+@click.option(
+    "--preserve-volume",
+    is_flag=True,
+    help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
+)
+@click.option(
+    "--view", "view", default=None, help="View of strokes that name none (default front)."
+)
+@click.option(
+    "--format",
+    "output_format",
+    type=click.Choice(FORMAT_CHOICES),
+    default=None,
+    help="Output format, overriding the suffix.",
+)
+@click.option(
+    "--keep-animations",
+    is_flag=True,
+    help="Keep the character's own animations after the new one (which is index 0).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+@reports_errors
+def convert(
+    strokes: Path,
+    character: Path,
+    output: Path,
+    fps: float | None,
+    stretch: str,
+    preserve_volume: bool,
+    view: str | None,
+    output_format: str | None,
+    keep_animations: bool,
+    quiet: bool,
+) -> None:
+    """Animate CHARACTER with the strokes of STROKES and write the result to OUTPUT."""
+    from .convert import run_convert
+
+    if preserve_volume and stretch != "scale":
+        raise click.UsageError("--preserve-volume needs --stretch scale")
+    summary = run_convert(
+        strokes,
+        character,
+        output,
+        fps=fps,
+        stretch=stretch,
+        preserve_volume=preserve_volume,
+        view=view,
+        output_format=output_format,
+        keep_animations=keep_animations,
+    )
+    for line in summary.warnings:
+        click.echo(f"sketchanim: warning: {line}", err=True)
+    if not quiet:
+        for line in summary.lines:
+            click.echo(line, err=True)
+
+
+@cli.command()
+@click.argument("character", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document instead of text.")
+@click.option(
+    "--canvas",
+    nargs=2,
+    type=float,
+    default=(1000.0, 1000.0),
+    show_default=True,
+    help="Canvas width and height the default view frames.",
+)
+@reports_errors
+def inspect(character: Path, as_json: bool, canvas: tuple[float, float]) -> None:
+    """Show CHARACTER's joint tree, maximal linear chains, rest bounding box and default view."""
+    from .inspect import describe_character, format_description
+
+    description = describe_character(character, canvas=canvas)
+    if as_json:
+        import json
+
+        click.echo(json.dumps(description, indent=2))
+    else:
+        click.echo(format_description(description))
+
+
+@cli.command()
+@reports_errors
+def schema() -> None:
+    """Print the JSON Schema of stroke files (version 1)."""
+    import json
+
+    from sketchanim.formats.strokes_json import stroke_schema
+
+    click.echo(json.dumps(stroke_schema(), indent=2))
+
+
+def main() -> None:
+    cli(prog_name="sketchanim")
+
+
+if __name__ == "__main__":
+    main()

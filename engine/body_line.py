@@ -1,0 +1,243 @@
+"""Body lines: the chain of joints a line of action shapes (§3.1, §3.4), and their mapping.
+
+A body line is the tree path between two joints, ``from … root … to``; its *root* is the
+path joint nearest the skeleton root. Its geometry is fixed once from the rest pose and the
+stroke's view (DESIGN.md "Mapping, orientation, offsets and several lines"):
+
+- coincident joints (within 1e-4 of the line's 3D rest length of their path parent) are
+  merged into one *group*, rotated at its top-most member;
+- group ``g`` maps to ``s_g``, its cumulative projected rest length from ``from``,
+  normalised to [0, 1];
+- each pair of consecutive groups is a *segment*, rotated at the group nearer the root;
+  where the root is inside the path it has two segments, and the one more parallel to the
+  projected rest chord ``to − from`` is matched while the other is an *offset*;
+- a segment whose projected rest length is under 0.1 % of the line's is *degenerate*
+  (a bone pointing at the camera): it keeps its rest rotation and takes no stretch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .skeleton import Skeleton, resolve_joint, tree_path
+from .sketch import BodyLineRef
+from .view import View
+
+FloatArray = NDArray[np.float64]
+
+COINCIDENT_FRACTION = 1e-4
+DEGENERATE_FRACTION = 1e-3
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A bone of the body line between two consecutive groups.
+
+    Attributes
+    ----------
+    parent_group, child_group : int
+        Group indices (along the line, ``from`` = 0); ``parent_group`` is nearer the root.
+    joint : int
+        The joint rotated to match it: the parent group's top-most member.
+    child : int
+        The child group's top-most member, whose local translation sets the bone's length.
+    degenerate : bool
+        Projected rest length under 0.1 % of the line's.
+    offset : bool
+        The root's second segment, which moves rigidly with the root.
+    """
+
+    parent_group: int
+    child_group: int
+    joint: int
+    child: int
+    degenerate: bool
+    offset: bool
+
+
+@dataclass(frozen=True)
+class BodyLine:
+    """A resolved body line with its rest-pose mapping in one view.
+
+    Attributes
+    ----------
+    joints : tuple of int
+        The tree path, from ``from`` to ``to``.
+    groups : tuple of tuple of int
+        Coincident-joint groups along the path; each lists its joints top-most first.
+    root_group : int
+        The group holding the path's root.
+    s : (G,) float
+        The line parameter of each group, 0 at ``from`` and 1 at ``to``.
+    segments : tuple of Segment
+        In solving order: from the root outwards, the matched root segment first.
+    projected_length : float
+        Projected rest length of the line in pixels.
+    rest_chord : (2,) float
+        Projected rest ``to − from`` in pixels (the orientation rule uses it).
+    label : str
+        ``From:To`` joint names, for messages.
+    """
+
+    joints: tuple[int, ...]
+    groups: tuple[tuple[int, ...], ...]
+    root_group: int
+    s: FloatArray
+    segments: tuple[Segment, ...]
+    projected_length: float
+    rest_chord: FloatArray
+    label: str
+
+    @property
+    def root(self) -> int:
+        return self.groups[self.root_group][0]
+
+    @property
+    def key(self) -> frozenset[int]:
+        """What makes two body lines the same line: their joints (``A→B`` is ``B→A``)."""
+        return frozenset(self.joints)
+
+
+def resolve_path(
+    skeleton: Skeleton, ref: BodyLineRef, named: Mapping[str, BodyLineRef]
+) -> list[int]:
+    """The joint path ``from … to`` a stroke's body-line reference names.
+
+    Raises :class:`InputError` for an unknown name or joint, a single joint, and an explicit
+    joint list that is not a connected path of parent/child links.
+    """
+    if ref.name is not None:
+        if ref.name not in named:
+            known = ", ".join(sorted(named)) or "none defined"
+            raise InputError(f"unknown body line {ref.name!r} (body_lines: {known})")
+        ref = named[ref.name]
+        if ref.name is not None:
+            raise InputError(f"body line {ref.name!r} must name joints, not another line")
+    if ref.joints is not None:
+        path = [resolve_joint(skeleton, name) for name in ref.joints]
+        if len(path) < 2:
+            raise InputError("a body line needs at least two joints")
+        for a, b in zip(path, path[1:], strict=False):
+            if skeleton.parents[a] != b and skeleton.parents[b] != a:
+                raise InputError(
+                    f"joints {skeleton.names[a]!r} and {skeleton.names[b]!r} are not parent "
+                    "and child; an explicit body line must follow the skeleton"
+                )
+        if len(set(path)) != len(path):
+            raise InputError("an explicit body line must not visit a joint twice")
+        # A connected walk without repeats in a tree is the tree path between its ends.
+        return path
+    if ref.from_joint is None or ref.to_joint is None:
+        raise InputError("a body line needs both 'from' and 'to'")
+    start = resolve_joint(skeleton, ref.from_joint)
+    end = resolve_joint(skeleton, ref.to_joint)
+    if start == end:
+        raise InputError(f"body line from {ref.from_joint!r} to itself has no bones")
+    path, _ = tree_path(skeleton, start, end)
+    return path
+
+
+def plan_body_line(
+    skeleton: Skeleton, path: list[int], view: View, rest_positions: FloatArray
+) -> BodyLine:
+    """Groups, mapping and segments of the body line along ``path`` seen in ``view``."""
+    depths = skeleton.depths()
+    root_pos = int(np.argmin(depths[path]))
+    label = f"{skeleton.names[path[0]]}:{skeleton.names[path[-1]]}"
+    positions = rest_positions[path]
+    length_3d = float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
+    tol = COINCIDENT_FRACTION * length_3d
+
+    # Groups: walk outwards from the root; a joint coincident with its path parent joins
+    # the parent's group.
+    group_of = [-1] * len(path)
+    groups: list[list[int]] = []
+    group_of[root_pos] = 0
+    groups.append([path[root_pos]])
+    for direction in (-1, 1):
+        i = root_pos + direction
+        while 0 <= i < len(path):
+            parent_i = i - direction
+            if np.linalg.norm(positions[i] - positions[parent_i]) <= tol:
+                group_of[i] = group_of[parent_i]
+                groups[group_of[i]].append(path[i])
+            else:
+                group_of[i] = len(groups)
+                groups.append([path[i]])
+            i += direction
+    # Order groups along the line (from -> to).
+    order = sorted(range(len(groups)), key=lambda g: group_of.index(g))
+    remap = {old: new for new, old in enumerate(order)}
+    groups_sorted = tuple(tuple(groups[old]) for old in order)
+    group_index = [remap[g] for g in group_of]
+    root_group = group_index[root_pos]
+    first_of_group = [group_index.index(g) for g in range(len(groups_sorted))]
+
+    projected = view.project(positions[first_of_group])
+    if not np.all(np.isfinite(projected)):
+        raise InputError(f"body line {label} is behind the camera of view {view.name!r}")
+    seg_px = np.linalg.norm(np.diff(projected, axis=0), axis=1)
+    total = float(np.sum(seg_px))
+    cum = np.concatenate([[0.0], np.cumsum(seg_px)])
+    s = cum / total if total > 0 else np.linspace(0.0, 1.0, len(cum))
+    rest_chord = projected[-1] - projected[0]
+
+    def segment(parent_g: int, child_g: int, offset: bool) -> Segment:
+        return Segment(
+            parent_group=parent_g,
+            child_group=child_g,
+            joint=groups_sorted[parent_g][0],
+            child=groups_sorted[child_g][0],
+            degenerate=bool(
+                total <= 0 or seg_px[min(parent_g, child_g)] < DEGENERATE_FRACTION * total
+            ),
+            offset=offset,
+        )
+
+    # Root segments: one towards `from`, one towards `to` when the root is inside the line.
+    root_children = []
+    if root_group > 0:
+        root_children.append(root_group - 1)
+    if root_group < len(groups_sorted) - 1:
+        root_children.append(root_group + 1)
+    segments: list[Segment] = []
+    if len(root_children) == 2:
+        chord = rest_chord / max(np.linalg.norm(rest_chord), 1e-300)
+
+        def parallelism(child_g: int) -> float:
+            d = projected[child_g] - projected[root_group]
+            n = np.linalg.norm(d)
+            if n < DEGENERATE_FRACTION * max(total, 1e-300):
+                return -1.0
+            return abs(float(d @ chord)) / n
+
+        towards_from, towards_to = root_children
+        # On a tie the segment towards `from` is matched.
+        matched = (
+            towards_to if parallelism(towards_to) > parallelism(towards_from) else towards_from
+        )
+        other = towards_from if matched == towards_to else towards_to
+        segments.append(segment(root_group, matched, offset=False))
+        segments.append(segment(root_group, other, offset=True))
+    elif root_children:
+        segments.append(segment(root_group, root_children[0], offset=False))
+    for g in range(root_group - 1, 0, -1):
+        segments.append(segment(g, g - 1, offset=False))
+    for g in range(root_group + 1, len(groups_sorted) - 1):
+        segments.append(segment(g, g + 1, offset=False))
+
+    return BodyLine(
+        joints=tuple(path),
+        groups=groups_sorted,
+        root_group=root_group,
+        s=s,
+        segments=tuple(segments),
+        projected_length=total,
+        rest_chord=rest_chord,
+        label=label,
+    )

@@ -1,0 +1,31 @@
+"""A rigged character: its skeleton plus what a writer needs to re-emit the asset."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .skeleton import Skeleton
+
+
+@dataclass(frozen=True)
+class Character:
+    """A skeleton and the asset it came from.
+
+    Attributes
+    ----------
+    skeleton : Skeleton
+        Joints in parent-before-child order, rest pose normalised to +Y up, metres.
+    name : str
+        A display name (the file stem).
+    source_format : str
+        The reader that made it (``"gltf"``); writers of the same family re-emit ``source``.
+    source : Any
+        Format-specific payload (the parsed document, mesh and skin data). Opaque to the
+        engine.
+    """
+
+    skeleton: Skeleton
+    name: str
+    source_format: str
+    source: Any = None

@@ -1,0 +1,263 @@
+"""The conversion pipeline: ``clean_strokes → plan_lines → build_dynamic_lines →
+match_skeleton → pose_to_clip``, each step importable and tested alone."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .body_line import BodyLine, plan_body_line, resolve_path
+from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
+from .dynamic_line import DynamicLine
+from .errors import InputError
+from .keyframes import interpolate_key_lines
+from .matcher import LineTargets, MatchedPose, match_skeleton
+from .options import DEFAULT_FPS, ConvertOptions
+from .skeleton import Skeleton
+from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, Sketch, Stroke
+from .smoothing import fit_hermite_curve
+from .strokes import arc_length_parameter, clean_stroke, sample_polyline
+from .view import BUILTIN_VIEWS, View, framing_view
+
+FloatArray = NDArray[np.float64]
+
+#: Kinds of stroke this version turns into motion.
+SUPPORTED_KINDS = (KEY, AUTO)
+
+
+@dataclass(frozen=True)
+class PlannedLine:
+    """A body line of the sketch with the strokes that drive it.
+
+    Attributes
+    ----------
+    line : BodyLine
+    view : View
+    keys : tuple of Stroke
+        Its key strokes, cleaned, in key-time order.
+    order : int
+        Position of its first stroke in the file (ties of root depth are broken by it).
+    """
+
+    line: BodyLine
+    view: View
+    keys: tuple[Stroke, ...]
+    order: int
+
+
+@dataclass(frozen=True)
+class ConvertResult:
+    """A clip and what the user should hear about how it was made."""
+
+    clip: Clip
+    lines: tuple[PlannedLine, ...]
+    pose: MatchedPose
+    report: ClipReport
+    warnings: tuple[str, ...]
+
+
+def resolve_views(
+    sketch: Sketch, skeleton: Skeleton, default_view: str | None = None
+) -> tuple[dict[str, View], str]:
+    """The views strokes may name: the built-in framings of the character's rest pose
+    (``front``, ``back``, ``left``, ``right``, ``top``), replaced by the file's own views
+    of the same name, plus the file's other views; and the name of the default view."""
+    width, height = sketch.canvas
+    rest = skeleton.rest_positions()
+    views = {name: framing_view(name, rest, width, height) for name in BUILTIN_VIEWS}
+    views.update(sketch.views)
+    name = default_view or "front"
+    if name not in views:
+        raise InputError(f"unknown view {name!r}; views: {', '.join(sorted(views))}")
+    return views, name
+
+
+def clean_strokes(strokes: Sequence[Stroke]) -> list[Stroke]:
+    """Validate and clean every stroke (:func:`clean_stroke`)."""
+    return [clean_stroke(s) for s in strokes]
+
+
+def plan_lines(
+    sketch: Sketch,
+    strokes: Sequence[Stroke],
+    skeleton: Skeleton,
+    views: dict[str, View],
+    default_view: str,
+) -> tuple[list[PlannedLine], list[str]]:
+    """Group the strokes by body line and fix each line's mapping in its view.
+
+    Returns the lines sorted root-side first (by the depth of their root, ties in stroke
+    order), and warnings for lines that cannot be matched at all.
+    """
+    rest = skeleton.rest_positions()
+    by_key: dict[frozenset[int], dict[str, object]] = {}
+    for order, stroke in enumerate(strokes):
+        if stroke.kind not in KINDS:
+            raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
+        if stroke.kind not in SUPPORTED_KINDS:
+            raise InputError(
+                f"kind {stroke.kind!r} is not supported by this version of sketchanim "
+                f"(supported: {', '.join(SUPPORTED_KINDS)})",
+                where=stroke.where,
+            )
+        if stroke.key_time is None:
+            raise InputError(
+                "a key stroke needs 'key_time' (seconds)"
+                if stroke.kind == KEY
+                else "an 'auto' stroke is a key line here and needs 'key_time' (seconds)",
+                where=stroke.where,
+            )
+        if stroke.body_line is None:
+            raise InputError("the stroke names no body_line", where=stroke.where)
+        try:
+            path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
+        except InputError as err:
+            raise err.located(where=stroke.where) from None
+        view_name = stroke.view or default_view
+        if view_name not in views:
+            raise InputError(
+                f"unknown view {view_name!r}; views: {', '.join(sorted(views))}",
+                where=stroke.where,
+            )
+        key = frozenset(path)
+        entry = by_key.setdefault(
+            key, {"path": path, "view": view_name, "keys": [], "order": order}
+        )
+        if entry["view"] != view_name:
+            raise InputError(
+                f"its body line {stroke.body_line.describe()} is drawn in view "
+                f"{entry['view']!r} by an earlier stroke and in view {view_name!r} here; "
+                "the keys of one body line share one view",
+                where=stroke.where,
+            )
+        keys = entry["keys"]
+        assert isinstance(keys, list)
+        for other in keys:
+            if abs(other.key_time - stroke.key_time) <= 1e-9:
+                raise InputError(
+                    f"key_time {stroke.key_time:g} s is also the key time of {other.where} "
+                    "on the same body line",
+                    where=stroke.where,
+                )
+        keys.append(stroke)
+
+    depths = skeleton.depths()
+    planned: list[PlannedLine] = []
+    warnings: list[str] = []
+    for entry in by_key.values():
+        path = entry["path"]
+        view = views[str(entry["view"])]
+        assert isinstance(path, list)
+        keys = sorted(entry["keys"], key=lambda s: float(s.key_time))  # type: ignore[arg-type]
+        line = plan_body_line(skeleton, path, view, rest)
+        if line.projected_length <= 0:
+            warnings.append(
+                f"body line {line.label} is seen end-on in view {view.name!r}; "
+                "it has nothing to match and keeps its rest pose"
+            )
+            continue
+        planned.append(PlannedLine(line, view, tuple(keys), int(entry["order"])))  # type: ignore[call-overload]
+    planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
+    return planned, warnings
+
+
+def oriented_points(stroke: Stroke, line: BodyLine) -> FloatArray:
+    """The stroke's samples with ``s = 0`` at the body line's ``from`` joint (DESIGN.md
+    orientation rule): reversed when ``(last − first) · (to − from)_projected < 0``, unless
+    the stroke says ``"orient": "as-drawn"``."""
+    points = stroke.points
+    if stroke.orient != ORIENT_AS_DRAWN and float((points[-1] - points[0]) @ line.rest_chord) < 0:
+        return points[::-1].copy()
+    return points
+
+
+def line_parameters(line: BodyLine, n_uniform: int) -> FloatArray:
+    """The S line parameters a key line is sampled at: ``n_uniform`` evenly spaced ones and
+    the parameters of the line's joint groups, so the joints' targets are exact stroke
+    points."""
+    s = np.unique(np.concatenate([np.linspace(0.0, 1.0, n_uniform), line.s]))
+    keep = np.concatenate([[True], np.diff(s) > 1e-12])
+    return s[keep]
+
+
+def key_line_points(stroke: Stroke, line: BodyLine, s: FloatArray) -> FloatArray:
+    """A key stroke as a line of action at parameters ``s (S,)``: oriented, optionally
+    C/S-smoothed (§3.1), parameterised by arc length (the samples linearly interpolated)."""
+    points = oriented_points(stroke, line)
+    if stroke.smooth:
+        points = fit_hermite_curve(points, stroke.smooth)
+    return sample_polyline(points, arc_length_parameter(points), s)
+
+
+def build_dynamic_lines(
+    lines: Sequence[PlannedLine], times: FloatArray, *, line_samples: int
+) -> list[DynamicLine]:
+    """Each line's key strokes interpolated over ``times`` in polar form (eq 5.3)."""
+    out = []
+    for planned in lines:
+        s = line_parameters(planned.line, line_samples)
+        key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
+        key_times = np.array([float(k.key_time) for k in planned.keys])  # type: ignore[arg-type]
+        points = interpolate_key_lines(key_times, key_points, times)
+        out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
+    return out
+
+
+def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
+    """Frame times from 0 to the end of the last layer, plus key times off the grid."""
+    key_times = np.array([float(k.key_time) for p in lines for k in p.keys])  # type: ignore[arg-type]
+    end = float(key_times.max()) if len(key_times) else 0.0
+    return sample_times(end, fps, key_times)
+
+
+def convert_sketch(
+    sketch: Sketch, skeleton: Skeleton, options: ConvertOptions | None = None
+) -> ConvertResult:
+    """The whole pipeline: a sketch and a skeleton in, a clip out."""
+    options = options or ConvertOptions()
+    fps = options.fps or sketch.fps or DEFAULT_FPS
+    views, default_view = resolve_views(sketch, skeleton, options.default_view)
+    strokes = clean_strokes(sketch.strokes)
+    if not strokes:
+        raise InputError("the stroke file has no strokes")
+    for stroke in strokes:
+        if stroke.key_time is not None and stroke.key_time < 0:
+            raise InputError("key_time must not be negative", where=stroke.where)
+    lines, warnings = plan_lines(sketch, strokes, skeleton, views, default_view)
+    times = output_times(lines, fps) if lines else np.zeros(1)
+    if not lines:
+        raise InputError("no body line of the stroke file can be matched in its view")
+    dynamic = build_dynamic_lines(lines, times, line_samples=options.line_samples)
+    targets = [
+        LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
+        for p, d in zip(lines, dynamic, strict=True)
+    ]
+    pose = match_skeleton(skeleton, targets, stretch=options.stretch != STRETCH_OFF)
+    for index in pose.idle_lines:
+        warnings.append(
+            f"body line {lines[index].line.label} has nothing left to match: every joint it "
+            "could rotate is already shaped by an earlier line"
+        )
+    if pose.inexact_frames:
+        warnings.append(
+            f"{pose.inexact_frames} bone-frames could not be matched exactly in perspective "
+            "(the target ray misses the bone's reach); their joints sit on the ray at rest depth"
+        )
+    clip, report = pose_to_clip(
+        skeleton,
+        pose,
+        times,
+        fps,
+        stretch=options.stretch,
+        preserve_volume=options.preserve_volume,
+    )
+    return ConvertResult(
+        clip=clip,
+        lines=tuple(lines),
+        pose=pose,
+        report=report,
+        warnings=tuple(warnings),
+    )

@@ -1,0 +1,120 @@
+"""What a stroke file says: strokes with their timing, the views and the body lines they use."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .view import View
+
+FloatArray = NDArray[np.float64]
+
+KEY = "key"
+SPACE_TIME = "space-time"
+WAVE = "wave"
+TWIST = "twist"
+REFERENCE = "reference"
+AUTO = "auto"
+KINDS = (KEY, SPACE_TIME, WAVE, TWIST, REFERENCE, AUTO)
+
+ORIENT_AUTO = "auto"
+ORIENT_AS_DRAWN = "as-drawn"
+
+
+@dataclass(frozen=True)
+class BodyLineRef:
+    """How a stroke names its body line: a name from the file's ``body_lines``, the two end
+    joints of a tree path, or an explicit joint list (exactly one of the three)."""
+
+    name: str | None = None
+    from_joint: str | None = None
+    to_joint: str | None = None
+    joints: tuple[str, ...] | None = None
+
+    def describe(self) -> str:
+        if self.name is not None:
+            return self.name
+        if self.joints is not None:
+            return " > ".join(self.joints)
+        return f"{self.from_joint}:{self.to_joint}"
+
+
+@dataclass(frozen=True)
+class Stroke:
+    """One pen stroke as recorded.
+
+    Attributes
+    ----------
+    id : str
+        Unique within its file; used in every message about the stroke.
+    kind : str
+        One of :data:`KINDS`.
+    points : (N, 2) float, canvas pixels
+    times : (N,) float, seconds on the file's clock
+    pressure : (N,) float or None
+    view : str or None
+        The name of the view it was drawn in (None: the default view).
+    body_line : BodyLineRef or None
+    key_time : float or None
+        Seconds; where a ``key`` stroke sits on the timeline.
+    orient : ``"auto"`` or ``"as-drawn"``
+        ``auto`` reverses a stroke drawn from the ``to`` end of its body line.
+    smooth : int
+        0 uses the stroke as drawn; n ≥ 1 fits a cubic Hermite curve of n segments (§3.1).
+    where : str
+        Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
+    """
+
+    id: str
+    kind: str
+    points: FloatArray
+    times: FloatArray
+    pressure: FloatArray | None = None
+    view: str | None = None
+    body_line: BodyLineRef | None = None
+    key_time: float | None = None
+    orient: str = ORIENT_AUTO
+    smooth: int = 0
+    where: str = ""
+
+    def __post_init__(self) -> None:
+        points = np.array(self.points, dtype=np.float64).reshape(-1, 2)
+        times = np.array(self.times, dtype=np.float64).reshape(-1)
+        points.setflags(write=False)
+        times.setflags(write=False)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "times", times)
+        if self.pressure is not None:
+            pressure = np.array(self.pressure, dtype=np.float64).reshape(-1)
+            pressure.setflags(write=False)
+            object.__setattr__(self, "pressure", pressure)
+        if not self.where:
+            object.__setattr__(self, "where", f"stroke {self.id!r}")
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass(frozen=True)
+class Sketch:
+    """A stroke file's content.
+
+    Attributes
+    ----------
+    canvas : (width, height) in pixels
+    fps : float or None
+        The file's output frame rate (None: the default, 30).
+    views : dict name -> View
+        Views the file defines (a ``front`` entry replaces the default framing).
+    body_lines : dict name -> BodyLineRef
+    strokes : tuple of Stroke, in file order
+    """
+
+    canvas: tuple[float, float] = (1000.0, 1000.0)
+    fps: float | None = None
+    views: dict[str, View] = field(default_factory=dict)
+    body_lines: dict[str, BodyLineRef] = field(default_factory=dict)
+    strokes: tuple[Stroke, ...] = ()

@@ -1,0 +1,93 @@
+"""Stroke cleaning and arc-length parameterisation (pipeline step 1)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .sketch import Stroke
+
+FloatArray = NDArray[np.float64]
+
+#: Two consecutive samples closer than this (pixels) are one sample.
+DUPLICATE_TOLERANCE_PX = 1e-9
+
+
+def clean_stroke(stroke: Stroke) -> Stroke:
+    """Reject what no stroke can hold and drop repeated samples.
+
+    Raises :class:`InputError` (located at the stroke) for an empty or one-sample stroke,
+    a non-finite coordinate or time, times that decrease, and a stroke with fewer than two
+    distinct points. A sample at the same position as the sample kept before it is dropped
+    (the first of a run is kept, with its time). Cleaning is idempotent.
+    """
+    points, times = stroke.points, stroke.times
+    n = stroke.n_samples
+    if n == 0:
+        raise InputError("the stroke has no samples", where=stroke.where)
+    if times.shape[0] != n:
+        raise InputError(
+            f"the stroke has {n} points but {times.shape[0]} times", where=stroke.where
+        )
+    bad = ~np.isfinite(points).all(axis=1) | ~np.isfinite(times)
+    if stroke.pressure is not None:
+        bad |= ~np.isfinite(stroke.pressure)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"sample {i} is not a finite number (NaN or infinity)", where=stroke.where)
+    if n == 1:
+        raise InputError(
+            "the stroke has a single sample; a line needs at least two points", where=stroke.where
+        )
+    steps = np.diff(times)
+    if np.any(steps < 0.0):
+        i = int(np.flatnonzero(steps < 0.0)[0]) + 1
+        raise InputError(
+            f"times decrease at sample {i} ({times[i - 1]:.6g} s then {times[i]:.6g} s)",
+            where=stroke.where,
+        )
+    keep = np.ones(n, dtype=bool)
+    last = points[0]
+    # A run of repeats must compare with the sample kept, not with its predecessor.
+    step_len = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    if np.any(step_len <= DUPLICATE_TOLERANCE_PX):
+        for i in range(1, n):
+            if np.linalg.norm(points[i] - last) <= DUPLICATE_TOLERANCE_PX:
+                keep[i] = False
+            else:
+                last = points[i]
+    if keep.sum() < 2:
+        raise InputError(
+            "the stroke has no length (all its samples are at one point)", where=stroke.where
+        )
+    if keep.all():
+        return stroke
+    return dataclasses.replace(
+        stroke,
+        points=points[keep],
+        times=times[keep],
+        pressure=None if stroke.pressure is None else stroke.pressure[keep],
+    )
+
+
+def arc_length_parameter(points: FloatArray) -> FloatArray:
+    """Normalised cumulative arc length ``(N,)`` in [0, 1] of a polyline ``(N, 2)``."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    return cum / cum[-1]
+
+
+def polyline_length(points: FloatArray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+
+def sample_polyline(points: FloatArray, params: FloatArray, query: FloatArray) -> FloatArray:
+    """Points ``(Q, 2)`` of the piecewise-linear curve through ``points (N, 2)`` placed at
+    increasing ``params (N,)``, evaluated at ``query (Q,)`` (clamped to the ends)."""
+    q = np.asarray(query, dtype=np.float64)
+    return np.stack(
+        [np.interp(q, params, points[:, 0]), np.interp(q, params, points[:, 1])], axis=-1
+    )

@@ -1,0 +1,222 @@
+"""Cameras: world points <-> canvas pixels (DESIGN.md "Conventions: Views").
+
+``forward f = normalize(target − eye)``, ``right r = normalize(f × up)``, ``u = r × f``.
+A world point ``p`` has camera coordinates ``x = (p−eye)·r``, ``y = (p−eye)·u``,
+``z = (p−eye)·f``.
+
+- orthographic, height ``h``: ``px = W/2 + x·H/h``, ``py = H/2 − y·H/h``;
+- perspective, vertical field of view ``φ``: ``F = (H/2)/tan(φ/2)``,
+  ``px = W/2 + F·x/z``, ``py = H/2 − F·y/z``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+ORTHOGRAPHIC = "orthographic"
+PERSPECTIVE = "perspective"
+
+# Built-in framings: the direction the camera looks along and its up vector. `front` is
+# DESIGN.md's default view; the others frame the character the same way from other sides.
+BUILTIN_VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "front": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
+    "back": ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
+    "left": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "right": ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "top": ((0.0, -1.0, 0.0), (0.0, 0.0, -1.0)),
+}
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera and the canvas it projects onto.
+
+    Attributes
+    ----------
+    name : str
+    eye, target, up : (3,) float, metres
+    projection : ``"orthographic"`` or ``"perspective"``
+    ortho_height : float or None
+        World height (metres) the canvas height spans, orthographic only.
+    fov_y : float or None
+        Vertical field of view in radians, perspective only.
+    width, height : float
+        Canvas size in pixels.
+    """
+
+    name: str
+    eye: FloatArray
+    target: FloatArray
+    up: FloatArray
+    projection: str
+    ortho_height: float | None
+    fov_y: float | None
+    width: float
+    height: float
+
+    def __post_init__(self) -> None:
+        for attr in ("eye", "target", "up"):
+            value = np.array(getattr(self, attr), dtype=np.float64)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise InputError(f"view {self.name!r}: {attr} must be three finite numbers")
+            value.setflags(write=False)
+            object.__setattr__(self, attr, value)
+        if np.linalg.norm(self.target - self.eye) < 1e-12:
+            raise InputError(f"view {self.name!r}: eye and target are the same point")
+        f = self.target - self.eye
+        if np.linalg.norm(np.cross(f, self.up)) < 1e-9 * np.linalg.norm(f) * max(
+            np.linalg.norm(self.up), 1e-300
+        ):
+            raise InputError(f"view {self.name!r}: up is parallel to the viewing direction")
+        if not (self.width > 0 and self.height > 0):
+            raise InputError(f"view {self.name!r}: the canvas must have a positive size")
+        if self.projection == ORTHOGRAPHIC:
+            if self.ortho_height is None or not self.ortho_height > 0:
+                raise InputError(f"view {self.name!r}: ortho_height must be positive")
+        elif self.projection == PERSPECTIVE:
+            if self.fov_y is None or not 0.0 < self.fov_y < math.pi:
+                raise InputError(f"view {self.name!r}: fov_y_deg must be in (0, 180)")
+        else:
+            raise InputError(
+                f"view {self.name!r}: projection must be 'orthographic' or 'perspective'"
+            )
+
+    # camera frame -------------------------------------------------------------------------
+
+    @property
+    def forward(self) -> FloatArray:
+        f = self.target - self.eye
+        return f / np.linalg.norm(f)
+
+    @property
+    def right(self) -> FloatArray:
+        r = np.cross(self.forward, self.up)
+        return r / np.linalg.norm(r)
+
+    @property
+    def camera_up(self) -> FloatArray:
+        return np.cross(self.right, self.forward)
+
+    @property
+    def basis(self) -> FloatArray:
+        """Rows ``r, u, f``: world -> camera rotation, ``(3, 3)``."""
+        return np.stack([self.right, self.camera_up, self.forward])
+
+    @property
+    def focal(self) -> float:
+        """Pixels per world unit (orthographic) or the focal length in pixels (perspective)."""
+        if self.projection == ORTHOGRAPHIC:
+            assert self.ortho_height is not None
+            return self.height / self.ortho_height
+        assert self.fov_y is not None
+        return (self.height / 2.0) / math.tan(self.fov_y / 2.0)
+
+    # projection ---------------------------------------------------------------------------
+
+    def camera_coordinates(self, points: FloatArray) -> FloatArray:
+        """Camera coordinates ``(x, y, z)`` of world points ``(..., 3)``."""
+        return (np.asarray(points, dtype=np.float64) - self.eye) @ self.basis.T
+
+    def project(self, points: FloatArray) -> FloatArray:
+        """Canvas pixels ``(..., 2)`` of world points ``(..., 3)``.
+
+        A perspective projection of a point at or behind the eye has no pixel: it comes out
+        non-finite, and callers that can meet such points check for it.
+        """
+        c = self.camera_coordinates(points)
+        focal = self.focal
+        if self.projection == ORTHOGRAPHIC:
+            x, y = c[..., 0], c[..., 1]
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x, y = c[..., 0] / c[..., 2], c[..., 1] / c[..., 2]
+        return np.stack([self.width / 2.0 + focal * x, self.height / 2.0 - focal * y], axis=-1)
+
+    def rays(self, pixels: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The world rays through canvas pixels ``(..., 2)``: origins and unit directions.
+
+        Orthographic rays start on the plane of the eye and all point along ``f``;
+        perspective rays all start at the eye.
+        """
+        px = np.asarray(pixels, dtype=np.float64)
+        focal = self.focal
+        x = (px[..., 0] - self.width / 2.0) / focal
+        y = (self.height / 2.0 - px[..., 1]) / focal
+        r, u, f = self.right, self.camera_up, self.forward
+        if self.projection == ORTHOGRAPHIC:
+            origins = self.eye + x[..., None] * r + y[..., None] * u
+            directions = np.broadcast_to(f, origins.shape).copy()
+        else:
+            d = x[..., None] * r + y[..., None] * u + f
+            directions = d / np.linalg.norm(d, axis=-1, keepdims=True)
+            origins = np.broadcast_to(self.eye, directions.shape).copy()
+        return origins, directions
+
+    def unproject(self, pixels: FloatArray, plane_point: FloatArray) -> FloatArray:
+        """World points ``(..., 3)`` where the rays through ``pixels`` meet the plane
+        through ``plane_point`` with normal ``f`` (the action plane, DESIGN.md)."""
+        origins, directions = self.rays(pixels)
+        f = self.forward
+        depth = (np.asarray(plane_point, dtype=np.float64) - origins) @ f
+        return origins + directions * (depth / (directions @ f))[..., None]
+
+    def with_canvas(self, width: float, height: float) -> View:
+        return View(
+            self.name,
+            self.eye,
+            self.target,
+            self.up,
+            self.projection,
+            self.ortho_height,
+            self.fov_y,
+            width,
+            height,
+        )
+
+
+def framing_view(
+    name: str,
+    rest_positions: FloatArray,
+    width: float,
+    height: float,
+) -> View:
+    """A built-in orthographic framing of a character's rest pose (DESIGN.md default view).
+
+    The target is the centre of the bounding box of the rest joint positions;
+    ``ortho_height = 1.5 × max(box height, box width × H/W)`` measured in the view's own
+    camera axes, so the character fills two thirds of the canvas whichever side it is seen
+    from. The eye sits in front of the box by one ``ortho_height`` plus its depth.
+    """
+    if name not in BUILTIN_VIEWS:
+        raise InputError(f"unknown view {name!r}; built-in views: {', '.join(BUILTIN_VIEWS)}")
+    direction, up = (np.array(v, dtype=np.float64) for v in BUILTIN_VIEWS[name])
+    points = np.asarray(rest_positions, dtype=np.float64).reshape(-1, 3)
+    centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+    right = np.cross(direction, up)
+    cam_up = np.cross(right, direction)
+    extent_x = np.ptp(points @ right) if len(points) else 0.0
+    extent_y = np.ptp(points @ cam_up) if len(points) else 0.0
+    extent_z = np.ptp(points @ direction) if len(points) else 0.0
+    ortho_height = 1.5 * max(extent_y, extent_x * height / width)
+    if not ortho_height > 1e-9:
+        ortho_height = 1.0
+    distance = ortho_height + extent_z
+    return View(
+        name,
+        centre - direction * distance,
+        centre,
+        up,
+        ORTHOGRAPHIC,
+        float(ortho_height),
+        None,
+        float(width),
+        float(height),
+    )

@@ -1,0 +1,47 @@
+"""Writing output files whole or not at all: a temporary file in the target folder, then a
+rename, so a failed run never leaves a partial file behind."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from sketchanim.engine.errors import OutputError
+
+
+def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary sibling and ``os.replace``.
+
+    Raises :class:`OutputError` (exit status 4) naming the path when the folder does not
+    exist or cannot be written.
+    """
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(
+            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
+        )
+    if target.is_dir():
+        raise OutputError("cannot write output: it is a folder", file=str(path))
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.chmod(tmp, 0o644 & ~_umask())
+        os.replace(tmp, target)
+    except OSError as err:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

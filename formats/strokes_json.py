@@ -1,0 +1,343 @@
+"""The stroke file, JSON version 1 (DESIGN.md "Stroke file"), read into a :class:`Sketch`.
+
+The JSON Schema in ``stroke_schema.json`` (printed by ``sketchanim schema``) is the
+published contract; this reader checks the same rules by hand so every message can say
+where the problem is (``stroke 'k1' (strokes[0].points[3])``) and, for joints, what the
+closest existing names are.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.sketch import (
+    AUTO,
+    KINDS,
+    ORIENT_AS_DRAWN,
+    ORIENT_AUTO,
+    BodyLineRef,
+    Sketch,
+    Stroke,
+)
+from sketchanim.engine.view import ORTHOGRAPHIC, PERSPECTIVE, View
+
+FORMAT = "sketchanim.strokes"
+VERSION = 1
+
+TOP_KEYS = {"format", "version", "canvas", "fps", "views", "body_lines", "strokes", "extras"}
+VIEW_KEYS = {"eye", "target", "up", "projection", "ortho_height", "fov_y_deg"}
+STROKE_KEYS = {
+    "id", "kind", "points", "body_line", "view", "key_time", "orient", "smooth", "influence",
+    "start", "time_scale", "behaviour", "period", "target", "s", "time", "u", "angle_deg",
+    "extras",
+}  # fmt: skip
+
+
+def stroke_schema() -> dict[str, Any]:
+    """The JSON Schema of stroke files, version 1."""
+    text = resources.files("sketchanim.formats").joinpath("stroke_schema.json").read_text("utf-8")
+    schema: dict[str, Any] = json.loads(text)
+    return schema
+
+
+def read_sketch_json(path: str | Path) -> Sketch:
+    """Read a stroke file (InputError naming the file and the place in it)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such file", file=str(path)) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
+    try:
+        return decode_sketch_json(data)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
+
+
+def decode_sketch_json(data: bytes | str) -> Sketch:
+    """A :class:`Sketch` from the text of a stroke file."""
+    try:
+        text = data.decode("utf-8-sig") if isinstance(data, bytes) else data
+        document = json.loads(text)
+    except UnicodeDecodeError as err:
+        raise InputError(f"is not UTF-8 text ({err.reason} at byte {err.start})") from None
+    except json.JSONDecodeError as err:
+        raise InputError(
+            f"is not valid JSON: {err.msg} at line {err.lineno} column {err.colno}"
+        ) from None
+    return _sketch(document)
+
+
+def _sketch(doc: Any) -> Sketch:
+    if not isinstance(doc, dict):
+        raise InputError("the top level must be a JSON object")
+    if doc.get("format") != FORMAT:
+        raise InputError(f"'format' must be {FORMAT!r} (got {doc.get('format')!r})")
+    version = doc.get("version")
+    if version != VERSION or isinstance(version, bool):
+        raise InputError(
+            f"version {version!r} is not supported; this sketchanim reads version {VERSION}"
+        )
+    _no_unknown_keys(doc, TOP_KEYS, "the top level")
+
+    width, height = 1000.0, 1000.0
+    if "canvas" in doc:
+        canvas = doc["canvas"]
+        if not isinstance(canvas, dict):
+            raise InputError("'canvas' must be an object {width, height}", where="canvas")
+        _no_unknown_keys(canvas, {"width", "height"}, "canvas")
+        width = _positive(canvas.get("width"), "canvas.width")
+        height = _positive(canvas.get("height"), "canvas.height")
+
+    fps = _positive(doc["fps"], "fps") if "fps" in doc else None
+
+    views: dict[str, View] = {}
+    raw_views = doc.get("views", {})
+    if not isinstance(raw_views, dict):
+        raise InputError("'views' must be an object of named views", where="views")
+    for name, spec in raw_views.items():
+        views[name] = _view(name, spec, width, height)
+
+    body_lines: dict[str, BodyLineRef] = {}
+    raw_lines = doc.get("body_lines", {})
+    if not isinstance(raw_lines, dict):
+        raise InputError("'body_lines' must be an object of named body lines", where="body_lines")
+    for name, spec in raw_lines.items():
+        ref = _joint_path(spec, f"body_lines.{name}")
+        if ref is None:
+            raise InputError(
+                "a named body line is {from, to} or a joint list", where=f"body_lines.{name}"
+            )
+        body_lines[name] = ref
+
+    raw_strokes = doc.get("strokes")
+    if not isinstance(raw_strokes, list):
+        raise InputError("'strokes' must be a list", where="strokes")
+    if not raw_strokes:
+        raise InputError("the file has no strokes", where="strokes")
+    strokes = []
+    seen: dict[str, int] = {}
+    for index, raw in enumerate(raw_strokes):
+        stroke = _stroke(raw, index)
+        if stroke.id in seen:
+            raise InputError(
+                f"id {stroke.id!r} is also the id of strokes[{seen[stroke.id]}]",
+                where=stroke.where,
+            )
+        seen[stroke.id] = index
+        strokes.append(stroke)
+    return Sketch(
+        canvas=(width, height),
+        fps=fps,
+        views=views,
+        body_lines=body_lines,
+        strokes=tuple(strokes),
+    )
+
+
+def _view(name: str, spec: Any, width: float, height: float) -> View:
+    where = f"views.{name}"
+    if not isinstance(spec, dict):
+        raise InputError("a view must be an object", where=where)
+    _no_unknown_keys(spec, VIEW_KEYS, where)
+    for key in ("eye", "target"):
+        if key not in spec:
+            raise InputError(f"a view needs {key!r}", where=where)
+    eye = _vec3(spec["eye"], f"{where}.eye")
+    target = _vec3(spec["target"], f"{where}.target")
+    up = _vec3(spec.get("up", [0.0, 1.0, 0.0]), f"{where}.up")
+    has_ortho, has_fov = "ortho_height" in spec, "fov_y_deg" in spec
+    projection = spec.get("projection")
+    if projection is None:
+        if has_ortho == has_fov:
+            raise InputError(
+                "give either 'ortho_height' (orthographic) or 'fov_y_deg' (perspective), "
+                "not both or neither",
+                where=where,
+            )
+        projection = ORTHOGRAPHIC if has_ortho else PERSPECTIVE
+    if projection not in (ORTHOGRAPHIC, PERSPECTIVE):
+        raise InputError(
+            f"projection must be 'orthographic' or 'perspective' (got {projection!r})",
+            where=f"{where}.projection",
+        )
+    ortho_height = fov_y = None
+    if projection == ORTHOGRAPHIC:
+        if not has_ortho:
+            raise InputError("an orthographic view needs 'ortho_height'", where=where)
+        if has_fov:
+            raise InputError("an orthographic view takes no 'fov_y_deg'", where=where)
+        ortho_height = _positive(spec["ortho_height"], f"{where}.ortho_height")
+    else:
+        if not has_fov:
+            raise InputError("a perspective view needs 'fov_y_deg'", where=where)
+        if has_ortho:
+            raise InputError("a perspective view takes no 'ortho_height'", where=where)
+        fov = _number(spec["fov_y_deg"], f"{where}.fov_y_deg")
+        if not 0.0 < fov < 180.0:
+            raise InputError("fov_y_deg must be in (0, 180)", where=f"{where}.fov_y_deg")
+        fov_y = math.radians(fov)
+    try:
+        return View(name, eye, target, up, projection, ortho_height, fov_y, width, height)
+    except InputError as err:
+        raise InputError(err.message.split(": ", 1)[-1], where=where) from None
+
+
+def _stroke(raw: Any, index: int) -> Stroke:
+    path = f"strokes[{index}]"
+    if not isinstance(raw, dict):
+        raise InputError("a stroke must be an object", where=path)
+    stroke_id = raw.get("id", f"stroke{index}")
+    if not isinstance(stroke_id, str) or not stroke_id:
+        raise InputError("'id' must be a non-empty string", where=f"{path}.id")
+
+    def where(sub: str = "") -> str:
+        return f"stroke {stroke_id!r} ({path}{sub})"
+
+    unknown = sorted(set(raw) - STROKE_KEYS)
+    if unknown:
+        raise InputError(f"unknown field {unknown[0]!r}", where=where())
+    kind = raw.get("kind", AUTO)
+    if kind not in KINDS:
+        raise InputError(f"unknown kind {kind!r}; kinds: {', '.join(KINDS)}", where=where(".kind"))
+
+    if "points" not in raw:
+        raise InputError("the stroke has no 'points'", where=where())
+    rows = raw["points"]
+    if not isinstance(rows, list):
+        raise InputError("'points' must be a list of [x, y, t] rows", where=where(".points"))
+    if not rows:
+        raise InputError("the stroke has no samples", where=where(".points"))
+    widths = set()
+    for i, row in enumerate(rows):
+        if (
+            not isinstance(row, list)
+            or len(row) not in (3, 4)
+            or not all(_is_number(v) for v in row)
+        ):
+            raise InputError(
+                "a point is [x, y, t] or [x, y, t, pressure] (numbers)",
+                where=where(f".points[{i}]"),
+            )
+        widths.add(len(row))
+    if len(widths) > 1:
+        raise InputError(
+            "points mix [x, y, t] and [x, y, t, pressure] rows", where=where(".points")
+        )
+    table = np.array(rows, dtype=np.float64)
+    bad = ~np.isfinite(table).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError("not a finite number (NaN or infinity)", where=where(f".points[{i}]"))
+    times = table[:, 2]
+    steps = np.diff(times)
+    if np.any(steps < 0):
+        i = int(np.flatnonzero(steps < 0)[0]) + 1
+        raise InputError(
+            f"times decrease ({times[i - 1]:.6g} s then {times[i]:.6g} s)",
+            where=where(f".points[{i}]"),
+        )
+
+    body_line = None
+    if "body_line" in raw:
+        spec = raw["body_line"]
+        if isinstance(spec, str):
+            if not spec:
+                raise InputError("'body_line' must not be empty", where=where(".body_line"))
+            body_line = BodyLineRef(name=spec)
+        else:
+            body_line = _joint_path(spec, f"{path}.body_line", where(".body_line"))
+            if body_line is None:
+                raise InputError(
+                    "'body_line' is a name, {from, to} or a joint list", where=where(".body_line")
+                )
+
+    view = raw.get("view")
+    if view is not None and (not isinstance(view, str) or not view):
+        raise InputError("'view' must be a view name", where=where(".view"))
+    key_time = None
+    if "key_time" in raw:
+        key_time = _number(raw["key_time"], where(".key_time"))
+        if key_time < 0:
+            raise InputError("key_time must not be negative", where=where(".key_time"))
+    orient = raw.get("orient", ORIENT_AUTO)
+    if orient not in (ORIENT_AUTO, ORIENT_AS_DRAWN):
+        raise InputError("orient must be 'auto' or 'as-drawn'", where=where(".orient"))
+    smooth_raw = raw.get("smooth", False)
+    if isinstance(smooth_raw, bool):
+        smooth = 1 if smooth_raw else 0
+    elif isinstance(smooth_raw, int) and smooth_raw >= 1:
+        smooth = smooth_raw
+    else:
+        raise InputError(
+            "smooth is true, false or a number of Hermite segments (≥ 1)", where=where(".smooth")
+        )
+    for key in ("influence", "time_scale", "period"):
+        if key in raw:
+            _positive(raw[key], where(f".{key}"))
+    return Stroke(
+        id=stroke_id,
+        kind=kind,
+        points=table[:, :2],
+        times=times,
+        pressure=table[:, 3] if table.shape[1] == 4 else None,
+        view=view,
+        body_line=body_line,
+        key_time=key_time,
+        orient=orient,
+        smooth=smooth,
+        where=where(),
+    )
+
+
+def _joint_path(spec: Any, path: str, where: str | None = None) -> BodyLineRef | None:
+    where = where or path
+    if isinstance(spec, dict):
+        _no_unknown_keys(spec, {"from", "to"}, where)
+        for key in ("from", "to"):
+            if not isinstance(spec.get(key), str) or not spec.get(key):
+                raise InputError(f"{key!r} must be a joint name", where=where)
+        return BodyLineRef(from_joint=spec["from"], to_joint=spec["to"])
+    if isinstance(spec, list):
+        if len(spec) < 2 or not all(isinstance(n, str) and n for n in spec):
+            raise InputError("a joint list needs at least two joint names", where=where)
+        return BodyLineRef(joints=tuple(spec))
+    return None
+
+
+def _no_unknown_keys(obj: dict[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(obj) - allowed)
+    if unknown:
+        raise InputError(f"unknown field {unknown[0]!r}", where=where)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _number(value: Any, where: str) -> float:
+    if not _is_number(value) or not math.isfinite(value):
+        raise InputError("must be a finite number", where=where)
+    return float(value)
+
+
+def _positive(value: Any, where: str) -> float:
+    number = _number(value, where)
+    if not number > 0:
+        raise InputError("must be positive", where=where)
+    return number
+
+
+def _vec3(value: Any, where: str) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise InputError("must be three numbers [x, y, z]", where=where)
+    x, y, z = (_number(v, where) for v in value)
+    return (x, y, z)
