@@ -434,12 +434,23 @@ def _embed_external(document: pygltflib.GLTF2, folder: Path) -> None:
     """Bring externally referenced buffers and images into the output, so the written file
     stands alone wherever it is saved."""
     for buffer in document.buffers:
-        if buffer.uri and not buffer.uri.startswith("data:"):
+        if not buffer.uri:
+            continue
+        if buffer.uri.startswith("data:"):
+            # pygltflib decodes only application/octet-stream data URIs; glTF also allows
+            # application/gltf-buffer.
+            if buffer.uri.startswith(pygltflib.DATA_URI_HEADER):
+                continue
+            header, _, payload = buffer.uri.partition(",")
+            if not header.endswith(";base64"):
+                raise InputError("has a buffer data URI that is not base64")
+            raw = base64.b64decode(payload)
+        else:
             try:
                 raw = (folder / buffer.uri).read_bytes()
             except OSError as err:
                 raise InputError(f"cannot read its buffer {buffer.uri!r}: {err.strerror}") from None
-            buffer.uri = pygltflib.DATA_URI_HEADER + base64.b64encode(raw).decode()
+        buffer.uri = pygltflib.DATA_URI_HEADER + base64.b64encode(raw).decode()
     for image in document.images:
         if image.uri and not image.uri.startswith("data:"):
             try:

@@ -1,0 +1,128 @@
+"""An independent reader of glTF animations for the tests: decodes accessors itself and
+evaluates node world transforms at the animation's key times, straight from the file."""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+COMPONENTS = {
+    5120: np.int8,
+    5121: np.uint8,
+    5122: np.int16,
+    5123: np.uint16,
+    5125: np.uint32,
+    5126: np.float32,
+}
+WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+class GltfFile:
+    def __init__(self, path: Path):
+        data = Path(path).read_bytes()
+        if data[:4] == b"glTF":
+            offset = 12
+            self.json = None
+            self.bin = b""
+            while offset < len(data):
+                length, kind = struct.unpack_from("<I4s", data, offset)
+                chunk = data[offset + 8 : offset + 8 + length]
+                if kind == b"JSON":
+                    self.json = json.loads(chunk)
+                elif kind == b"BIN\x00":
+                    self.bin = chunk
+                offset += 8 + length
+        else:
+            self.json = json.loads(data)
+            self.bin = b""
+        self.buffers = []
+        for buf in self.json.get("buffers", []):
+            uri = buf.get("uri")
+            if uri is None:
+                self.buffers.append(self.bin)
+            else:
+                assert uri.startswith("data:"), "the tests only write self-contained files"
+                self.buffers.append(base64.b64decode(uri.split(",", 1)[1]))
+
+    def accessor(self, index: int) -> np.ndarray:
+        acc = self.json["accessors"][index]
+        view = self.json["bufferViews"][acc["bufferView"]]
+        dtype = np.dtype(COMPONENTS[acc["componentType"]]).newbyteorder("<")
+        width = WIDTH[acc["type"]]
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        raw = self.buffers[view["buffer"]]
+        stride = view.get("byteStride")
+        count = acc["count"]
+        if stride:
+            rows = [np.frombuffer(raw, dtype, width, start + i * stride) for i in range(count)]
+            return np.array(rows)
+        return np.frombuffer(raw, dtype, count * width, start).reshape(count, width)
+
+    def node_local(self, node: dict) -> np.ndarray:
+        if "matrix" in node:
+            return np.array(node["matrix"], dtype=float).reshape(4, 4).T
+        return trs(
+            node.get("translation", [0, 0, 0]),
+            node.get("rotation", [0, 0, 0, 1]),
+            node.get("scale", [1, 1, 1]),
+        )
+
+    def world_at_keys(self, animation: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Key times ``(T,)`` of an animation (one shared input) and every node's world
+        matrix at them, ``(T, N, 4, 4)``."""
+        anim = self.json["animations"][animation]
+        inputs = {s["input"] for s in anim["samplers"]}
+        assert len(inputs) == 1, "one shared time accessor"
+        times = self.accessor(inputs.pop())[:, 0].astype(float)
+        nodes = self.json["nodes"]
+        n = len(nodes)
+        t = np.array([nodes[i].get("translation", [0, 0, 0]) for i in range(n)], dtype=float)
+        r = np.array([nodes[i].get("rotation", [0, 0, 0, 1]) for i in range(n)], dtype=float)
+        s = np.array([nodes[i].get("scale", [1, 1, 1]) for i in range(n)], dtype=float)
+        T = len(times)
+        tt, rr, ss = (np.repeat(a[None], T, axis=0) for a in (t, r, s))
+        animated = set()
+        for ch in anim["channels"]:
+            node, path = ch["target"]["node"], ch["target"]["path"]
+            animated.add(node)
+            values = self.accessor(anim["samplers"][ch["sampler"]]["output"]).astype(float)
+            {"translation": tt, "rotation": rr, "scale": ss}[path][:, node] = values
+        parent = {c: i for i, nd in enumerate(nodes) for c in nd.get("children", [])}
+        world = np.zeros((T, n, 4, 4))
+        order = []
+        seen = set()
+
+        def visit(i):
+            if i in seen:
+                return
+            if i in parent:
+                visit(parent[i])
+            seen.add(i)
+            order.append(i)
+
+        for i in range(n):
+            visit(i)
+        for i in order:
+            if i in animated or "matrix" not in nodes[i]:
+                local = trs(tt[:, i], rr[:, i], ss[:, i])
+            else:
+                local = np.repeat(self.node_local(nodes[i])[None], T, axis=0)
+            world[:, i] = local if i not in parent else world[:, parent[i]] @ local
+        return times, world
+
+
+def trs(t, r, s) -> np.ndarray:
+    t, r, s = (np.asarray(a, dtype=float) for a in (t, r, s))
+    lead = t.shape[:-1]
+    m = np.zeros((*lead, 4, 4))
+    m[..., :3, :3] = (
+        Rotation.from_quat(r.reshape(-1, 4)).as_matrix().reshape(*lead, 3, 3) * s[..., None, :]
+    )
+    m[..., :3, 3] = t
+    m[..., 3, 3] = 1
+    return m

@@ -1,0 +1,282 @@
+"""The command line end to end: conversions of the fixtures, exit statuses and messages."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import FIXTURES, ROOT, SHARED_GLTF
+from gltf_eval import GltfFile
+
+from sketchanim.cli.main import cli
+
+CHARACTERS = FIXTURES / "characters"
+STROKES = FIXTURES / "strokes"
+FIXTURE_RUNS = [
+    (p, CHARACTERS / f"{p.stem.split('_')[0]}.glb") for p in sorted(STROKES.glob("*.json"))
+]
+
+
+def run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def write(tmp_path, name, doc):
+    path = tmp_path / name
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    return path
+
+
+def key_doc(**stroke):
+    base = {
+        "id": "k1",
+        "kind": "key",
+        "body_line": {"from": "Head", "to": "LeftFoot"},
+        "key_time": 0.0,
+        "points": [[500, 236, 0.0], [530, 500, 0.1], [520, 808, 0.2]],
+    }
+    base.update(stroke)
+    return {"format": "sketchanim.strokes", "version": 1, "strokes": [base]}
+
+
+@pytest.mark.parametrize("strokes, character", FIXTURE_RUNS, ids=[s.name for s, _ in FIXTURE_RUNS])
+def test_every_fixture_converts_to_a_valid_animated_glb(
+    strokes, character, tmp_path, gltf_validator
+):
+    out = tmp_path / "out.glb"
+    result = run("convert", strokes, "--character", character, "-o", out)
+    assert result.exit_code == 0, result.output
+    assert f"wrote {out}" in result.output
+    assert gltf_validator.error_codes(out) == {}
+    g = GltfFile(out)
+    (anim,) = g.json["animations"]
+    assert anim["name"] == strokes.stem and anim["channels"]
+
+
+@pytest.mark.parametrize("rig", SHARED_GLTF, ids=[p.name for p in SHARED_GLTF])
+def test_inspect_reads_every_shared_rig(rig):
+    result = run("inspect", rig, "--json")
+    assert result.exit_code == 0, result.output
+    d = json.loads(result.output)
+    assert d["joint_count"] == len(d["joints"]) > 0
+    assert d["default_view"]["projection"] == "orthographic"
+    text = run("inspect", rig)
+    assert text.exit_code == 0 and "maximal linear chains" in text.output
+
+
+def test_inspect_lists_tree_chains_box_and_view():
+    result = run("inspect", CHARACTERS / "humanoid.glb", "--json")
+    d = json.loads(result.output)
+    assert d["joint_count"] == 27
+    assert len(d["chains"]) == 10  # 5 extremities: C(5, 2) chains, as the thesis counts
+    names = {(c["from"], c["to"]) for c in d["chains"]}
+    assert ("mixamorig:HeadTop_End", "mixamorig:LeftToe_End") in names
+    assert d["rest_bounds"]["max"][1] == pytest.approx(1.75)
+    view = d["default_view"]
+    assert view["ortho_height"] == pytest.approx(1.5 * (1.75 - 0.025))
+
+
+def test_schema_prints_the_json_schema():
+    result = run("schema")
+    assert result.exit_code == 0
+    assert json.loads(result.output)["title"].startswith("sketchanim stroke file")
+
+
+def test_fps_and_stretch_options(tmp_path):
+    out = tmp_path / "o.gltf"
+    strokes = STROKES / "humanoid_keys.json"
+    result = run(
+        "convert",
+        strokes,
+        "-c",
+        CHARACTERS / "humanoid.glb",
+        "-o",
+        out,
+        "--fps",
+        "12",
+        "--stretch",
+        "scale",
+        "--preserve-volume",
+    )
+    assert result.exit_code == 0, result.output
+    assert "largest shear" in result.output
+    g = GltfFile(out)
+    times = g.accessor(g.json["animations"][0]["samplers"][0]["input"])[:, 0]
+    # The 12 fps grid over the 2 s of keys, plus the key times 0.6 s and 1.2 s that are off it.
+    assert np.allclose(times, np.sort(np.concatenate([np.arange(25) / 12, [0.6, 1.2]])), atol=1e-6)
+    assert any(c["target"]["path"] == "scale" for c in g.json["animations"][0]["channels"])
+
+
+def test_same_inputs_give_byte_identical_outputs(tmp_path):
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    for out in (a, b):
+        assert (
+            run(
+                "convert", STROKES / "dragon_side.json", "-c", CHARACTERS / "dragon.glb", "-o", out
+            ).exit_code
+            == 0
+        )
+    assert a.read_bytes() == b.read_bytes()
+
+
+def assert_error(result, status, message, tmp_path=None):
+    assert result.exit_code == status, result.output
+    lines = [line for line in result.output.splitlines() if line]
+    assert len(lines) == 1, result.output
+    assert (
+        lines[0].startswith("sketchanim: error: ")
+        or lines[0].startswith("Usage:")
+        or "Error" in lines[0]
+    )
+    assert message in lines[0], lines[0]
+    assert "Traceback" not in result.output
+    if tmp_path is not None:
+        assert not [p for p in tmp_path.iterdir() if p.stem in ("o", "out") or p.suffix == ".part"]
+
+
+HUMANOID = CHARACTERS / "humanoid.glb"
+
+
+@pytest.mark.parametrize(
+    "doc, message",
+    [
+        ("{oops", "is not valid JSON"),
+        ({**key_doc(), "version": 3}, "version 3 is not supported"),
+        (key_doc(kind="zigzag"), "stroke 'k1' (strokes[0].kind): unknown kind 'zigzag'"),
+        (
+            key_doc(body_line={"from": "Haed", "to": "LeftFoot"}),
+            "stroke 'k1' (strokes[0]): unknown joint 'Haed'; closest: mixamorig:Head",
+        ),
+        (key_doc(points=[]), "stroke 'k1' (strokes[0].points): the stroke has no samples"),
+        (key_doc(points=[[1, 2, 0]]), "the stroke has a single sample"),
+        (key_doc(points=[[1, 2, 0], [3, 4, -1]]), "times decrease"),
+        (key_doc(points=[[5, 5, 0], [5, 5, 1]]), "no length"),
+        (key_doc(kind="space-time"), "kind 'space-time' is not supported by this version"),
+        (key_doc(view="diagonal"), "unknown view 'diagonal'"),
+    ],
+)
+def test_bad_stroke_files_exit_3_with_one_line(tmp_path, doc, message):
+    strokes = write(tmp_path, "s.json", doc)
+    result = run("convert", strokes, "-c", HUMANOID, "-o", tmp_path / "out.glb")
+    assert_error(result, 3, message, tmp_path)
+    assert str(strokes) in result.output
+
+
+def test_nan_coordinate_exits_3(tmp_path):
+    text = json.dumps(key_doc()).replace("[530, 500, 0.1]", "[530, NaN, 0.1]")
+    result = run(
+        "convert", write(tmp_path, "s.json", text), "-c", HUMANOID, "-o", tmp_path / "o.glb"
+    )
+    assert_error(result, 3, "strokes[0].points[1]): not a finite number", tmp_path)
+
+
+def test_missing_files_exit_3(tmp_path):
+    result = run("convert", tmp_path / "none.json", "-c", HUMANOID, "-o", tmp_path / "o.glb")
+    assert_error(result, 3, f"{tmp_path / 'none.json'}: no such file", tmp_path)
+    strokes = write(tmp_path, "s.json", key_doc())
+    result = run("convert", strokes, "-c", tmp_path / "none.glb", "-o", tmp_path / "o.glb")
+    assert_error(result, 3, "none.glb: no such file", tmp_path)
+
+
+def test_gltf_without_skin_exits_3(tmp_path):
+    rig = write(
+        tmp_path,
+        "static.gltf",
+        {"asset": {"version": "2.0"}, "nodes": [{"name": "n"}], "scenes": [{"nodes": [0]}]},
+    )
+    strokes = write(tmp_path, "s.json", key_doc())
+    result = run("convert", strokes, "-c", rig, "-o", tmp_path / "o.glb")
+    assert_error(result, 3, f"{rig}: has no skin", tmp_path)
+
+
+def test_unwritable_output_exits_4_and_leaves_nothing(tmp_path):
+    strokes = write(tmp_path, "s.json", key_doc())
+    result = run("convert", strokes, "-c", HUMANOID, "-o", tmp_path / "missing" / "o.glb")
+    assert_error(result, 4, "does not exist", tmp_path)
+    result = CliRunner().invoke(
+        cli, ["convert", str(strokes), "-c", str(HUMANOID), "-o", str(tmp_path)]
+    )
+    assert result.exit_code == 2 and "is a directory" in result.output  # click: a usage error
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        # A folder nobody may write to; root may write anywhere, but not into /proc.
+        target = locked if not os.access(locked, os.W_OK) else Path("/proc")
+        result = run("convert", strokes, "-c", HUMANOID, "-o", target / "o.glb")
+        assert_error(result, 4, "cannot write output")
+        assert not list(target.glob("*o.glb*"))
+    finally:
+        locked.chmod(0o700)
+
+
+def test_unknown_output_suffix_exits_4(tmp_path):
+    strokes = write(tmp_path, "s.json", key_doc())
+    result = run("convert", strokes, "-c", HUMANOID, "-o", tmp_path / "o.fbx")
+    assert_error(result, 4, "cannot tell the output format from '.fbx'", tmp_path)
+
+
+def test_a_failed_conversion_keeps_an_existing_output(tmp_path):
+    out = tmp_path / "o.glb"
+    out.write_bytes(b"previous")
+    strokes = write(tmp_path, "s.json", key_doc(kind="zigzag"))
+    assert run("convert", strokes, "-c", HUMANOID, "-o", out).exit_code == 3
+    assert out.read_bytes() == b"previous"
+
+
+def test_usage_errors_exit_2(tmp_path):
+    result = CliRunner().invoke(cli, ["convert", "x.json"])
+    assert result.exit_code == 2 and "Missing option" in result.output
+    result = CliRunner().invoke(
+        cli, ["convert", "x.json", "-c", "a.glb", "-o", "b.glb", "--stretch", "rubber"]
+    )
+    assert result.exit_code == 2
+    result = CliRunner().invoke(
+        cli, ["convert", "x.json", "-c", "a.glb", "-o", "b.glb", "--preserve-volume"]
+    )
+    assert result.exit_code == 2 and "--preserve-volume needs --stretch scale" in result.output
+
+
+def test_the_console_script_runs_as_a_process(tmp_path):
+    out = tmp_path / "o.glb"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sketchanim.cli.main",
+            "convert",
+            str(STROKES / "humanoid_pose.json"),
+            "-c",
+            str(HUMANOID),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.stat().st_size > 0
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sketchanim.cli.main",
+            "convert",
+            "nope.json",
+            "-c",
+            str(HUMANOID),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 3
+    assert proc.stderr.strip() == "sketchanim: error: nope.json: no such file"

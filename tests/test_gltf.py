@@ -1,0 +1,258 @@
+"""glTF/GLB characters in, animated glTF/GLB out: reading every rig, writing by the rules of
+DESIGN.md, validating with the Khronos glTF-Validator, and reading the motion back."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pygltflib
+import pytest
+from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED_GLTF
+from gltf_eval import GltfFile
+from support import bend_polyline, key_stroke, rest_line_pixels, sketch_of
+
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.options import ConvertOptions
+from sketchanim.engine.pipeline import convert_sketch
+from sketchanim.engine.skeleton import maximal_chains, world_matrices
+from sketchanim.engine.view import framing_view
+from sketchanim.formats.gltf import decode_character_gltf, encode_clip_gltf, read_character_gltf
+
+RIGS = FIXTURE_CHARACTERS + SHARED_GLTF
+IDS = [p.name for p in RIGS]
+
+
+def independent_node_worlds(path):
+    """Rest world matrices of every node, computed from the raw JSON."""
+    g = GltfFile(path)
+    nodes = g.json["nodes"]
+    parent = {c: i for i, nd in enumerate(nodes) for c in nd.get("children", [])}
+    cache = {}
+
+    def world(i):
+        if i not in cache:
+            local = g.node_local(nodes[i])
+            cache[i] = local if i not in parent else world(parent[i]) @ local
+        return cache[i]
+
+    return g, {i: world(i) for i in range(len(nodes))}
+
+
+@pytest.mark.parametrize("rig", RIGS, ids=IDS)
+def test_reads_every_rig_with_its_true_rest_pose(rig):
+    character = read_character_gltf(rig)
+    skeleton = character.skeleton
+    g, worlds = independent_node_worlds(rig)
+    joints = sorted({j for skin in g.json["skins"] for j in skin["joints"]})
+    assert skeleton.n_joints == len(joints)
+    assert np.all(skeleton.parents < np.arange(skeleton.n_joints))
+    nodes = character.source.joint_nodes
+    assert sorted(nodes.tolist()) == joints
+    expected = np.array([worlds[n][:3, 3] for n in nodes])
+    assert np.allclose(
+        skeleton.rest_positions(), expected, atol=1e-6 * max(1.0, np.abs(expected).max())
+    )
+    for j, n in enumerate(nodes):
+        name = g.json["nodes"][n].get("name")
+        assert skeleton.names[j] == (name if name else f"node_{n}")
+
+
+def test_a_gltf_without_a_skin_is_an_input_error(tmp_path):
+    path = tmp_path / "static.gltf"
+    path.write_text(
+        json.dumps(
+            {
+                "asset": {"version": "2.0"},
+                "nodes": [{"name": "box"}],
+                "scenes": [{"nodes": [0]}],
+                "scene": 0,
+            }
+        )
+    )
+    with pytest.raises(InputError, match="has no skin") as info:
+        read_character_gltf(path)
+    assert info.value.file == str(path)
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        (b"glTF\x02\x00\x00\x00\xff\xff\x00\x00" + b"\x00" * 12, "truncated"),
+        (b"{not json", "not a valid glTF"),
+        (b"glTF", "truncated header"),
+    ],
+)
+def test_broken_files_are_input_errors(data, message):
+    with pytest.raises(InputError, match=message):
+        decode_character_gltf(data)
+
+
+def clip_for(character, fps=15.0, stretch="translate", preserve_volume=False):
+    """A two-key conversion along the rig's longest chain (front view)."""
+    skeleton = character.skeleton
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    chains = sorted(maximal_chains(skeleton), key=len, reverse=True)
+    for chain in chains:
+        line, px = rest_line_pixels(skeleton, chain, view)
+        if line.projected_length > 5:
+            break
+    a, b = skeleton.names[chain[0]], skeleton.names[chain[-1]]
+    strokes = [
+        key_stroke("k0", bend_polyline(px, curl=0.8, stretch=1.25), 0.0, start=a, end=b),
+        key_stroke(
+            "k1", bend_polyline(px, wave=-0.7, stretch=0.7, shift=(30, 10)), 1.0, start=a, end=b
+        ),
+    ]
+    options = ConvertOptions(fps=fps, stretch=stretch, preserve_volume=preserve_volume)
+    return convert_sketch(sketch_of(*strokes), skeleton, options)
+
+
+@pytest.fixture(scope="module")
+def input_errors(gltf_validator):
+    """Error codes each input rig carries itself (RobotExpressive's unnormalised weights)."""
+    reports = gltf_validator.reports(*RIGS)
+    return {
+        str(p): {k[6:] for k in reports[str(p)]["codes"] if k.startswith("error:")} for p in RIGS
+    }
+
+
+@pytest.mark.parametrize("stretch", ["translate", "scale", "off"])
+@pytest.mark.parametrize("rig", RIGS, ids=IDS)
+def test_written_files_validate_and_carry_the_solved_motion(
+    rig, stretch, tmp_path, gltf_validator, input_errors
+):
+    character = read_character_gltf(rig)
+    result = clip_for(character, stretch=stretch, preserve_volume=stretch == "scale")
+    clip = result.clip
+    expected = world_matrices(character.skeleton, clip.rotations, clip.translations, clip.scales)
+    height = float(np.ptp(character.skeleton.rest_positions(), axis=0).max())
+    paths = []
+    for suffix in (".glb", ".gltf"):
+        path = tmp_path / f"out{suffix}"
+        path.write_bytes(encode_clip_gltf(character, clip, binary=suffix == ".glb"))
+        paths.append(path)
+    reports = gltf_validator.reports(*paths)
+    for path in paths:
+        errors = {k[6:] for k in reports[str(path)]["codes"] if k.startswith("error:")}
+        assert errors <= input_errors[str(rig)], reports[str(path)]["messages"][:3]
+
+        g = GltfFile(path)
+        anim = g.json["animations"][0]
+        joint_nodes = set(character.source.joint_nodes.tolist())
+        targets = [(c["target"]["node"], c["target"]["path"]) for c in anim["channels"]]
+        assert len(targets) == len(set(targets))  # one channel per (node, path)
+        assert {n for n, _ in targets} <= joint_nodes
+        assert all(s["interpolation"] == "LINEAR" for s in anim["samplers"])
+        time_acc = g.json["accessors"][anim["samplers"][0]["input"]]
+        assert time_acc["min"][0] == 0.0 and time_acc["max"][0] == pytest.approx(clip.times[-1])
+        for node, _ in targets:
+            assert "matrix" not in g.json["nodes"][node]
+        for c in anim["channels"]:
+            if c["target"]["path"] == "rotation":
+                q = g.accessor(anim["samplers"][c["sampler"]]["output"]).astype(float)
+                assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+                assert np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0)  # hemisphere-continuous
+
+        times, worlds = g.world_at_keys(0)
+        assert np.allclose(times, clip.times, atol=1e-6)
+        nodes = character.source.joint_nodes
+        got = worlds[:, nodes][..., :3, 3]
+        assert np.abs(got - expected[..., :3, 3]).max() < 2e-5 * max(height, 1.0)
+
+
+def test_keep_animations_puts_the_new_one_first(tmp_path):
+    rig = FIXTURES / "characters" / "humanoid.glb"
+    fox = next((p for p in SHARED_GLTF if p.name == "Fox.glb"), None)
+    character = read_character_gltf(fox or rig)
+    original = len(character.source.document.animations)
+    clip = clip_for(character).clip
+    kept = GltfFile_from(
+        encode_clip_gltf(character, clip, binary=True, keep_animations=True), tmp_path
+    )
+    dropped = GltfFile_from(encode_clip_gltf(character, clip, binary=True), tmp_path)
+    assert len(dropped.json["animations"]) == 1
+    assert len(kept.json["animations"]) == 1 + original
+    assert kept.json["animations"][0] == dropped.json["animations"][0]
+
+
+def GltfFile_from(data: bytes, tmp_path):
+    path = tmp_path / f"tmp{len(data)}.glb"
+    path.write_bytes(data)
+    return GltfFile(path)
+
+
+@pytest.mark.parametrize("rig", RIGS, ids=IDS)
+def test_output_is_deterministic_and_reads_back_as_the_same_character(rig, tmp_path):
+    character = read_character_gltf(rig)
+    clip = clip_for(character).clip
+    first = encode_clip_gltf(character, clip, binary=True)
+    second = encode_clip_gltf(
+        read_character_gltf(rig), clip_for(read_character_gltf(rig)).clip, binary=True
+    )
+    assert first == second
+    back = decode_character_gltf(first)
+    assert back.skeleton.names == character.skeleton.names
+    assert np.array_equal(back.skeleton.parents, character.skeleton.parents)
+    assert np.allclose(
+        back.skeleton.rest_positions(), character.skeleton.rest_positions(), atol=1e-6
+    )
+    # The mesh, skin and inverse bind matrices are re-emitted unchanged.
+    original = character.source.document
+    document = back.source.document
+    assert len(document.meshes) == len(original.meshes)
+    assert [s.joints for s in document.skins] == [s.joints for s in original.skins]
+    ibm_new = GltfFile_from(first, tmp_path).accessor(document.skins[0].inverseBindMatrices)
+    g = GltfFile(rig)
+    ibm_old = g.accessor(original.skins[0].inverseBindMatrices)
+    assert np.array_equal(ibm_new, ibm_old)
+
+
+def test_scale_stretch_keeps_joint_positions_and_reports_shear():
+    character = read_character_gltf(FIXTURES / "characters" / "humanoid.glb")
+    translate = clip_for(character).clip
+    result = clip_for(character, stretch="scale", preserve_volume=True)
+    skeleton = character.skeleton
+    a = world_matrices(skeleton, translate.rotations, translate.translations, translate.scales)
+    b = world_matrices(
+        skeleton, result.clip.rotations, result.clip.translations, result.clip.scales
+    )
+    assert np.abs(a[..., :3, 3] - b[..., :3, 3]).max() < 1e-9
+    assert np.any(np.abs(result.clip.scales - 1.0) > 0.05)  # some joint really scales
+    assert result.report.max_shear_deg > 0.0  # a bent line shears compensated children
+    assert result.report.max_shear_joint in skeleton.names
+
+
+def test_scale_stretch_of_a_straight_line_scales_along_each_bone_exactly():
+    """A straight worm stretched 1.8x: every stretched joint's world frame is 1.8 along its
+    bone and 1/sqrt(1.8) across, with no shear."""
+    character = read_character_gltf(FIXTURES / "characters" / "worm.glb")
+    skeleton = character.skeleton
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    line, px = rest_line_pixels(skeleton, list(range(10)), view)
+    stroke = key_stroke("k", bend_polyline(px, stretch=1.8), 0.0, start="Worm0", end="Worm9")
+    result = convert_sketch(
+        sketch_of(stroke), skeleton, ConvertOptions(stretch="scale", preserve_volume=True)
+    )
+    clip = result.clip
+    world = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[0]
+    for j in range(9):  # Worm0..Worm8 each stretch the bone to their child
+        axes = np.linalg.norm(world[j, :3, :3], axis=0)
+        assert np.allclose(axes, [1 / np.sqrt(1.8), 1.8, 1 / np.sqrt(1.8)], rtol=1e-9)
+    assert np.allclose(np.linalg.norm(world[9, :3, :3], axis=0), 1.0)  # the tip undoes it
+    assert result.report.max_shear_deg < 1e-6
+    heights = world[:, 1, 3]
+    assert np.allclose(np.diff(heights), 0.1 * 1.8, rtol=1e-9)
+
+
+def test_unwritten_animation_channels_stay_at_rest():
+    character = read_character_gltf(FIXTURES / "characters" / "humanoid.glb")
+    clip = clip_for(character).clip
+    document = pygltflib.GLTF2.load_from_bytes(encode_clip_gltf(character, clip, binary=True))
+    animated = {c.target.node for c in document.animations[0].channels}
+    skeleton = character.skeleton
+    for j, node in enumerate(character.source.joint_nodes):
+        if node not in animated:
+            assert np.allclose(
+                clip.rotations[:, j], skeleton.rotations[j], atol=1e-7
+            ) or np.allclose(clip.rotations[:, j], -skeleton.rotations[j], atol=1e-7)
