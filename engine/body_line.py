@@ -214,7 +214,7 @@ def plan_body_line(
             n = np.linalg.norm(d)
             if n < DEGENERATE_FRACTION * max(total, 1e-300):
                 return -1.0
-            return abs(float(d @ chord)) / n
+            return abs(float(d @ chord)) / float(n)
 
         towards_from, towards_to = root_children
         # On a tie the segment towards `from` is matched.
@@ -241,3 +241,48 @@ def plan_body_line(
         rest_chord=rest_chord,
         label=label,
     )
+
+
+def nearest_chain(
+    skeleton: Skeleton, points: FloatArray, view: View, rest_positions: FloatArray
+) -> list[int]:
+    """The maximal linear chain (§3.4) whose rest projection is closest to a stroke.
+
+    Closeness is the symmetric mean distance between the stroke and the chain's projected
+    rest polyline (each resampled at 32 points by arc length), so it does not matter which
+    end the stroke starts from. Chains seen end-on are skipped. Raises :class:`InputError`
+    when the skeleton has no chain to offer.
+    """
+    from .skeleton import maximal_chains
+    from .strokes import arc_length_parameter, sample_polyline
+
+    u = np.linspace(0.0, 1.0, 32)
+    drawn = sample_polyline(points, arc_length_parameter(points), u)
+    best: tuple[float, list[int]] | None = None
+    for chain in maximal_chains(skeleton):
+        px = view.project(rest_positions[chain])
+        if (
+            not np.all(np.isfinite(px))
+            or np.sum(np.linalg.norm(np.diff(px, axis=0), axis=1)) <= 1e-6
+        ):
+            continue
+        rest_line = sample_polyline(px, arc_length_parameter(px), u)
+        score = 0.5 * (
+            _mean_distance_to_polyline(drawn, rest_line)
+            + _mean_distance_to_polyline(rest_line, drawn)
+        )
+        if best is None or score < best[0] - 1e-9:
+            best = (score, chain)
+    if best is None:
+        raise InputError("body_line 'auto': the skeleton has no chain visible in this view")
+    return best[1]
+
+
+def _mean_distance_to_polyline(points: FloatArray, polyline: FloatArray) -> float:
+    a = polyline[:-1][None]  # (1, S, 2)
+    d = np.diff(polyline, axis=0)[None]
+    rel = points[:, None] - a  # (P, S, 2)
+    length2 = np.maximum(np.sum(d * d, axis=-1), 1e-300)
+    t = np.clip(np.sum(rel * d, axis=-1) / length2, 0.0, 1.0)
+    nearest = a + t[..., None] * d
+    return float(np.mean(np.min(np.linalg.norm(points[:, None] - nearest, axis=-1), axis=1)))

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from .matcher import MatchedPose
 from .skeleton import Skeleton, world_matrices
-from .transforms import make_hemisphere_continuous, matrices_to_quaternions
+from .transforms import make_hemisphere_continuous, quaternions_to_matrices
 
 FloatArray = NDArray[np.float64]
 
@@ -135,7 +135,7 @@ def pose_to_clip(
         translations, scales, report = _stretch_by_scale(
             skeleton, pose, preserve_volume=preserve_volume
         )
-    quats = make_hemisphere_continuous(matrices_to_quaternions(rotations), axis=0)
+    quats = make_hemisphere_continuous(rotations, axis=0)
     clip = Clip(
         fps=float(fps),
         times=times,
@@ -173,10 +173,11 @@ def _stretch_by_scale(
         factor[:, parent] *= f
     scales *= factor
     # Children undo their parent's stretch in their own frame as far as a diagonal scale can.
+    local_rotations = quaternions_to_matrices(pose.rotations)
     for j, p in enumerate(skeleton.parents):
         if p < 0 or np.all(factor[:, p] == 1.0):
             continue
-        r = pose.rotations[:, j]  # (T, 3, 3): child axes in the parent's frame
+        r = local_rotations[:, j]  # (T, 3, 3): child axes in the parent's frame
         inverse_in_child = np.einsum("tki,tk->ti", r * r, 1.0 / factor[:, p])
         scales[:, j] *= inverse_in_child
 
@@ -184,7 +185,7 @@ def _stretch_by_scale(
     world[..., 3, 3] = 1.0
     translations = np.empty((n_frames, n_joints, 3))
     for j, p in enumerate(skeleton.parents):
-        lin = pose.rotations[:, j] * scales[:, j, None, :]
+        lin = local_rotations[:, j] * scales[:, j, None, :]
         if p < 0:
             translations[:, j] = goal[:, j]
             world[:, j, :3, :3] = lin

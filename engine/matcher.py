@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from .body_line import BodyLine, Segment
 from .skeleton import Skeleton
-from .transforms import axis_rotation_matrices
+from .transforms import axis_angle_quaternions, axis_rotation_matrices, multiply_quaternions
 from .view import ORTHOGRAPHIC, View
 
 FloatArray = NDArray[np.float64]
@@ -56,11 +56,11 @@ class MatchedPose:
 
     Attributes
     ----------
-    rotations : (T, J, 3, 3) local rotation matrices
+    rotations : (T, J, 4) local rotations, xyzw unit quaternions
     translations : (T, J, 3) local translations, metres
     stretched : tuple of (parent, child)
         Joint pairs whose bone length was solved: ``child``'s local translation (in
-        ``parent``'s frame) was scaled along itself.
+        ``parent``'s frame) was set so the child lands on its target.
     claimed : dict joint -> line index
         Which line rotated (or kept at rest, as degenerate) each claimed joint.
     inexact_frames : int
@@ -95,6 +95,89 @@ def assign_segments(lines: Sequence[BodyLine]) -> dict[int, tuple[int, Segment]]
     return claims
 
 
+class _Turn:
+    """The world rotation a joint has accumulated from the turns of its claimed ancestors.
+
+    Turns about one view axis compose by adding angles, so a skeleton posed in one view is
+    tracked as an angle per frame about a fixed axis (cheap); turns about several axes (lines
+    in several views) fall back to ``(T, 3, 3)`` matrices.
+    """
+
+    __slots__ = ("axis", "angle", "matrix", "_cos", "_sin", "_skew")
+
+    def __init__(
+        self,
+        axis: FloatArray | None = None,
+        angle: FloatArray | None = None,
+        matrix: FloatArray | None = None,
+    ):
+        self.axis = axis
+        self.angle = angle
+        self.matrix = matrix
+        if angle is not None and axis is not None:
+            self._cos = np.cos(angle)[:, None]
+            self._sin = np.sin(angle)[:, None]
+            x, y, z = axis
+            self._skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+    @property
+    def identity(self) -> bool:
+        return self.angle is None and self.matrix is None
+
+    def then(self, axis: FloatArray, angle: FloatArray) -> _Turn:
+        """This turn followed by a world turn of ``angle (T,)`` about ``axis (3,)``."""
+        if self.identity:
+            return _Turn(axis=axis, angle=angle)
+        if self.matrix is None and self.axis is axis:
+            assert self.angle is not None
+            return _Turn(axis=axis, angle=self.angle + angle)
+        return _Turn(matrix=axis_rotation_matrices(axis, angle) @ self.as_matrix())
+
+    def as_matrix(self) -> FloatArray:
+        if self.matrix is not None:
+            return self.matrix
+        assert self.axis is not None and self.angle is not None
+        return axis_rotation_matrices(self.axis, self.angle)
+
+    def apply(self, vectors: FloatArray, n_frames: int) -> FloatArray:
+        """Turn vectors ``(3,)`` or ``(T, 3)`` (Rodrigues); returns ``(T, 3)``."""
+        v = np.asarray(vectors, dtype=np.float64)
+        if self.identity:
+            return np.broadcast_to(v, (n_frames, 3))
+        if self.matrix is not None:
+            if v.ndim == 1:
+                return self.matrix @ v
+            return np.einsum("tij,tj->ti", self.matrix, v)
+        k = self.axis
+        assert k is not None
+        if v.ndim == 1:
+            cross = self._skew @ v
+            along = (v @ k) * k
+            return (v - along) * self._cos + cross * self._sin + along
+        cross = v @ self._skew.T
+        along = (v @ k)[:, None] * k
+        return (v - along) * self._cos + cross * self._sin + along
+
+    def inverse_apply(self, vectors: FloatArray, n_frames: int) -> FloatArray:
+        """Undo the turn on vectors ``(T, 3)``."""
+        if self.identity:
+            return np.broadcast_to(np.asarray(vectors, dtype=np.float64), (n_frames, 3))
+        if self.matrix is not None:
+            return np.einsum("tji,tj->ti", self.matrix, vectors)
+        k = self.axis
+        assert k is not None
+        cross = vectors @ self._skew.T
+        along = (vectors @ k)[:, None] * k
+        return (vectors - along) * self._cos - cross * self._sin + along
+
+    def local_axis(self, axis: FloatArray, parent_rest: FloatArray, n_frames: int) -> FloatArray:
+        """A world axis in the parent's local frame: ``U_rest^T G^T axis``, ``(3,)`` when
+        this turn is about the same axis (it then leaves the axis alone), else ``(T, 3)``."""
+        if self.identity or (self.matrix is None and self.axis is axis):
+            return parent_rest.T @ axis
+        return self.inverse_apply(np.broadcast_to(axis, (n_frames, 3)), n_frames) @ parent_rest
+
+
 def match_skeleton(
     skeleton: Skeleton,
     targets: Sequence[LineTargets],
@@ -112,42 +195,43 @@ def match_skeleton(
     stretch : bool
         Solve bone lengths (squash and stretch, eq 5.10); False keeps rest lengths and
         matches directions only.
+
+    Notes
+    -----
+    A turn of joint ``j`` about a world axis ``f`` is, in its parent's frame, a turn about
+    ``U_p^T f`` (``U_p`` the parent's world rotation), composed before its rest rotation.
+    That is exact where the parents' world frames are rotations times a uniform scale (every
+    rig we know); a parent with non-uniform world scale would need shear to turn a child
+    rigidly, which a TRS joint cannot hold.
     """
     if not targets:
         raise ValueError("match_skeleton needs at least one line")
     n_frames = targets[0].points.shape[0]
-    n_joints = skeleton.n_joints
     parents = skeleton.parents
-    rest_rot = skeleton.rest_rotation_matrices()
-    rest_t = np.asarray(skeleton.translations)
-    rest_s = np.asarray(skeleton.scales)
     rest_world = skeleton.rest_world_matrices()
-    uniform = bool(
-        np.all(np.abs(rest_s - rest_s.mean(axis=1, keepdims=True)) <= 1e-9 * np.abs(rest_s).max())
-    )
-    # Cumulative uniform scale of each joint's world frame (exact when `uniform`).
-    world_scale = np.cbrt(np.abs(np.linalg.det(rest_world[:, :3, :3])))
+    rest_pos = rest_world[:, :3, 3]
+    rest_linear = rest_world[:, :3, :3]
+    rest_frame = _orthonormal_factors(rest_linear)
+    rest_inverse = np.linalg.inv(rest_linear)
 
     lines = [t.line for t in targets]
     claims = assign_segments(lines)
-    claimed_lines = {j: li for j, (li, _) in claims.items()}
     idle = tuple(i for i in range(len(lines)) if not any(li == i for li, _ in claims.values()))
 
-    rotations = np.empty((n_frames, n_joints, 3, 3))
-    rotations[:] = rest_rot
-    translations = np.empty((n_frames, n_joints, 3))
-    translations[:] = rest_t
+    rotations = np.empty((n_frames, skeleton.n_joints, 4))
+    rotations[:] = skeleton.rotations
+    translations = np.empty((n_frames, skeleton.n_joints, 3))
+    translations[:] = skeleton.translations
 
-    # The primary line's root touches its stroke: translate the tree's root in the action
+    # The primary line's root touches its stroke: translate its tree's root in the action
     # plane (the plane through the line's rest root with normal f).
     primary = targets[0]
     root = primary.line.root
     tree_root = skeleton.ancestors(root)[-1]
-    root_rest = rest_world[root, :3, 3]
-    on_plane = primary.view.unproject(primary.points[:, primary.line.root_group], root_rest)
-    translations[:, tree_root] += on_plane - root_rest
+    on_plane = primary.view.unproject(primary.points[:, primary.line.root_group], rest_pos[root])
+    translations[:, tree_root] += on_plane - rest_pos[root]
 
-    # Joints whose world transform the solve needs: claimed joints, their segment children,
+    # Joints whose world position the solve needs: claimed joints, their segment children,
     # each line's root, and all their ancestors.
     wanted: set[int] = set()
     for j, (_, seg) in claims.items():
@@ -156,54 +240,59 @@ def match_skeleton(
     for line in lines:
         wanted.update(skeleton.ancestors(line.root))
 
-    world_lin: dict[int, FloatArray] = {}
-    world_pos: dict[int, FloatArray] = {}
+    turns: dict[int, _Turn] = {}
+    positions: dict[int, FloatArray] = {}
+    solved: dict[int, FloatArray] = {}  # child joint -> its solved world position
     stretched: list[tuple[int, int]] = []
     inexact = 0
+    no_turn = _Turn()
     for j in sorted(wanted):
         p = int(parents[j])
-        local_lin = rotations[:, j] * rest_s[j]
-        if p < 0:
-            lin, pos = local_lin, translations[:, j]
+        parent_turn = turns.get(p, no_turn) if p >= 0 else no_turn
+        if j in solved:
+            pos = solved[j]
+        elif p < 0:
+            pos = translations[:, j]
         else:
-            lin = world_lin[p] @ local_lin
-            pos = world_pos[p] + np.einsum("tij,tj->ti", world_lin[p], translations[:, j])
+            pos = positions[p] + parent_turn.apply(rest_pos[j] - rest_pos[p], n_frames)
+        turn = parent_turn
         claim = claims.get(j)
         if claim is not None and not claim[1].degenerate:
             line_index, seg = claim
             tgt = targets[line_index]
+            view = tgt.view
             child = seg.child
-            mid = int(parents[child])  # the bottom member of the parent group
-            chain = _rest_chain(skeleton, j, mid)
-            lin_mid = lin @ chain[:3, :3]
-            pos_mid = pos + lin @ chain[:3, 3]
-            bone = np.einsum("tij,tj->ti", lin_mid, translations[:, child])
+            bone = parent_turn.apply(rest_pos[child] - rest_pos[j], n_frames)
             chord = tgt.points[:, seg.child_group] - tgt.points[:, seg.parent_group]
-            goal_px = tgt.view.project(pos) + chord
-            turn, child_pos, missed = solve_bone(tgt.view, pos, bone, goal_px, stretch=stretch)
+            theta, child_pos, k, missed = solve_bone(view, pos, bone, chord, stretch=stretch)
             inexact += missed
-            if p < 0:
-                rotations[:, j] = turn @ rotations[:, j]
-                lin = rotations[:, j] * rest_s[j]
-            else:
-                # A world turn about f, expressed in the parent's frame.
-                frame = _orthonormal(world_lin[p], world_scale[p], uniform)
-                rotations[:, j] = np.swapaxes(frame, 1, 2) @ turn @ frame @ rotations[:, j]
-                lin = world_lin[p] @ (rotations[:, j] * rest_s[j])
+            f = view.forward
+            turn = parent_turn.then(f, theta)
+            axis = f if p < 0 else parent_turn.local_axis(f, rest_frame[p], n_frames)
+            rotations[:, j] = multiply_quaternions(
+                axis_angle_quaternions(axis, theta), skeleton.rotations[j]
+            )
             if stretch:
-                lin_mid = lin @ chain[:3, :3]
-                pos_mid = pos + lin @ chain[:3, 3]
-                inverse = _inverse_linear(lin_mid, world_scale[mid], uniform)
-                translations[:, child] = np.einsum("tij,tj->ti", inverse, child_pos - pos_mid)
+                # The child's local translation, in the frame of its parent (the bottom of
+                # the group), so it lands exactly on its solved position.
+                mid = int(parents[child])
+                if mid == j and not missed:
+                    # The solved bone is the turned rest bone scaled by k (eq 5.10).
+                    translations[:, child] = translations[:, child] * k[:, None]
+                else:
+                    mid_pos = pos + turn.apply(rest_pos[mid] - rest_pos[j], n_frames)
+                    local = turn.inverse_apply(child_pos - mid_pos, n_frames)
+                    translations[:, child] = local @ rest_inverse[mid].T
+                solved[child] = child_pos
                 stretched.append((mid, child))
-        world_lin[j] = lin
-        world_pos[j] = pos
+        turns[j] = turn
+        positions[j] = pos
 
     return MatchedPose(
         rotations=rotations,
         translations=translations,
         stretched=tuple(stretched),
-        claimed=claimed_lines,
+        claimed={j: li for j, (li, _) in claims.items()},
         inexact_frames=inexact,
         idle_lines=idle,
     )
@@ -213,200 +302,214 @@ def solve_bone(
     view: View,
     pivot: FloatArray,
     bone: FloatArray,
-    goal_px: FloatArray,
+    chord_px: FloatArray,
     *,
     stretch: bool,
-) -> tuple[FloatArray, FloatArray, int]:
-    """Rotate a bone about ``f`` through its parent joint (and scale it) to meet a pixel.
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """Turn a bone about ``f`` through its parent joint (and scale it) to follow a chord.
+
+    The goal is the parent's projection plus ``chord_px``; the solve works in camera
+    coordinates ``(x, y, z)`` along ``(r, u, f)`` and *image coordinates* ``ξ``: ``(x, y)``
+    in an orthographic view, ``(x/z, y/z)`` in a perspective one, so a pixel offset
+    ``(dx, dy)`` is ``(dx, −dy) / F``.
 
     Parameters
     ----------
     view : View
     pivot : (T, 3) parent joint world positions
     bone : (T, 3) bone vectors (child − parent) in world space, before solving
-    goal_px : (T, 2) where the child joint must project
+    chord_px : (T, 2) the stroke's chord the bone must follow on the canvas
     stretch : bool
-        Scale the bone so the child projects exactly onto ``goal_px``; otherwise keep its
-        length and match the direction from the parent's projection to ``goal_px``.
+        Scale the bone so the child projects exactly onto the goal; otherwise keep its
+        length and match the direction only.
 
     Returns
     -------
-    turn : (T, 3, 3) world rotations about ``f``
+    theta : (T,) the world turn about ``f``, radians
     child : (T, 3) the child joint's new world position
+    k : (T,) the bone's length over its length before (1 without stretch); the child is
+        the parent plus the turned bone times ``k`` except in missed frames
     missed : int
         Frames where a perspective solution does not exist (see :class:`MatchedPose`).
     """
-    f = view.forward
-    b_f = bone @ f
-    b_perp = bone - b_f[:, None] * f
-    a = np.linalg.norm(b_perp, axis=1)
-    # A bone seen end-on in this view has no direction on the canvas: it stays as it is.
-    end_on = a <= 1e-9 * np.maximum(np.linalg.norm(bone, axis=1), 1e-300)
-    if np.any(end_on):
-        a = np.where(end_on, 1.0, a)
+    if stretch and view.projection == ORTHOGRAPHIC:
+        return _solve_orthographic(view, pivot, bone, chord_px)
+    basis = view.basis
+    pc = (pivot - view.eye) @ basis.T
+    bc = bone @ basis.T
+    bx, by, bz = bc[:, 0], bc[:, 1], bc[:, 2]
+    a = np.sqrt(bx * bx + by * by)
+    scale = 1.0 / view.focal
+    orthographic = view.projection == ORTHOGRAPHIC
+    if orthographic:
+        pivot_img_x, pivot_img_y = pc[:, 0], pc[:, 1]
+    else:
+        pivot_img_x, pivot_img_y = pc[:, 0] / pc[:, 2], pc[:, 1] / pc[:, 2]
+    goal_x = pivot_img_x + chord_px[:, 0] * scale
+    goal_y = pivot_img_y - chord_px[:, 1] * scale
+    # A bone seen end-on has no direction on the canvas, a chord of zero length none to
+    # follow: such frames keep the bone as it is.
+    end_on = a <= 1e-9 * np.sqrt(bx * bx + by * by + bz * bz)
+    flat = np.hypot(chord_px[:, 0], chord_px[:, 1]) <= 1e-12
+    a = np.where(end_on, 1.0, a)
     missed = 0
     if stretch:
-        origins, directions = view.rays(goal_px)
-        if view.projection == ORTHOGRAPHIC:
-            v = origins - pivot
-            v_perp = v - (v @ f)[:, None] * f
-            k = np.linalg.norm(v_perp, axis=1) / a  # eq 5.10: a(t) / a(0)
-            # The point on the ray at depth k·b_f from the pivot.
-            lam = k * b_f - v @ f
-            child = origins + lam[:, None] * directions
+        if orthographic:
+            wx, wy = goal_x - pc[:, 0], goal_y - pc[:, 1]
+            k = np.sqrt(wx * wx + wy * wy) / a  # eq 5.10: a(t) / a(0)
+            child = np.stack([goal_x, goal_y, pc[:, 2] + k * bz], axis=1)
         else:
-            child, missed = _meet_cone(pivot, b_f, a, origins, directions, f)
-        w = child - pivot
-        w_perp = w - (w @ f)[:, None] * f
+            child, missed = _meet_cone(pc, a, bz, goal_x, goal_y)
+            wx, wy = child[:, 0] - pc[:, 0], child[:, 1] - pc[:, 1]
+            k = np.sqrt(wx * wx + wy * wy) / a
+        k = np.where(end_on, 1.0, k)
     else:
-        w_perp, missed = _direction_only(view, pivot, bone, b_f, b_perp, goal_px, f)
+        wx, wy, missed = _direction_only(pc, bx, by, bz, goal_x, goal_y, orthographic)
         child = None
-    cross = np.cross(b_perp, w_perp) @ f
-    dot = np.einsum("ti,ti->t", b_perp, w_perp)
-    theta = np.arctan2(cross, dot)
-    # A chord of zero length has no direction: keep the bone where it is.
-    theta = np.where(np.linalg.norm(w_perp, axis=1) > 1e-12 * np.maximum(a, 1e-300), theta, 0.0)
-    theta = np.where(end_on, 0.0, theta)
-    turn = axis_rotation_matrices(f, theta)
+        k = np.ones_like(a)
+    # The world turn about +f from b to w: f·(b × w) = −(bx wy − by wx) since r × u = −f.
+    theta = np.arctan2(-(bx * wy - by * wx), bx * wx + by * wy)
+    keep = end_on | flat if not stretch else end_on
+    theta = np.where(keep, 0.0, theta)
     if child is None:
-        child = pivot + np.einsum("tij,tj->ti", turn, bone)
+        c, s = np.cos(theta), np.sin(theta)
+        # A turn by θ about f maps r to cos θ r − sin θ u.
+        child = pc + np.stack([bx * c + by * s, -bx * s + by * c, bz], axis=1)
     elif np.any(end_on):
-        child = np.where(end_on[:, None], pivot + bone, child)
-    return turn, child, missed
+        child = np.where(end_on[:, None], pc + bc, child)
+    return theta, view.eye + child @ basis, k, missed
+
+
+def _solve_orthographic(
+    view: View, pivot: FloatArray, bone: FloatArray, chord_px: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """:func:`solve_bone` with stretch in an orthographic view, in complex numbers.
+
+    In the image plane ``(x, y)`` (camera right and up) the bone is ``b = bx + i·by`` and the
+    goal offset from the pivot is the chord itself, ``w = (dx − i·dy) / F``. eq 5.10 scales the
+    bone by ``k = |w| / |b|``; a world turn by θ about ``f`` multiplies image vectors by
+    ``e^{−iθ}`` (``r × u = −f``), so ``θ = arg(b · conj(w))``.
+    """
+    basis = view.basis
+    scale = 1.0 / view.focal
+    bc = bone @ basis.T
+    b = bc[:, 0] + 1j * bc[:, 1]
+    w = (chord_px[:, 0] - 1j * chord_px[:, 1]) * scale
+    a = np.abs(b)
+    # A bone seen end-on has no direction on the canvas: it stays as it is.
+    end_on = a <= 1e-9 * np.abs(bc[:, 2])
+    if np.any(end_on):
+        a = np.where(end_on, 1.0, a)
+        w = np.where(end_on, b, w)
+    k = np.abs(w) / a
+    theta = np.angle(b * np.conj(w))
+    child = pivot + w.real[:, None] * basis[0] + w.imag[:, None] * basis[1]
+    child += (k * bc[:, 2])[:, None] * basis[2]
+    return theta, child, k, 0
 
 
 def _meet_cone(
-    pivot: FloatArray,
-    b_f: FloatArray,
-    a: FloatArray,
-    origins: FloatArray,
-    directions: FloatArray,
-    f: FloatArray,
+    pc: FloatArray, a: FloatArray, b_f: FloatArray, goal_x: FloatArray, goal_y: FloatArray
 ) -> tuple[FloatArray, int]:
-    """Where perspective rays meet the cone swept by a bone rotated about ``f`` and scaled.
+    """Where perspective rays meet the cone swept by a bone turned about ``f`` and scaled
+    (camera coordinates, the eye at the origin).
 
-    A point ``w`` (relative to the pivot) is on the cone when ``a·w_f = b_f·|w_⊥|`` with
-    ``w_f`` of the sign of ``b_f``; on the ray ``w(λ) = v + λd`` that is the quadratic
-    ``Aλ² + Bλ + C = 0`` with ``A = a²d_f² − b_f²|d_⊥|²``, ``B = 2(a²v_f d_f − b_f² v_⊥·d_⊥)``,
-    ``C = a²v_f² − b_f²|v_⊥|²``. Of the roots in front of the eye, the one that stretches
-    the bone least is taken. Where there is none, the child goes on the ray at its rest
-    depth relative to the pivot.
+    A point ``w`` relative to the pivot is on the cone when ``a·w_f = b_f·|w_⊥|`` with ``w_f``
+    of the sign of ``b_f``; on the ray ``w(λ) = v + λd`` (``v = −pivot``, ``d = (ξx, ξy, 1)``)
+    that is the quadratic ``Aλ² + Bλ + C = 0`` with ``A = a²d_f² − b_f²|d_⊥|²``,
+    ``B = 2(a²v_f d_f − b_f² v_⊥·d_⊥)``, ``C = a²v_f² − b_f²|v_⊥|²``. Of the roots in front of
+    the eye the one that stretches the bone least is taken; where there is none, the child
+    goes on the ray at its rest depth relative to the pivot.
     """
-    v = origins - pivot
-    v_f = v @ f
-    d_f = directions @ f
-    v_perp = v - v_f[:, None] * f
-    d_perp = directions - d_f[:, None] * f
+    vx, vy, v_f = -pc[:, 0], -pc[:, 1], -pc[:, 2]
+    dx, dy = goal_x, goal_y  # d_f = 1
     a2, bf2 = a * a, b_f * b_f
-    qa = a2 * d_f**2 - bf2 * np.einsum("ti,ti->t", d_perp, d_perp)
-    qb = 2.0 * (a2 * v_f * d_f - bf2 * np.einsum("ti,ti->t", v_perp, d_perp))
-    qc = a2 * v_f**2 - bf2 * np.einsum("ti,ti->t", v_perp, v_perp)
-    scale = np.maximum(np.abs(qb) ** 2, np.abs(qa * qc)) + 1e-300
+    qa = a2 - bf2 * (dx * dx + dy * dy)
+    qb = 2.0 * (a2 * v_f - bf2 * (vx * dx + vy * dy))
+    qc = a2 * v_f * v_f - bf2 * (vx * vx + vy * vy)
+    size = np.maximum(qb * qb, np.abs(qa * qc)) + 1e-300
     disc = qb * qb - 4.0 * qa * qc
-    disc = np.where(disc < 0.0, np.where(disc > -1e-9 * scale, 0.0, np.nan), disc)
+    disc = np.where(disc < 0.0, np.where(disc > -1e-9 * size, 0.0, np.nan), disc)
     root_disc = np.sqrt(disc)
-    linear = np.abs(qa) <= 1e-12 * np.sqrt(scale)
+    linear = np.abs(qa) <= 1e-12 * np.sqrt(size)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # Numerically stable roots of the quadratic.
+        # The numerically stable pair of roots.
         q = -0.5 * (qb + np.copysign(root_disc, qb))
         lam1 = np.where(linear, -qc / qb, q / qa)
         lam2 = np.where(linear, np.nan, qc / q)
-    candidates = np.stack([lam1, lam2])  # (2, T)
-    w_f = v_f + candidates * d_f
-    w_perp_len = np.linalg.norm(v_perp + candidates[..., None] * d_perp, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = w_perp_len / a
-    valid = (
-        np.isfinite(candidates)
-        & (candidates > 0.0)
-        & (w_f * np.sign(b_f) >= -1e-9 * (np.abs(v_f) + 1.0))
-        & np.isfinite(k)
-    )
-    cost = np.where(valid, np.abs(np.log(np.maximum(k, 1e-300))), np.inf)
+        candidates = np.stack([lam1, lam2])  # (2, T)
+        w_f = v_f + candidates
+        wx = vx + candidates * dx
+        wy = vy + candidates * dy
+        k = np.sqrt(wx * wx + wy * wy) / a
+        valid = (
+            np.isfinite(candidates)
+            & (candidates > 0.0)
+            & (w_f * np.sign(b_f) >= -1e-9 * (np.abs(v_f) + 1.0))
+            & np.isfinite(k)
+        )
+        cost = np.where(valid, np.abs(np.log(np.maximum(k, 1e-300))), np.inf)
     best = np.argmin(cost, axis=0)
     lam = np.take_along_axis(candidates, best[None], axis=0)[0]
     ok = np.isfinite(np.min(cost, axis=0))
     if not np.all(ok):
-        lam_rest = (b_f - v_f) / np.where(np.abs(d_f) > 1e-12, d_f, 1e-12)
-        lam = np.where(ok, lam, lam_rest)
-    return origins + lam[:, None] * directions, int(np.count_nonzero(~ok))
+        lam = np.where(ok, lam, b_f - v_f)  # the ray at the pivot's depth plus the bone's
+    return np.stack([lam * dx, lam * dy, lam], axis=1), int(np.count_nonzero(~ok))
 
 
 def _direction_only(
-    view: View,
-    pivot: FloatArray,
-    bone: FloatArray,
-    b_f: FloatArray,
-    b_perp: FloatArray,
-    goal_px: FloatArray,
-    f: FloatArray,
-) -> tuple[FloatArray, int]:
-    """The in-plane direction a rigid bone must turn to so its projection points at
-    ``goal_px`` from its parent's projection (``--stretch off``)."""
-    r, u = view.right, view.camera_up
-    pivot_px = view.project(pivot)
-    d_px = goal_px - pivot_px
-    # Pixel y grows downwards; camera up is +y.
-    planar = d_px[:, 0:1] * r - d_px[:, 1:2] * u
-    if view.projection == ORTHOGRAPHIC:
-        return planar, 0
-    # Perspective: the child lies on the circle pivot + b_f f + R(θ) b_⊥ and must lie in the
-    # plane through the eye, the pivot and the goal ray: α cos θ + β sin θ = −γ.
-    _, directions = view.rays(goal_px)
-    n = np.cross(pivot - view.eye, directions)
-    side = np.cross(f, b_perp)
-    alpha = np.einsum("ti,ti->t", n, b_perp)
-    beta = np.einsum("ti,ti->t", n, side)
-    gamma = b_f * (n @ f)
+    pc: FloatArray,
+    bx: FloatArray,
+    by: FloatArray,
+    bz: FloatArray,
+    goal_x: FloatArray,
+    goal_y: FloatArray,
+    orthographic: bool,
+) -> tuple[FloatArray, FloatArray, int]:
+    """The in-plane direction ``(wx, wy)`` a rigid bone turns to so its projection points
+    at the goal (``--stretch off``), camera coordinates."""
+    if orthographic:
+        return goal_x - pc[:, 0], goal_y - pc[:, 1], 0
+    # The child lies on the circle pivot + (0, 0, b_f) + R(θ) b_⊥ and must lie in the plane
+    # through the eye (the origin), the pivot and the goal ray: α cos θ + β sin θ = −γ.
+    px_, py_, pz_ = pc[:, 0], pc[:, 1], pc[:, 2]
+    nx = py_ - pz_ * goal_y
+    ny = pz_ * goal_x - px_
+    nz = px_ * goal_y - py_ * goal_x
+    alpha = nx * bx + ny * by
+    beta = nx * by - ny * bx
+    gamma = nz * bz
     rho = np.hypot(alpha, beta)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = -gamma / rho
     ok = np.isfinite(ratio) & (np.abs(ratio) <= 1.0)
     phi = np.arctan2(beta, alpha)
     spread = np.arccos(np.clip(ratio, -1.0, 1.0))
-    best = np.zeros(len(pivot))
-    best_score = np.full(len(pivot), -np.inf)
+    pivot_x, pivot_y = px_ / pz_, py_ / pz_
+    want_x, want_y = goal_x - pivot_x, goal_y - pivot_y
+    best_x, best_y = goal_x - px_, goal_y - py_
+    best_score = np.full(len(pz_), -np.inf)
     for theta in (phi + spread, phi - spread):
         c, s = np.cos(theta), np.sin(theta)
-        w = c[:, None] * b_perp + s[:, None] * side
-        child_px = view.project(pivot + b_f[:, None] * f + w)
-        score = np.einsum("ti,ti->t", child_px - pivot_px, d_px)
+        wx, wy = bx * c + by * s, -bx * s + by * c
+        cz = pz_ + bz
+        with np.errstate(divide="ignore", invalid="ignore"):
+            score = ((px_ + wx) / cz - pivot_x) * want_x + ((py_ + wy) / cz - pivot_y) * want_y
+        score = np.where(np.isfinite(score), score, -np.inf)
         better = score > best_score
-        best = np.where(better, theta, best)
+        best_x = np.where(better, wx, best_x)
+        best_y = np.where(better, wy, best_y)
         best_score = np.where(better, score, best_score)
     ok &= best_score > 0.0
-    c, s = np.cos(best), np.sin(best)
-    w_perp = c[:, None] * b_perp + s[:, None] * side
-    w_perp = np.where(ok[:, None], w_perp, planar)
-    return w_perp, int(np.count_nonzero(~ok))
+    # Where no turn reaches the goal's direction, fall back to the orthographic answer.
+    best_x = np.where(ok, best_x, goal_x - pivot_x)
+    best_y = np.where(ok, best_y, goal_y - pivot_y)
+    return best_x, best_y, int(np.count_nonzero(~ok))
 
 
-def _rest_chain(skeleton: Skeleton, top: int, bottom: int) -> FloatArray:
-    """Rest transform ``(4, 4)`` from joint ``top``'s frame to its descendant ``bottom``'s
-    (identity when they are the same joint)."""
-    chain = np.eye(4)
-    if bottom == top:
-        return chain
-    local = skeleton.rest_local_matrices()
-    path = []
-    j = bottom
-    while j != top:
-        path.append(j)
-        j = int(skeleton.parents[j])
-    for k in reversed(path):
-        chain = chain @ local[k]
-    return chain
-
-
-def _orthonormal(linear: FloatArray, scale: float, uniform: bool) -> FloatArray:
-    """Rotation part of world linear maps ``(T, 3, 3)``."""
-    if uniform:
-        return linear / scale
-    u, _, vt = np.linalg.svd(linear)
-    return u @ vt
-
-
-def _inverse_linear(linear: FloatArray, scale: float, uniform: bool) -> FloatArray:
-    if uniform:
-        return np.swapaxes(linear, 1, 2) / (scale * scale)
-    return np.linalg.inv(linear)
+def _orthonormal_factors(linear: FloatArray) -> FloatArray:
+    """The rotation of each rest world frame ``(J, 3, 3)``: its columns normalised (exact for
+    a rotation times a scale along its own axes, which is what TRS joints compose to when
+    their scales are uniform)."""
+    frames: FloatArray = linear / np.linalg.norm(linear, axis=1, keepdims=True)
+    return frames

@@ -4,12 +4,12 @@ match_skeleton → pose_to_clip``, each step importable and tested alone."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .body_line import BodyLine, plan_body_line, resolve_path
+from .body_line import BodyLine, nearest_chain, plan_body_line, resolve_path
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
@@ -24,6 +24,9 @@ from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
 
+#: A body line named "auto" is the maximal linear chain nearest the stroke (§3.4), unless the
+#: file defines a body line of that name.
+AUTO_LINE = "auto"
 #: Kinds of stroke this version turns into motion.
 SUPPORTED_KINDS = (KEY, AUTO)
 
@@ -93,7 +96,7 @@ def plan_lines(
     order), and warnings for lines that cannot be matched at all.
     """
     rest = skeleton.rest_positions()
-    by_key: dict[frozenset[int], dict[str, object]] = {}
+    by_key: dict[frozenset[int], _LineDraft] = {}
     for order, stroke in enumerate(strokes):
         if stroke.kind not in KINDS:
             raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
@@ -112,56 +115,68 @@ def plan_lines(
             )
         if stroke.body_line is None:
             raise InputError("the stroke names no body_line", where=stroke.where)
-        try:
-            path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
-        except InputError as err:
-            raise err.located(where=stroke.where) from None
         view_name = stroke.view or default_view
         if view_name not in views:
             raise InputError(
                 f"unknown view {view_name!r}; views: {', '.join(sorted(views))}",
                 where=stroke.where,
             )
+        try:
+            if stroke.body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
+                path = nearest_chain(skeleton, stroke.points, views[view_name], rest)
+            else:
+                path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
+        except InputError as err:
+            raise err.located(where=stroke.where) from None
         key = frozenset(path)
-        entry = by_key.setdefault(
-            key, {"path": path, "view": view_name, "keys": [], "order": order}
-        )
-        if entry["view"] != view_name:
+        draft = by_key.setdefault(key, _LineDraft(path=path, view=view_name, order=order))
+        if draft.view != view_name:
             raise InputError(
                 f"its body line {stroke.body_line.describe()} is drawn in view "
-                f"{entry['view']!r} by an earlier stroke and in view {view_name!r} here; "
+                f"{draft.view!r} by an earlier stroke and in view {view_name!r} here; "
                 "the keys of one body line share one view",
                 where=stroke.where,
             )
-        keys = entry["keys"]
-        assert isinstance(keys, list)
-        for other in keys:
-            if abs(other.key_time - stroke.key_time) <= 1e-9:
+        for other in draft.keys:
+            if abs(_key_time(other) - stroke.key_time) <= 1e-9:
                 raise InputError(
                     f"key_time {stroke.key_time:g} s is also the key time of {other.where} "
                     "on the same body line",
                     where=stroke.where,
                 )
-        keys.append(stroke)
+        draft.keys.append(stroke)
 
     depths = skeleton.depths()
     planned: list[PlannedLine] = []
     warnings: list[str] = []
-    for entry in by_key.values():
-        path = entry["path"]
-        view = views[str(entry["view"])]
-        assert isinstance(path, list)
-        keys = sorted(entry["keys"], key=lambda s: float(s.key_time))  # type: ignore[arg-type]
-        line = plan_body_line(skeleton, path, view, rest)
+    for draft in by_key.values():
+        view = views[draft.view]
+        line = plan_body_line(skeleton, draft.path, view, rest)
         if line.projected_length <= 0:
             warnings.append(
                 f"body line {line.label} is seen end-on in view {view.name!r}; "
                 "it has nothing to match and keeps its rest pose"
             )
             continue
-        planned.append(PlannedLine(line, view, tuple(keys), int(entry["order"])))  # type: ignore[call-overload]
+        keys = tuple(sorted(draft.keys, key=_key_time))
+        planned.append(PlannedLine(line, view, keys, draft.order))
     planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
     return planned, warnings
+
+
+@dataclass
+class _LineDraft:
+    """A body line while its strokes are being gathered."""
+
+    path: list[int]
+    view: str
+    order: int
+    keys: list[Stroke] = field(default_factory=list)
+
+
+def _key_time(stroke: Stroke) -> float:
+    assert stroke.key_time is not None
+    return float(stroke.key_time)
 
 
 def oriented_points(stroke: Stroke, line: BodyLine) -> FloatArray:
@@ -200,7 +215,7 @@ def build_dynamic_lines(
     for planned in lines:
         s = line_parameters(planned.line, line_samples)
         key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
-        key_times = np.array([float(k.key_time) for k in planned.keys])  # type: ignore[arg-type]
+        key_times = np.array([_key_time(k) for k in planned.keys])
         points = interpolate_key_lines(key_times, key_points, times)
         out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
     return out
@@ -208,7 +223,7 @@ def build_dynamic_lines(
 
 def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
     """Frame times from 0 to the end of the last layer, plus key times off the grid."""
-    key_times = np.array([float(k.key_time) for p in lines for k in p.keys])  # type: ignore[arg-type]
+    key_times = np.array([_key_time(k) for p in lines for k in p.keys])
     end = float(key_times.max()) if len(key_times) else 0.0
     return sample_times(end, fps, key_times)
 

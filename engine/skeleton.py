@@ -20,8 +20,8 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-def _readonly(array: NDArray, dtype: type = np.float64) -> NDArray:
-    out = np.array(array, dtype=dtype)
+def _readonly(array: NDArray[np.generic], dtype: type = np.float64) -> NDArray[np.generic]:
+    out: NDArray[np.generic] = np.array(array, dtype=dtype)
     out.setflags(write=False)
     return out
 
@@ -94,22 +94,30 @@ class Skeleton:
 
     def ancestors(self, joint: int) -> list[int]:
         """``joint`` and its ancestors, from the joint up to its root."""
-        out = [joint]
-        while self.parents[out[-1]] >= 0:
-            out.append(int(self.parents[out[-1]]))
-        return out
+        table: list[tuple[int, ...]] | None = self.__dict__.get("_ancestors")
+        if table is None:
+            table = []
+            parents = self.parents.tolist()
+            for j, p in enumerate(parents):
+                table.append((j,) if p < 0 else (j, *table[p]))
+            self.__dict__["_ancestors"] = table
+        return list(table[joint])
 
     def rest_local_matrices(self) -> FloatArray:
         """Rest local 4x4 matrices, ``(J, 4, 4)``."""
         return trs_to_matrices(self.translations, self.rotations, self.scales)
 
     def rest_world_matrices(self) -> FloatArray:
-        """Rest world 4x4 matrices, ``(J, 4, 4)``."""
-        local = self.rest_local_matrices()
-        world = np.empty_like(local)
-        for j, p in enumerate(self.parents):
-            world[j] = local[j] if p < 0 else world[p] @ local[j]
-        return world
+        """Rest world 4x4 matrices, ``(J, 4, 4)`` (computed once, read-only)."""
+        cached: FloatArray | None = self.__dict__.get("_rest_world")
+        if cached is None:
+            local = self.rest_local_matrices()
+            world = np.empty_like(local)
+            for j, p in enumerate(self.parents):
+                world[j] = local[j] if p < 0 else world[p] @ local[j]
+            world.setflags(write=False)
+            self.__dict__["_rest_world"] = cached = world
+        return cached
 
     def rest_positions(self) -> FloatArray:
         """Rest world joint positions, ``(J, 3)`` metres."""

@@ -95,3 +95,48 @@ def axis_rotation_matrices(axis: FloatArray, angles: FloatArray) -> FloatArray:
     k2 = k @ k
     theta = np.asarray(angles, dtype=np.float64)[..., None, None]
     return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * k2
+
+
+def axis_angle_quaternions(axis: FloatArray, angles: FloatArray) -> FloatArray:
+    """xyzw quaternions ``(T, 4)`` turning by ``angles (T,)`` about unit axes ``(3,)`` or
+    ``(T, 3)``."""
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    out = np.empty((half.shape[0], 4))
+    out[:, :3] = np.asarray(axis, dtype=np.float64) * np.sin(half)[:, None]
+    out[:, 3] = np.cos(half)
+    return out
+
+
+def multiply_quaternions(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton products ``a ⊗ b`` of xyzw quaternions ``(..., 4)``, broadcasting (rotation
+    ``a`` after ``b``, as ``Rotation(a) * Rotation(b)``).
+
+    The matcher's hot path turns a few thousand rotations per joint; scipy's ``Rotation``
+    costs about 0.3 ms per product of 600 there, this closed form a few microseconds (for a
+    single ``b`` it is one matrix product, ``a @ M(b)``).
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if b.ndim == 1:
+        bx, by, bz, bw = b
+        right = np.array(
+            [
+                [bw, -bz, by, -bx],
+                [bz, bw, -bx, -by],
+                [-by, bx, bw, -bz],
+                [bx, by, bz, bw],
+            ]
+        )
+        out: FloatArray = a @ right
+        return out
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )

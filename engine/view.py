@@ -12,7 +12,7 @@ A world point ``p`` has camera coordinates ``x = (p−eye)·r``, ``y = (p−eye)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +61,11 @@ class View:
     fov_y: float | None
     width: float
     height: float
+    forward: FloatArray = field(init=False, repr=False, compare=False)
+    right: FloatArray = field(init=False, repr=False, compare=False)
+    camera_up: FloatArray = field(init=False, repr=False, compare=False)
+    basis: FloatArray = field(init=False, repr=False, compare=False)
+    focal: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for attr in ("eye", "target", "up"):
@@ -72,8 +77,10 @@ class View:
         if np.linalg.norm(self.target - self.eye) < 1e-12:
             raise InputError(f"view {self.name!r}: eye and target are the same point")
         f = self.target - self.eye
-        if np.linalg.norm(np.cross(f, self.up)) < 1e-9 * np.linalg.norm(f) * max(
-            np.linalg.norm(self.up), 1e-300
+        up_length = max(float(np.linalg.norm(self.up)), 1e-300)
+        if (
+            float(np.linalg.norm(np.cross(f, self.up)))
+            < 1e-9 * float(np.linalg.norm(f)) * up_length
         ):
             raise InputError(f"view {self.name!r}: up is parallel to the viewing direction")
         if not (self.width > 0 and self.height > 0):
@@ -89,35 +96,28 @@ class View:
                 f"view {self.name!r}: projection must be 'orthographic' or 'perspective'"
             )
 
-    # camera frame -------------------------------------------------------------------------
-
-    @property
-    def forward(self) -> FloatArray:
-        f = self.target - self.eye
-        return f / np.linalg.norm(f)
-
-    @property
-    def right(self) -> FloatArray:
-        r = np.cross(self.forward, self.up)
-        return r / np.linalg.norm(r)
-
-    @property
-    def camera_up(self) -> FloatArray:
-        return np.cross(self.right, self.forward)
-
-    @property
-    def basis(self) -> FloatArray:
-        """Rows ``r, u, f``: world -> camera rotation, ``(3, 3)``."""
-        return np.stack([self.right, self.camera_up, self.forward])
-
-    @property
-    def focal(self) -> float:
-        """Pixels per world unit (orthographic) or the focal length in pixels (perspective)."""
-        if self.projection == ORTHOGRAPHIC:
-            assert self.ortho_height is not None
-            return self.height / self.ortho_height
-        assert self.fov_y is not None
-        return (self.height / 2.0) / math.tan(self.fov_y / 2.0)
+        # The camera frame, fixed once: forward f, right r, up u; rows r, u, f of `basis`
+        # turn world vectors into camera coordinates.
+        forward = f / np.linalg.norm(f)
+        right = np.cross(forward, self.up)
+        right /= np.linalg.norm(right)
+        camera_up = np.cross(right, forward)
+        basis = np.stack([right, camera_up, forward])
+        for name, value in (
+            ("forward", forward),
+            ("right", right),
+            ("camera_up", camera_up),
+            ("basis", basis),
+        ):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        # Pixels per world unit (orthographic) or the focal length in pixels (perspective).
+        if self.ortho_height is not None and self.projection == ORTHOGRAPHIC:
+            focal = self.height / self.ortho_height
+        else:
+            assert self.fov_y is not None
+            focal = (self.height / 2.0) / math.tan(self.fov_y / 2.0)
+        object.__setattr__(self, "focal", float(focal))
 
     # projection ---------------------------------------------------------------------------
 
@@ -205,7 +205,7 @@ def framing_view(
     extent_x = np.ptp(points @ right) if len(points) else 0.0
     extent_y = np.ptp(points @ cam_up) if len(points) else 0.0
     extent_z = np.ptp(points @ direction) if len(points) else 0.0
-    ortho_height = 1.5 * max(extent_y, extent_x * height / width)
+    ortho_height = 1.5 * max(float(extent_y), float(extent_x) * height / width)
     if not ortho_height > 1e-9:
         ortho_height = 1.0
     distance = ortho_height + extent_z

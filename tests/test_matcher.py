@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -404,3 +405,21 @@ def test_random_strokes_never_crash_and_never_give_nan(
     for arr in (clip.rotations, clip.translations, clip.scales, clip.times):
         assert np.all(np.isfinite(arr))
     assert np.allclose(np.linalg.norm(clip.rotations, axis=-1), 1.0)
+
+
+@pytest.mark.parametrize(
+    "ends", [("LeftHandIndex1", "RightToe_End"), ("HeadTop_End", "RightHandIndex1")]
+)
+def test_auto_body_line_picks_the_nearest_maximal_chain(humanoid, ends):
+    skeleton = humanoid.skeleton
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    a, b = (skeleton.index(f"mixamorig:{n}") for n in ends)
+    path, _ = tree_path(skeleton, a, b)
+    _, px = rest_line_pixels(skeleton, path, view)
+    drawn = bend_polyline(px, curl=0.3)[::-1]  # drawn from the other end, a little bent
+    stroke = key_stroke("k", drawn, 0.0, start="x", end="y")
+    from sketchanim.engine.sketch import BodyLineRef
+
+    stroke = dataclasses.replace(stroke, body_line=BodyLineRef(name="auto"))
+    result = convert_sketch(sketch_of(stroke), skeleton)
+    assert set(result.lines[0].line.joints) == set(path)
