@@ -11,16 +11,17 @@ from sketchanim.formats.registry import read_character
 
 
 def describe_character(
-    path: Path, *, canvas: tuple[float, float] = (1000.0, 1000.0)
+    path: Path, *, canvas: tuple[float, float] = (1000.0, 1000.0), view: str = "front"
 ) -> dict[str, Any]:
-    """A JSON-ready description: joints (tree order, with parents and rest world
-    positions), maximal linear chains, the rest bounding box and the default view."""
+    """A JSON-ready description: joints (tree order, with parents, rest world positions
+    and their pixels in ``view``), maximal linear chains, the rest bounding box and the
+    framing of ``view`` (a built-in view: front, back, left, right, top)."""
     character = read_character(path)
     skeleton = character.skeleton
     rest = skeleton.rest_positions()
     width, height = canvas
-    view = framing_view("front", rest, width, height)
-    pixels = view.project(rest)
+    framing = framing_view(view, rest, width, height)
+    pixels = framing.project(rest)
     joints = [
         {
             "index": j,
@@ -52,13 +53,13 @@ def describe_character(
             "max": [round(float(v), 6) for v in high],
             "size": [round(float(v), 6) for v in high - low],
         },
-        "default_view": {
-            "name": view.name,
-            "projection": view.projection,
-            "eye": [round(float(v), 6) for v in view.eye],
-            "target": [round(float(v), 6) for v in view.target],
-            "up": [round(float(v), 6) for v in view.up],
-            "ortho_height": round(float(view.ortho_height or 0.0), 6),
+        "view": {
+            "name": framing.name,
+            "projection": framing.projection,
+            "eye": [round(float(v), 6) for v in framing.eye],
+            "target": [round(float(v), 6) for v in framing.target],
+            "up": [round(float(v), 6) for v in framing.up],
+            "ortho_height": round(float(framing.ortho_height or 0.0), 6),
             "canvas": {"width": width, "height": height},
         },
     }
@@ -69,7 +70,7 @@ def format_description(d: dict[str, Any]) -> str:
     out = [
         f"{d['file']}: {d['format']}, {d['joint_count']} joints",
         "",
-        "joints (rest world position, metres; default-view pixel):",
+        f"joints (rest world position, metres; pixel in view {d['view']['name']!r}):",
     ]
     depth: dict[str, int] = {}
     for joint in d["joints"]:
@@ -88,11 +89,11 @@ def format_description(d: dict[str, Any]) -> str:
         return "(" + ", ".join(f"{v:.4f}" for v in values) + ")"
 
     b = d["rest_bounds"]
-    v = d["default_view"]
+    v = d["view"]
     out += [
         "",
         f"rest bounding box (metres): min {vec(b['min'])}  max {vec(b['max'])}",
-        f"default view 'front': orthographic, eye {vec(v['eye'])}, target {vec(v['target'])}, "
+        f"view {v['name']!r}: orthographic, eye {vec(v['eye'])}, target {vec(v['target'])}, "
         f"up {vec(v['up'])}, ortho_height {v['ortho_height']:.4f}, "
         f"canvas {v['canvas']['width']:g}x{v['canvas']['height']:g}",
     ]

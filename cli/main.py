@@ -28,6 +28,7 @@ EXIT_OUTPUT = 4
 
 STRETCH_CHOICES = ("translate", "scale", "off")
 FORMAT_CHOICES = ("glb", "gltf")
+VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 
 
 def reports_errors(command: F) -> F:
@@ -166,12 +167,20 @@ def convert(
     show_default=True,
     help="Canvas width and height the default view frames.",
 )
+@click.option(
+    "--view",
+    type=click.Choice(VIEW_CHOICES),
+    default="front",
+    show_default=True,
+    help="Built-in view whose framing and joint pixels to show.",
+)
 @reports_errors
-def inspect(character: Path, as_json: bool, canvas: tuple[float, float]) -> None:
-    """Show CHARACTER's joint tree, maximal linear chains, rest bounding box and default view."""
+def inspect(character: Path, as_json: bool, canvas: tuple[float, float], view: str) -> None:
+    """Show CHARACTER's joint tree, maximal linear chains, rest bounding box and the
+    framing of a built-in view (the default view, front, unless --view says)."""
     from .inspect import describe_character, format_description
 
-    description = describe_character(character, canvas=canvas)
+    description = describe_character(character, canvas=canvas, view=view)
     if as_json:
         import json
 

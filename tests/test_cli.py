@@ -65,7 +65,7 @@ def test_inspect_reads_every_shared_rig(rig):
     assert result.exit_code == 0, result.output
     d = json.loads(result.output)
     assert d["joint_count"] == len(d["joints"]) > 0
-    assert d["default_view"]["projection"] == "orthographic"
+    assert d["view"]["projection"] == "orthographic"
     text = run("inspect", rig)
     assert text.exit_code == 0 and "maximal linear chains" in text.output
 
@@ -78,8 +78,20 @@ def test_inspect_lists_tree_chains_box_and_view():
     names = {(c["from"], c["to"]) for c in d["chains"]}
     assert ("mixamorig:HeadTop_End", "mixamorig:LeftToe_End") in names
     assert d["rest_bounds"]["max"][1] == pytest.approx(1.75)
-    view = d["default_view"]
+    view = d["view"]
+    assert view["name"] == "front"
     assert view["ortho_height"] == pytest.approx(1.5 * (1.75 - 0.025))
+    side = json.loads(
+        run("inspect", CHARACTERS / "humanoid.glb", "--json", "--view", "left").output
+    )
+    assert side["view"]["name"] == "left" and side["view"]["eye"][0] < 0
+
+
+def test_the_cli_knows_every_builtin_view():
+    from sketchanim.cli.main import VIEW_CHOICES
+    from sketchanim.engine.view import BUILTIN_VIEWS
+
+    assert tuple(BUILTIN_VIEWS) == VIEW_CHOICES
 
 
 def test_schema_prints_the_json_schema():
