@@ -453,7 +453,8 @@ def _meet_cone(
     lam = np.take_along_axis(candidates, best[None], axis=0)[0]
     ok = np.isfinite(np.min(cost, axis=0))
     if not np.all(ok):
-        lam = np.where(ok, lam, b_f - v_f)  # the ray at the pivot's depth plus the bone's
+        # The ray at the pivot's depth plus the bone's, kept in front of the eye.
+        lam = np.where(ok, lam, np.maximum(b_f - v_f, 1e-6 * (np.abs(v_f) + 1e-300)))
     return np.stack([lam * dx, lam * dy, lam], axis=1), int(np.count_nonzero(~ok))
 
 

@@ -151,7 +151,10 @@ def plan_lines(
     warnings: list[str] = []
     for draft in by_key.values():
         view = views[draft.view]
-        line = plan_body_line(skeleton, draft.path, view, rest)
+        try:
+            line = plan_body_line(skeleton, draft.path, view, rest)
+        except InputError as err:
+            raise err.located(where=draft.keys[0].where) from None
         if line.projected_length <= 0:
             warnings.append(
                 f"body line {line.label} is seen end-on in view {view.name!r}; "
@@ -251,6 +254,12 @@ def convert_sketch(
         for p, d in zip(lines, dynamic, strict=True)
     ]
     pose = match_skeleton(skeleton, targets, stretch=options.stretch != STRETCH_OFF)
+    if not (np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations))):
+        perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
+        raise InputError(
+            "the strokes put joints at or behind the eye of perspective view "
+            f"{', '.join(repr(n) for n in perspective) or '(none)'}; move the camera back"
+        )
     for index in pose.idle_lines:
         warnings.append(
             f"body line {lines[index].line.label} has nothing left to match: every joint it "

@@ -24,7 +24,8 @@ WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 class GltfFile:
     def __init__(self, path: Path):
-        data = Path(path).read_bytes()
+        self.path = Path(path)
+        data = self.path.read_bytes()
         if data[:4] == b"glTF":
             offset = 12
             self.json = None

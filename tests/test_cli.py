@@ -100,7 +100,7 @@ def test_schema_prints_the_json_schema():
     assert json.loads(result.output)["title"].startswith("sketchanim stroke file")
 
 
-def test_fps_and_stretch_options(tmp_path):
+def test_fps_and_stretch_options(tmp_path, gltf_validator):
     out = tmp_path / "o.gltf"
     strokes = STROKES / "humanoid_keys.json"
     result = run(
@@ -118,6 +118,7 @@ def test_fps_and_stretch_options(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "largest shear" in result.output
+    assert gltf_validator.error_codes(out) == {}
     g = GltfFile(out)
     times = g.accessor(g.json["animations"][0]["samplers"][0]["input"])[:, 0]
     # The 12 fps grid over the 2 s of keys, plus the key times 0.6 s and 1.2 s that are off it.
@@ -125,7 +126,7 @@ def test_fps_and_stretch_options(tmp_path):
     assert any(c["target"]["path"] == "scale" for c in g.json["animations"][0]["channels"])
 
 
-def test_same_inputs_give_byte_identical_outputs(tmp_path):
+def test_same_inputs_give_byte_identical_outputs(tmp_path, gltf_validator):
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
     for out in (a, b):
         assert (
@@ -135,6 +136,7 @@ def test_same_inputs_give_byte_identical_outputs(tmp_path):
             == 0
         )
     assert a.read_bytes() == b.read_bytes()
+    assert gltf_validator.error_codes(a) == {}
 
 
 def assert_error(result, status, message, tmp_path=None):
@@ -255,7 +257,7 @@ def test_usage_errors_exit_2(tmp_path):
     assert result.exit_code == 2 and "--preserve-volume needs --stretch scale" in result.output
 
 
-def test_the_console_script_runs_as_a_process(tmp_path):
+def test_the_console_script_runs_as_a_process(tmp_path, gltf_validator):
     out = tmp_path / "o.glb"
     proc = subprocess.run(
         [
@@ -274,7 +276,7 @@ def test_the_console_script_runs_as_a_process(tmp_path):
         cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stderr
-    assert out.stat().st_size > 0
+    assert gltf_validator.error_codes(out) == {}
     proc = subprocess.run(
         [
             sys.executable,

@@ -161,7 +161,7 @@ def test_written_files_validate_and_carry_the_solved_motion(
         assert np.abs(got - expected[..., :3, 3]).max() < 2e-5 * max(height, 1.0)
 
 
-def test_keep_animations_puts_the_new_one_first(tmp_path):
+def test_keep_animations_puts_the_new_one_first(tmp_path, gltf_validator):
     rig = FIXTURES / "characters" / "humanoid.glb"
     fox = next((p for p in SHARED_GLTF if p.name == "Fox.glb"), None)
     character = read_character_gltf(fox or rig)
@@ -174,6 +174,8 @@ def test_keep_animations_puts_the_new_one_first(tmp_path):
     assert len(dropped.json["animations"]) == 1
     assert len(kept.json["animations"]) == 1 + original
     assert kept.json["animations"][0] == dropped.json["animations"][0]
+    for g in (kept, dropped):
+        assert gltf_validator.error_codes(g.path) == {}
 
 
 def GltfFile_from(data: bytes, tmp_path):
@@ -183,7 +185,9 @@ def GltfFile_from(data: bytes, tmp_path):
 
 
 @pytest.mark.parametrize("rig", RIGS, ids=IDS)
-def test_output_is_deterministic_and_reads_back_as_the_same_character(rig, tmp_path):
+def test_output_is_deterministic_and_reads_back_as_the_same_character(
+    rig, tmp_path, gltf_validator, input_errors
+):
     character = read_character_gltf(rig)
     clip = clip_for(character).clip
     first = encode_clip_gltf(character, clip, binary=True)
@@ -202,7 +206,9 @@ def test_output_is_deterministic_and_reads_back_as_the_same_character(rig, tmp_p
     document = back.source.document
     assert len(document.meshes) == len(original.meshes)
     assert [s.joints for s in document.skins] == [s.joints for s in original.skins]
-    ibm_new = GltfFile_from(first, tmp_path).accessor(document.skins[0].inverseBindMatrices)
+    written = GltfFile_from(first, tmp_path)
+    assert set(gltf_validator.error_codes(written.path)) <= input_errors[str(rig)]
+    ibm_new = written.accessor(document.skins[0].inverseBindMatrices)
     g = GltfFile(rig)
     ibm_old = g.accessor(original.skins[0].inverseBindMatrices)
     assert np.array_equal(ibm_new, ibm_old)
@@ -256,3 +262,39 @@ def test_unwritten_animation_channels_stay_at_rest():
             assert np.allclose(
                 clip.rotations[:, j], skeleton.rotations[j], atol=1e-7
             ) or np.allclose(clip.rotations[:, j], -skeleton.rotations[j], atol=1e-7)
+
+
+def test_joints_sharing_a_name_are_told_apart():
+    path = FIXTURES / "characters" / "worm.glb"
+    document = pygltflib.GLTF2.load(str(path))
+    for index in document.skins[0].joints[3:5]:
+        document.nodes[index].name = "Segment"
+    data = b"".join(document.save_to_bytes())
+    skeleton = decode_character_gltf(data).skeleton
+    a, b = document.skins[0].joints[3:5]
+    assert skeleton.names[3:5] == (f"Segment_node{a}", f"Segment_node{b}")
+    assert len(set(skeleton.names)) == skeleton.n_joints
+
+
+def test_unnamed_joints_are_named_by_node_index():
+    rig = next((p for p in SHARED_GLTF if p.name == "RiggedSimple.glb"), None)
+    if rig is None:
+        pytest.skip("the shared RiggedSimple.glb is absent")
+    skeleton = read_character_gltf(rig).skeleton
+    assert skeleton.names == ("node_2", "node_3")
+
+
+def test_a_gltf_with_an_external_buffer_writes_a_self_contained_file(tmp_path, gltf_validator):
+    document = pygltflib.GLTF2.load(str(FIXTURES / "characters" / "worm.glb"))
+    source = tmp_path / "rig" / "worm.gltf"
+    source.parent.mkdir()
+    document.save_json(str(source))  # writes worm.bin beside it
+    assert (source.parent / "worm.bin").is_file()
+    character = read_character_gltf(source)
+    clip = clip_for(character).clip
+    for binary, name in ((True, "out.glb"), (False, "out.gltf")):
+        out = tmp_path / name
+        out.write_bytes(encode_clip_gltf(character, clip, binary=binary))
+        assert gltf_validator.error_codes(out) == {}
+        g = GltfFile(out)
+        assert all(b.get("uri", "data:").startswith("data:") for b in g.json["buffers"])
