@@ -59,10 +59,12 @@ def run_convert(
     for index, planned in enumerate(result.lines):
         role = "primary" if index == 0 else "secondary"
         n = len(planned.keys)
-        lines.append(
-            f"  {role} line {planned.line.label} in view {planned.view.name!r}: "
-            f"{n} key{'s' if n != 1 else ''}"
-        )
+        if planned.curve is not None:
+            hops = len(planned.curve.hops)
+            what = f"space-time {planned.curve.summary}" + (f" ({hops} hops)" if hops > 1 else "")
+        else:
+            what = f"{n} key{'s' if n != 1 else ''}"
+        lines.append(f"  {role} line {planned.line.label} in view {planned.view.name!r}: {what}")
     if stretch == "scale":
         report = result.report
         where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""

@@ -190,6 +190,32 @@ def inspect(character: Path, as_json: bool, canvas: tuple[float, float], view: s
 
 
 @cli.command()
+@click.argument("strokes", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-c",
+    "--character",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Compare auto strokes with their body lines on this character.",
+)
+@click.option("--view", "view", default=None, help="View of strokes that name none.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON document instead of text.")
+@reports_errors
+def classify(strokes: Path, character: Path | None, view: str | None, as_json: bool) -> None:
+    """Show what each stroke of STROKES is: a key line or a space-time curve (path, bounce,
+    roll), its hops, and the cusps (with dwell) and loops found in it."""
+    from .classify import describe_strokes, format_strokes
+
+    description = describe_strokes(strokes, character=character, view=view)
+    if as_json:
+        import json
+
+        click.echo(json.dumps(description, indent=2))
+    else:
+        click.echo(format_strokes(description))
+
+
+@cli.command()
 @reports_errors
 def schema() -> None:
     """Print the JSON Schema of stroke files (version 1)."""

@@ -9,7 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .analysis import PATH
 from .body_line import BodyLine, nearest_chain, plan_body_line, resolve_path
+from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
@@ -17,8 +19,9 @@ from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .skeleton import Skeleton
-from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, Sketch, Stroke
+from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, Sketch, Stroke
 from .smoothing import fit_hermite_curve
+from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
 from .strokes import arc_length_parameter, clean_stroke, sample_polyline
 from .view import BUILTIN_VIEWS, View, framing_view
 
@@ -28,7 +31,7 @@ FloatArray = NDArray[np.float64]
 #: file defines a body line of that name.
 AUTO_LINE = "auto"
 #: Kinds of stroke this version turns into motion.
-SUPPORTED_KINDS = (KEY, AUTO)
+SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
 
 
 @dataclass(frozen=True)
@@ -40,15 +43,18 @@ class PlannedLine:
     line : BodyLine
     view : View
     keys : tuple of Stroke
-        Its key strokes, cleaned, in key-time order.
+        Its key strokes, cleaned, in key-time order (empty for a space-time line).
     order : int
         Position of its first stroke in the file (ties of root depth are broken by it).
+    curve : StrokeClassification or None
+        The space-time curve that drives it instead of keys.
     """
 
     line: BodyLine
     view: View
     keys: tuple[Stroke, ...]
     order: int
+    curve: StrokeClassification | None = None
 
 
 @dataclass(frozen=True)
@@ -90,27 +96,24 @@ def plan_lines(
     views: dict[str, View],
     default_view: str,
 ) -> tuple[list[PlannedLine], list[str]]:
-    """Group the strokes by body line and fix each line's mapping in its view.
+    """Group the strokes by body line, fix each line's mapping in its view and classify its
+    strokes (key lines or one space-time curve).
 
-    Returns the lines sorted root-side first (by the depth of their root, ties in stroke
-    order), and warnings for lines that cannot be matched at all.
+    ``strokes`` are as read (a space-time curve's pauses are timing, so cleaning depends on
+    the use). Returns the lines sorted root-side first (by the depth of their root, ties in
+    stroke order), and warnings.
     """
     rest = skeleton.rest_positions()
     by_key: dict[frozenset[int], _LineDraft] = {}
-    for order, stroke in enumerate(strokes):
+    warnings: list[str] = []
+    for order, raw in enumerate(strokes):
+        stroke = clean_stroke(raw)  # validation for every kind
         if stroke.kind not in KINDS:
             raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
         if stroke.kind not in SUPPORTED_KINDS:
             raise InputError(
                 f"kind {stroke.kind!r} is not supported by this version of sketchanim "
                 f"(supported: {', '.join(SUPPORTED_KINDS)})",
-                where=stroke.where,
-            )
-        if stroke.key_time is None:
-            raise InputError(
-                "a key stroke needs 'key_time' (seconds)"
-                if stroke.kind == KEY
-                else "an 'auto' stroke is a key line here and needs 'key_time' (seconds)",
                 where=stroke.where,
             )
         if stroke.body_line is None:
@@ -129,12 +132,49 @@ def plan_lines(
         except InputError as err:
             raise err.located(where=stroke.where) from None
         key = frozenset(path)
-        draft = by_key.setdefault(key, _LineDraft(path=path, view=view_name, order=order))
+        draft = by_key.get(key)
+        if draft is None:
+            try:
+                line = plan_body_line(skeleton, path, views[view_name], rest)
+            except InputError as err:
+                raise err.located(where=stroke.where) from None
+            draft = by_key[key] = _LineDraft(line=line, view=view_name, order=order)
         if draft.view != view_name:
             raise InputError(
                 f"its body line {stroke.body_line.describe()} is drawn in view "
                 f"{draft.view!r} by an earlier stroke and in view {view_name!r} here; "
-                "the keys of one body line share one view",
+                "the strokes of one body line share one view",
+                where=stroke.where,
+            )
+        classified = classify_stroke(
+            raw if stroke.kind != KEY else stroke,
+            body_length_px=draft.line.projected_length or None,
+        )
+        warnings.extend(classified.warnings)
+        if classified.kind == SPACE_TIME:
+            if draft.curve is not None or draft.keys:
+                other = draft.curve.stroke if draft.curve is not None else draft.keys[0]
+                raise InputError(
+                    f"its body line is already driven by {other.where}; a body line takes "
+                    "key strokes or one space-time curve (over-sketching keys onto a curve "
+                    "is not supported yet)",
+                    where=stroke.where,
+                )
+            draft.curve = classified
+            continue
+        if stroke.key_time is None:
+            raise InputError(
+                "a key stroke needs 'key_time' (seconds)"
+                if stroke.kind == KEY
+                else f"this 'auto' stroke is a key line ({classified.reason}) and needs "
+                '\'key_time\' (seconds); or make it "kind": "space-time"',
+                where=stroke.where,
+            )
+        if draft.curve is not None:
+            raise InputError(
+                f"its body line is already driven by the space-time curve "
+                f"{draft.curve.stroke.where}; over-sketching keys onto a curve is not "
+                "supported yet",
                 where=stroke.where,
             )
         for other in draft.keys:
@@ -148,13 +188,9 @@ def plan_lines(
 
     depths = skeleton.depths()
     planned: list[PlannedLine] = []
-    warnings: list[str] = []
     for draft in by_key.values():
         view = views[draft.view]
-        try:
-            line = plan_body_line(skeleton, draft.path, view, rest)
-        except InputError as err:
-            raise err.located(where=draft.keys[0].where) from None
+        line = draft.line
         if line.projected_length <= 0:
             warnings.append(
                 f"body line {line.label} is seen end-on in view {view.name!r}; "
@@ -162,7 +198,7 @@ def plan_lines(
             )
             continue
         keys = tuple(sorted(draft.keys, key=_key_time))
-        planned.append(PlannedLine(line, view, keys, draft.order))
+        planned.append(PlannedLine(line, view, keys, draft.order, draft.curve))
     planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
     return planned, warnings
 
@@ -171,10 +207,11 @@ def plan_lines(
 class _LineDraft:
     """A body line while its strokes are being gathered."""
 
-    path: list[int]
+    line: BodyLine
     view: str
     order: int
     keys: list[Stroke] = field(default_factory=list)
+    curve: StrokeClassification | None = None
 
 
 def _key_time(stroke: Stroke) -> float:
@@ -210,25 +247,60 @@ def key_line_points(stroke: Stroke, line: BodyLine, s: FloatArray) -> FloatArray
     return sample_polyline(points, arc_length_parameter(points), s)
 
 
+def line_curve(planned: PlannedLine) -> SpaceTimeCurve:
+    """The space-time curve ``c(u)`` of a line driven by one, placed on the timeline."""
+    classified = planned.curve
+    assert classified is not None and classified.analysis is not None
+    stroke = classified.stroke
+    return space_time_curve(
+        stroke.points,
+        stroke.times,
+        classified.analysis,
+        start=stroke.start,
+        time_scale=stroke.time_scale,
+    )
+
+
 def build_dynamic_lines(
     lines: Sequence[PlannedLine], times: FloatArray, *, line_samples: int
 ) -> list[DynamicLine]:
-    """Each line's key strokes interpolated over ``times`` in polar form (eq 5.3)."""
+    """Each line's dynamic line over ``times``: its key strokes interpolated in polar form
+    (eq 5.3), or its space-time curve's path, bounce or roll (§5.2.2)."""
     out = []
     for planned in lines:
         s = line_parameters(planned.line, line_samples)
-        key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
-        key_times = np.array([_key_time(k) for k in planned.keys])
-        points = interpolate_key_lines(key_times, key_points, times)
+        if planned.curve is not None:
+            curve = line_curve(planned)
+            hops = planned.curve.hops
+            try:
+                if hops[0].behaviour == PATH:
+                    as_drawn = planned.curve.stroke.orient == ORIENT_AS_DRAWN
+                    points = path_line(curve, planned.line, s, times, as_drawn=as_drawn)
+                else:
+                    analysis = planned.curve.analysis
+                    assert analysis is not None
+                    points = hop_line(curve, analysis, hops, planned.line, s, times)
+            except InputError as err:
+                raise err.located(where=planned.curve.stroke.where) from None
+        else:
+            key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
+            key_times = np.array([_key_time(k) for k in planned.keys])
+            points = interpolate_key_lines(key_times, key_points, times)
         out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
     return out
 
 
 def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
-    """Frame times from 0 to the end of the last layer, plus key times off the grid."""
-    key_times = np.array([_key_time(k) for p in lines for k in p.keys])
-    end = float(key_times.max()) if len(key_times) else 0.0
-    return sample_times(end, fps, key_times)
+    """Frame times from 0 to the end of the last layer, plus key times off the grid (and the
+    start and end of each space-time curve)."""
+    extra = [_key_time(k) for p in lines for k in p.keys]
+    for planned in lines:
+        if planned.curve is not None:
+            curve = line_curve(planned)
+            extra += [curve.start, curve.end]
+    marks = np.array(extra)
+    end = float(marks.max()) if len(marks) else 0.0
+    return sample_times(end, fps, marks)
 
 
 def convert_sketch(
@@ -238,7 +310,7 @@ def convert_sketch(
     options = options or ConvertOptions()
     fps = options.fps or sketch.fps or DEFAULT_FPS
     views, default_view = resolve_views(sketch, skeleton, options.default_view)
-    strokes = clean_strokes(sketch.strokes)
+    strokes = sketch.strokes
     if not strokes:
         raise InputError("the stroke file has no strokes")
     for stroke in strokes:
@@ -285,3 +357,44 @@ def convert_sketch(
         report=report,
         warnings=tuple(warnings),
     )
+
+
+def classify_strokes(
+    sketch: Sketch, skeleton: Skeleton | None = None, *, default_view: str | None = None
+) -> list[StrokeClassification | None]:
+    """Classify every stroke of a sketch as ``convert`` would (None for kinds that are not
+    key lines or curves). With a skeleton, ``auto`` strokes are compared with their body
+    lines' projected rest lengths; without one, an ``auto`` stroke without ``key_time`` is
+    a curve."""
+    views: dict[str, View] = dict(sketch.views)
+    default = default_view or "front"
+    rest = None
+    if skeleton is not None:
+        views, default = resolve_views(sketch, skeleton, default_view)
+        rest = skeleton.rest_positions()
+    out: list[StrokeClassification | None] = []
+    for raw in sketch.strokes:
+        stroke = clean_stroke(raw)
+        if stroke.kind not in KINDS:
+            raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
+        if stroke.kind not in SUPPORTED_KINDS:
+            out.append(None)
+            continue
+        body_length = None
+        if skeleton is not None and rest is not None and stroke.body_line is not None:
+            view_name = stroke.view or default
+            if view_name not in views:
+                raise InputError(f"unknown view {view_name!r}", where=stroke.where)
+            try:
+                if stroke.body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
+                    path = nearest_chain(skeleton, stroke.points, views[view_name], rest)
+                else:
+                    path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
+                line = plan_body_line(skeleton, path, views[view_name], rest)
+            except InputError as err:
+                raise err.located(where=stroke.where) from None
+            body_length = line.projected_length or None
+        out.append(
+            classify_stroke(raw if stroke.kind != KEY else stroke, body_length_px=body_length)
+        )
+    return out

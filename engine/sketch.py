@@ -63,6 +63,12 @@ class Stroke:
         ``auto`` reverses a stroke drawn from the ``to`` end of its body line.
     smooth : int
         0 uses the stroke as drawn; n ≥ 1 fits a cubic Hermite curve of n segments (§3.1).
+    behaviour : ``"path"``, ``"bounce"``, ``"roll"`` or None
+        Overrides the classification of a space-time curve.
+    start : float
+        Clip time (seconds) a space-time curve starts playing at.
+    time_scale : float
+        A space-time curve plays over its drawing duration times this.
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     """
@@ -77,6 +83,9 @@ class Stroke:
     key_time: float | None = None
     orient: str = ORIENT_AUTO
     smooth: int = 0
+    behaviour: str | None = None
+    start: float = 0.0
+    time_scale: float = 1.0
     where: str = ""
 
     def __post_init__(self) -> None:

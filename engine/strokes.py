@@ -73,6 +73,33 @@ def clean_stroke(stroke: Stroke) -> Stroke:
     )
 
 
+def clean_timed_stroke(stroke: Stroke) -> Stroke:
+    """Clean a stroke whose timing matters (a space-time curve).
+
+    The checks of :func:`clean_stroke` apply, but repeated positions are kept (a pen
+    resting in place is a pause, and pauses are timing); a sample reported at the same time
+    as the sample before it is dropped. Raises :class:`InputError` when the times span no
+    duration.
+    """
+    checked = clean_stroke(stroke)  # the validation; its result drops pauses, so not used
+    del checked
+    times = stroke.times
+    keep = np.concatenate([[True], np.diff(times) > 0.0])
+    if keep.sum() < 2 or not times[-1] > times[0]:
+        raise InputError(
+            "its times do not increase (a space-time curve needs its drawing timing)",
+            where=stroke.where,
+        )
+    if keep.all():
+        return stroke
+    return dataclasses.replace(
+        stroke,
+        points=stroke.points[keep],
+        times=times[keep],
+        pressure=None if stroke.pressure is None else stroke.pressure[keep],
+    )
+
+
 def arc_length_parameter(points: FloatArray) -> FloatArray:
     """Normalised cumulative arc length ``(N,)`` in [0, 1] of a polyline ``(N, 2)``."""
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)

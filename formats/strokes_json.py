@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from sketchanim.engine.analysis import BEHAVIOURS
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.sketch import (
     AUTO,
@@ -283,6 +284,18 @@ def _stroke(raw: Any, index: int) -> Stroke:
     for key in ("influence", "time_scale", "period"):
         if key in raw:
             _positive(raw[key], where(f".{key}"))
+    start = 0.0
+    if "start" in raw:
+        start = _number(raw["start"], where(".start"))
+        if start < 0:
+            raise InputError("start must not be negative", where=where(".start"))
+    time_scale = _positive(raw["time_scale"], where(".time_scale")) if "time_scale" in raw else 1.0
+    behaviour = raw.get("behaviour")
+    if behaviour is not None and behaviour not in BEHAVIOURS:
+        raise InputError(
+            f"behaviour must be one of {', '.join(BEHAVIOURS)} (got {behaviour!r})",
+            where=where(".behaviour"),
+        )
     return Stroke(
         id=stroke_id,
         kind=kind,
@@ -294,6 +307,9 @@ def _stroke(raw: Any, index: int) -> Stroke:
         key_time=key_time,
         orient=orient,
         smooth=smooth,
+        behaviour=behaviour,
+        start=start,
+        time_scale=time_scale,
         where=where(),
     )
 

@@ -171,7 +171,7 @@ HUMANOID = CHARACTERS / "humanoid.glb"
         (key_doc(points=[[1, 2, 0]]), "the stroke has a single sample"),
         (key_doc(points=[[1, 2, 0], [3, 4, -1]]), "times decrease"),
         (key_doc(points=[[5, 5, 0], [5, 5, 1]]), "no length"),
-        (key_doc(kind="space-time"), "kind 'space-time' is not supported by this version"),
+        (key_doc(kind="wave"), "kind 'wave' is not supported by this version"),
         (key_doc(view="diagonal"), "unknown view 'diagonal'"),
     ],
 )

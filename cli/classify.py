@@ -1,0 +1,139 @@
+"""``sketchanim classify``: what the engine understood of each stroke."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from sketchanim.engine.classification import StrokeClassification
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.pipeline import classify_strokes
+from sketchanim.formats.registry import read_character, read_sketch
+
+
+def describe_strokes(
+    strokes_path: Path, *, character: Path | None = None, view: str | None = None
+) -> dict[str, Any]:
+    """A JSON-ready account of every stroke: kind, behaviour, hops and events."""
+    sketch = read_sketch(strokes_path)
+    skeleton = read_character(character).skeleton if character is not None else None
+    try:
+        classified = classify_strokes(sketch, skeleton, default_view=view)
+    except InputError as err:
+        raise err.located(file=str(strokes_path)) from None
+    out = []
+    for stroke, c in zip(sketch.strokes, classified, strict=True):
+        entry: dict[str, Any] = {"id": stroke.id, "where": stroke.where}
+        if c is None:
+            entry["kind"] = stroke.kind
+            entry["note"] = "not classified: this kind is not animated by this version"
+        else:
+            entry.update(_classification(c))
+        out.append(entry)
+    return {"file": str(strokes_path), "strokes": out}
+
+
+def _r(x: float, digits: int = 4) -> float:
+    return round(float(x), digits)
+
+
+def _classification(c: StrokeClassification) -> dict[str, Any]:
+    entry: dict[str, Any] = {"kind": c.kind, "behaviour": c.summary, "reason": c.reason}
+    a = c.analysis
+    if a is None:
+        return entry
+    span = a.t_end - a.t_start
+
+    def time_of(u: float) -> float:
+        return _r(a.t_start + u * span)
+
+    entry.update(
+        {
+            "length_px": _r(a.length_px, 2),
+            "duration_s": _r(span),
+            "trimmed_hook": {"start": a.trimmed_start, "end": a.trimmed_end},
+            "hops": [
+                {
+                    "behaviour": h.behaviour,
+                    "u_start": _r(h.u_start),
+                    "u_end": _r(h.u_end),
+                    "t_start": time_of(h.u_start),
+                    "t_end": time_of(h.u_end),
+                    "loop": None if h.loop is None else {"u1": _r(h.loop.u1), "u2": _r(h.loop.u2)},
+                }
+                for h in c.hops
+            ],
+            "cusps": [
+                {
+                    "u": _r(cusp.u),
+                    "time": _r(cusp.time),
+                    "dwell_s": _r(cusp.dwell),
+                    "t_in": _r(cusp.t_in),
+                    "t_out": _r(cusp.t_out),
+                    "point": [_r(v, 2) for v in cusp.point],
+                }
+                for cusp in a.cusps
+            ],
+            "loops": [
+                {
+                    "u1": _r(loop.u1),
+                    "u2": _r(loop.u2),
+                    "t1": _r(loop.t1),
+                    "t2": _r(loop.t2),
+                    "point": [_r(v, 2) for v in loop.point],
+                    "area_px2": _r(loop.area_px2, 1),
+                    "direction": "counter-clockwise" if loop.turn > 0 else "clockwise",
+                }
+                for loop in a.loops
+            ],
+            "warnings": list(c.warnings),
+        }
+    )
+    return entry
+
+
+def format_strokes(d: dict[str, Any]) -> str:
+    """The text form of :func:`describe_strokes`."""
+    lines = [d["file"]]
+    for s in d["strokes"]:
+        if "note" in s:
+            lines.append(f"  {s['where']}: {s['kind']} ({s['note']})")
+            continue
+        reason = f" ({s['reason']})" if s.get("reason") else ""
+        if s["kind"] == "key":
+            lines.append(f"  {s['where']}: key line{reason}")
+            continue
+        hops = s["hops"]
+        count = f", {len(hops)} hops" if len(hops) > 1 else ""
+        lines.append(
+            f"  {s['where']}: space-time {s['behaviour']}{count}{reason}; "
+            f"{s['length_px']:.0f} px drawn in {s['duration_s']:.3f} s"
+        )
+        trimmed = [end for end in ("start", "end") if s["trimmed_hook"][end]]
+        if trimmed:
+            lines.append(f"    hook trimmed at the {' and '.join(trimmed)}")
+        cusps = iter(s["cusps"])
+        for i, h in enumerate(hops, 1):
+            loop = ""
+            if h["loop"]:
+                loop = f", loop u1 {h['loop']['u1']:.3f} u2 {h['loop']['u2']:.3f}"
+            lines.append(
+                f"    hop {i}: {h['behaviour']}, u {h['u_start']:.3f}–{h['u_end']:.3f} "
+                f"(t {h['t_start']:.3f}–{h['t_end']:.3f} s){loop}"
+            )
+            cusp = next(cusps, None) if i < len(hops) else None
+            if cusp is not None:
+                x, y = cusp["point"]
+                lines.append(
+                    f"    cusp at u {cusp['u']:.3f} (t {cusp['time']:.3f} s, ({x:.1f}, {y:.1f})), "
+                    f"dwell {cusp['dwell_s']:.3f} s"
+                )
+        for loop in s["loops"]:
+            x, y = loop["point"]
+            lines.append(
+                f"    loop u1 {loop['u1']:.3f} u2 {loop['u2']:.3f} (t {loop['t1']:.3f}–"
+                f"{loop['t2']:.3f} s), crossing at ({x:.1f}, {y:.1f}), {loop['direction']}"
+            )
+        for w in s["warnings"]:
+            lines.append(f"    warning: {w}")
+    return "\n".join(lines)

@@ -1,0 +1,417 @@
+"""Space-time stroke analysis and classification (§5.1, §5.2.2).
+
+A space-time curve's geometry says what motion it draws: singular points (cusps, where the
+pen reverses and usually slows to a stop) mean bouncing, self-intersections (loops) mean
+rolling, neither means following a path. This module finds those events, robustly to what
+real pens record — a few pixels of jitter, duplicated and dropped samples, 60 to 240 Hz,
+speed changing along the stroke, a hook at either end — and splits the stroke into hops.
+
+How:
+
+- the stroke is resampled at constant arc length and smoothed by a Gaussian at the pen's
+  jitter scale (pixels), so the geometry no longer depends on the sampling;
+- a cusp is a local maximum of the turn between the chords ``c(s) − c(s − δ)`` and
+  ``c(s + δ) − c(s)`` above :attr:`AnalysisOptions.cusp_turn_deg`, with ``δ`` a few percent
+  of the stroke's length (a smooth curve turns little over δ, a reversal nearly 180°);
+- a cusp within a hook's length of either end is a hook, and that end is trimmed;
+- self-intersections come from a k-d tree of segment midpoints (scipy's ``cKDTree``,
+  ``O(n log n)``) and an exact segment test; a crossing closes a loop when the sub-curve
+  between its two passes encloses a real area (not a thin there-and-back) and holds no cusp;
+- the dwell at a cusp is the time the pen spends within a small radius of it, read from
+  the timestamps.
+
+Parameters ``u`` are normalised drawing time over the kept (untrimmed) part of the stroke.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+PATH = "path"
+BOUNCE = "bounce"
+ROLL = "roll"
+BEHAVIOURS = (PATH, BOUNCE, ROLL)
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """Tolerances of the analysis, in one place.
+
+    Attributes
+    ----------
+    jitter_px : float
+        The pen noise to smooth away (Gaussian sigma, pixels).
+    scale_fraction : float
+        ``δ`` as a fraction of the stroke's length (at least ``scale_min_px``).
+    scale_min_px : float
+    cusp_turn_deg : float
+        The least turn at scale ``δ`` that is a cusp.
+    hook_fraction : float
+        A cusp nearer an end than this fraction of the length (or ``2δ``) is a hook.
+    loop_efficiency : float
+        A loop's area over that of a circle of the same perimeter, at least.
+    """
+
+    jitter_px: float = 2.5
+    scale_fraction: float = 0.025
+    scale_min_px: float = 8.0
+    cusp_turn_deg: float = 90.0
+    hook_fraction: float = 0.06
+    loop_efficiency: float = 0.2
+
+
+@dataclass(frozen=True)
+class Cusp:
+    """A singular point: the pen reverses (a contact between two hops).
+
+    ``u`` and ``time`` are the middle of the contact, ``t_in``/``t_out`` when the pen comes
+    within the contact radius and leaves it, ``dwell = t_out − t_in``.
+    """
+
+    u: float
+    time: float
+    t_in: float
+    t_out: float
+    point: FloatArray
+
+    @property
+    def dwell(self) -> float:
+        return self.t_out - self.t_in
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A self-intersection closing a loop: the pen passes ``point`` at ``u1`` and ``u2``.
+
+    ``turn`` is +1 for a loop drawn counter-clockwise on the canvas (y down), −1 clockwise.
+    """
+
+    u1: float
+    u2: float
+    t1: float
+    t2: float
+    point: FloatArray
+    area_px2: float
+    turn: int
+
+
+@dataclass(frozen=True)
+class Hop:
+    """A stretch of the stroke between two cusps (or an end), and how it moves."""
+
+    behaviour: str
+    u_start: float
+    u_end: float
+    loop: Loop | None = None
+
+
+@dataclass(frozen=True)
+class StrokeAnalysis:
+    """What a space-time stroke holds.
+
+    Attributes
+    ----------
+    length_px : float
+        Arc length of the kept part.
+    t_start, t_end : float
+        Drawing times the kept part spans (``u`` = 0 and 1).
+    trimmed_start, trimmed_end : bool
+        Whether a hook was cut off that end.
+    cusps, loops : tuples, in drawing order
+    """
+
+    length_px: float
+    t_start: float
+    t_end: float
+    trimmed_start: bool
+    trimmed_end: bool
+    cusps: tuple[Cusp, ...] = field(default_factory=tuple)
+    loops: tuple[Loop, ...] = field(default_factory=tuple)
+
+    def u_of_time(self, t: FloatArray | float) -> FloatArray:
+        return (np.asarray(t, dtype=np.float64) - self.t_start) / (self.t_end - self.t_start)
+
+
+def analyse_stroke(
+    points: FloatArray, times: FloatArray, options: AnalysisOptions | None = None
+) -> StrokeAnalysis:
+    """Find the cusps, loops and hooks of a stroke.
+
+    Parameters
+    ----------
+    points : (N, 2) canvas pixels
+    times : (N,) seconds, non-decreasing, spanning a positive duration
+    """
+    options = options or AnalysisOptions()
+    pts = np.asarray(points, dtype=np.float64)
+    t = np.asarray(times, dtype=np.float64)
+    # Where the pen moves slowly its samples crowd within the jitter and trace a random
+    # walk; merging each crowd into its centroid first keeps the arc length honest.
+    pts, t = _merge_crowds(pts, t, 3.0 * options.jitter_px)
+    raw_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    length = float(raw_arc[-1])
+
+    # Constant arc-length resampling, then a Gaussian at the jitter scale.
+    n = int(np.clip(length / 1.5, 64, 6000))
+    arc = np.linspace(0.0, length, n)
+    step = length / (n - 1)
+    dense = np.stack(
+        [np.interp(arc, raw_arc, pts[:, 0]), np.interp(arc, raw_arc, pts[:, 1])], axis=1
+    )
+    smooth = _gaussian_smooth(dense, options.jitter_px / step)
+    delta = max(options.scale_fraction * length, options.scale_min_px)
+    m = max(int(round(delta / step)), 1)
+    time_at_arc = _time_at_arc(arc, raw_arc, t)
+
+    cusp_idx = _cusp_indices(smooth, m, options.cusp_turn_deg)
+    hook_len = max(options.hook_fraction * length, 2.0 * delta)
+    start_i, end_i = 0, n - 1
+    trimmed_start = trimmed_end = False
+    kept = []
+    for i in cusp_idx:
+        if arc[i] < hook_len:
+            start_i, trimmed_start = max(start_i, i), True
+        elif length - arc[i] < hook_len:
+            end_i, trimmed_end = min(end_i, i), True
+        else:
+            kept.append(i)
+    t_start = float(time_at_arc[start_i]) if trimmed_start else float(t[0])
+    t_end = float(time_at_arc[end_i]) if trimmed_end else float(t[-1])
+    if not t_end > t_start:
+        t_start, t_end = float(t[0]), float(t[-1])
+    span = t_end - t_start
+
+    def u_of(time: float) -> float:
+        return float((time - t_start) / span)
+
+    # Loops first: a loop's tight top can turn like a cusp, and a cusp inside a real loop
+    # (one that encloses area) is that top, not a contact.
+    loop_spans = _loops(smooth, arc, (start_i, end_i), options.loop_efficiency, 4.0 * delta)
+    kept = [i for i in kept if not any(a <= i <= b for a, b, _, _ in loop_spans)]
+    kept = _merge_close(kept, smooth, 2.0 * delta)
+
+    radius = max(0.5 * delta, 2.0 * options.jitter_px)
+    cusps = []
+    for i in kept:
+        t_in, t_out = _contact_interval(pts, t, smooth[i], float(time_at_arc[i]), radius)
+        middle = 0.5 * (t_in + t_out)
+        cusps.append(
+            Cusp(u=u_of(middle), time=middle, t_in=t_in, t_out=t_out, point=smooth[i].copy())
+        )
+
+    loops = []
+    for i_a, i_b, point, area in loop_spans:
+        t1 = float(np.interp(i_a, np.arange(n), time_at_arc))
+        t2 = float(np.interp(i_b, np.arange(n), time_at_arc))
+        loops.append(
+            Loop(
+                u1=u_of(t1),
+                u2=u_of(t2),
+                t1=t1,
+                t2=t2,
+                point=point,
+                area_px2=abs(area),
+                turn=1 if area < 0 else -1,  # canvas y points down: negative shoelace = CCW
+            )
+        )
+    kept_length = float(arc[end_i] - arc[start_i])
+    return StrokeAnalysis(
+        length_px=kept_length,
+        t_start=t_start,
+        t_end=t_end,
+        trimmed_start=trimmed_start,
+        trimmed_end=trimmed_end,
+        cusps=tuple(cusps),
+        loops=tuple(sorted(loops, key=lambda lp: lp.u1)),
+    )
+
+
+def split_hops(analysis: StrokeAnalysis, behaviour: str | None = None) -> tuple[Hop, ...]:
+    """The hops of a classified stroke (§5.2.2).
+
+    Without an override: a stroke with neither cusp nor loop is one ``path`` hop; otherwise
+    it is split at its cusps, and each hop is a ``roll`` when it holds a loop, else a
+    ``bounce``. ``behaviour="path"`` makes it one path hop whatever it holds;
+    ``"bounce"`` makes every hop a bounce; ``"roll"`` makes the hops that hold a loop rolls
+    (and the others bounces).
+    """
+    if behaviour == PATH or (behaviour is None and not analysis.cusps and not analysis.loops):
+        return (Hop(PATH, 0.0, 1.0),)
+    edges = [0.0, *(c.u for c in analysis.cusps), 1.0]
+    hops = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        inside = [lp for lp in analysis.loops if a <= lp.u1 and lp.u2 <= b]
+        if inside and behaviour != BOUNCE:
+            hops.append(Hop(ROLL, a, b, max(inside, key=lambda lp: lp.area_px2)))
+        else:
+            hops.append(Hop(BOUNCE, a, b))
+    return tuple(hops)
+
+
+def _merge_crowds(
+    points: FloatArray, times: FloatArray, radius: float
+) -> tuple[FloatArray, FloatArray]:
+    """Replace each run of consecutive samples that stay within ``radius`` of the run's
+    running centroid by that centroid (at their mean time). The first and last samples
+    stay."""
+    if radius <= 0 or len(points) < 3:
+        return points, times
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    if np.all(step > radius):
+        return points, times
+    out_p = [points[0]]
+    out_t = [times[0]]
+    start = 1
+    n = len(points)
+    xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
+    while start < n - 1:
+        end = start + 1
+        sx, sy, count = xs[start], ys[start], 1
+        while end < n - 1:
+            cx, cy = sx / count, sy / count
+            if (xs[end] - cx) ** 2 + (ys[end] - cy) ** 2 > radius * radius:
+                break
+            sx, sy, count = sx + xs[end], sy + ys[end], count + 1
+            end += 1
+        out_p.append(points[start:end].mean(axis=0))
+        out_t.append(times[start:end].mean())
+        start = end
+    out_p.append(points[-1])
+    out_t.append(times[-1])
+    return np.array(out_p), np.array(out_t)
+
+
+def _gaussian_smooth(points: FloatArray, sigma: float) -> FloatArray:
+    """Gaussian smoothing along a polyline (sigma in samples), ends held by reflection."""
+    if sigma < 0.3:
+        return points.copy()
+    radius = int(np.ceil(3.0 * sigma))
+    k = np.arange(-radius, radius + 1)
+    kernel = np.exp(-0.5 * (k / sigma) ** 2)
+    kernel /= kernel.sum()
+    pad = min(radius, len(points) - 1)
+    # Odd reflection about the end points keeps the ends where they are.
+    head = 2 * points[0] - points[pad:0:-1]
+    tail = 2 * points[-1] - points[-2 : -pad - 2 : -1]
+    padded = np.vstack([head, points, tail])
+    out = np.empty_like(points)
+    for axis in range(2):
+        full = np.convolve(padded[:, axis], kernel, mode="same")
+        out[:, axis] = full[pad : pad + len(points)]
+    return out
+
+
+def _time_at_arc(arc: FloatArray, raw_arc: FloatArray, times: FloatArray) -> FloatArray:
+    """Drawing time at arc positions; a pause (samples at one place) counts at its end."""
+    # np.interp needs increasing x: nudge repeated arc values apart by a hair.
+    x = raw_arc + np.arange(len(raw_arc)) * 1e-9 * max(raw_arc[-1], 1.0)
+    return np.interp(arc, x, times)
+
+
+def _cusp_indices(points: FloatArray, m: int, turn_deg: float) -> list[int]:
+    n = len(points)
+    if n < 2 * m + 3:
+        return []
+    before = points[m:-m] - points[: -2 * m]
+    after = points[2 * m :] - points[m:-m]
+    cross = before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0]
+    dot = np.sum(before * after, axis=1)
+    turn = np.degrees(np.abs(np.arctan2(cross, dot)))  # index i <-> point i + m
+    candidates = np.flatnonzero(turn > turn_deg)
+    found: list[int] = []
+    # Non-maximum suppression: one cusp per run of high turning (within 2m samples).
+    order = candidates[np.argsort(-turn[candidates], kind="stable")]
+    taken = np.zeros(len(turn), dtype=bool)
+    for c in order:
+        if taken[max(0, c - 2 * m) : c + 2 * m + 1].any():
+            continue
+        taken[c] = True
+        found.append(int(c + m))
+    return sorted(found)
+
+
+def _contact_interval(
+    points: FloatArray, times: FloatArray, cusp: FloatArray, cusp_time: float, radius: float
+) -> tuple[float, float]:
+    """When the pen comes within ``radius`` of the cusp and when it leaves, around
+    ``cusp_time``."""
+    near = np.linalg.norm(points - cusp, axis=1) <= radius
+    centre = int(np.argmin(np.abs(times - cusp_time) + np.where(near, 0.0, 1e9)))
+    if not near[centre]:
+        return cusp_time, cusp_time
+    lo = centre
+    while lo > 0 and near[lo - 1]:
+        lo -= 1
+    hi = centre
+    while hi < len(points) - 1 and near[hi + 1]:
+        hi += 1
+    return float(times[lo]), float(times[hi])
+
+
+def _merge_close(indices: list[int], points: FloatArray, distance: float) -> list[int]:
+    """Cusps closer together than ``distance`` on the canvas are one (the pen fumbling at a
+    contact); the one of each group in the middle of it is kept."""
+    groups: list[list[int]] = []
+    for i in indices:
+        if groups and np.hypot(*(points[i] - points[groups[-1][-1]])) < distance:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    return [g[len(g) // 2] for g in groups]
+
+
+def _loops(
+    points: FloatArray,
+    arc: FloatArray,
+    kept_range: tuple[int, int],
+    efficiency: float,
+    min_length: float,
+) -> list[tuple[float, float, FloatArray, float]]:
+    """Loops closed by self-intersections: ``(index_a, index_b, point, signed area)`` with
+    fractional sample indices of the two passes."""
+    from scipy.spatial import cKDTree
+
+    lo, hi = kept_range
+    p = points[lo : hi + 1]
+    if len(p) < 4:
+        return []
+    a, b = p[:-1], p[1:]
+    mid = 0.5 * (a + b)
+    half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
+    pairs = cKDTree(mid).query_pairs(2.0 * half + 1e-9, output_type="ndarray")
+    if len(pairs) == 0:
+        return []
+    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    far = j > i + 1
+    i, j = i[far], j[far]
+    r, d = b[i] - a[i], b[j] - a[j]
+    denom = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]
+    q = a[j] - a[i]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ti = (q[:, 0] * d[:, 1] - q[:, 1] * d[:, 0]) / denom
+        tj = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
+    i, j, ti, tj = i[hit], j[hit], ti[hit], tj[hit]
+    found: list[tuple[float, float, FloatArray, float]] = []
+    for k in np.argsort(j + tj - i - ti, kind="stable"):  # smallest loops first
+        ia, ib = i[k] + ti[k], j[k] + tj[k]
+        length = float(
+            np.interp(ib, np.arange(len(p)), arc[lo : hi + 1])
+            - np.interp(ia, np.arange(len(p)), arc[lo : hi + 1])
+        )
+        if length < min_length:
+            continue
+        point = a[i[k]] + ti[k] * r[k]
+        ring = np.vstack([point, p[i[k] + 1 : j[k] + 1], point])
+        area = 0.5 * float(np.sum(ring[:-1, 0] * ring[1:, 1] - ring[1:, 0] * ring[:-1, 1]))
+        if abs(area) < efficiency * length * length / (4.0 * np.pi):
+            continue
+        if any(not (ib <= fa or ia >= fb) for fa, fb, _, _ in found):
+            continue
+        found.append((ia, ib, point, area))
+    return [(fa + lo, fb + lo, pt, ar) for fa, fb, pt, ar in found]
