@@ -47,8 +47,9 @@ class AnalysisOptions:
     jitter_px : float
         The pen noise to smooth away (Gaussian sigma, pixels).
     scale_fraction : float
-        ``δ`` as a fraction of the stroke's length (at least ``scale_min_px``).
-    scale_min_px : float
+        ``δ`` as a fraction of the stroke's length, kept within
+        ``[scale_min_px, scale_max_px]`` (a long stroke of many hops has hops no bigger).
+    scale_min_px, scale_max_px : float
     cusp_turn_deg : float
         The least turn at scale ``δ`` that is a cusp.
     hook_fraction : float
@@ -60,6 +61,7 @@ class AnalysisOptions:
     jitter_px: float = 2.5
     scale_fraction: float = 0.025
     scale_min_px: float = 8.0
+    scale_max_px: float = 30.0
     cusp_turn_deg: float = 90.0
     hook_fraction: float = 0.06
     loop_efficiency: float = 0.2
@@ -164,7 +166,9 @@ def analyse_stroke(
         [np.interp(arc, raw_arc, pts[:, 0]), np.interp(arc, raw_arc, pts[:, 1])], axis=1
     )
     smooth = _gaussian_smooth(dense, options.jitter_px / step)
-    delta = max(options.scale_fraction * length, options.scale_min_px)
+    delta = float(
+        np.clip(options.scale_fraction * length, options.scale_min_px, options.scale_max_px)
+    )
     m = max(int(round(delta / step)), 1)
     time_at_arc = _time_at_arc(arc, raw_arc, t)
 

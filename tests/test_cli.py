@@ -294,3 +294,103 @@ def test_the_console_script_runs_as_a_process(tmp_path, gltf_validator):
     )
     assert proc.returncode == 3
     assert proc.stderr.strip() == "sketchanim: error: nope.json: no such file"
+
+
+SPACE_TIME_RUNS = [
+    ("dragon_path.json", "dragon.glb", "path", 1),
+    ("lamp_hops.json", "lamp.glb", "bounce", 3),
+    ("worm_roll.json", "worm.glb", "roll", 1),
+    ("worm_bounce_roll_bounce.json", "worm.glb", "bounce+roll+bounce", 3),
+]
+
+
+@pytest.mark.parametrize(
+    "strokes, character, behaviour, hops", SPACE_TIME_RUNS, ids=[r[0] for r in SPACE_TIME_RUNS]
+)
+def test_classify_explains_each_behaviour(strokes, character, behaviour, hops):
+    result = run("classify", STROKES / strokes, "-c", CHARACTERS / character, "--json")
+    assert result.exit_code == 0, result.output
+    (entry,) = json.loads(result.output)["strokes"]
+    assert entry["kind"] == "space-time" and entry["behaviour"] == behaviour
+    assert len(entry["hops"]) == hops and len(entry["cusps"]) == hops - 1
+    for cusp in entry["cusps"]:
+        assert cusp["t_in"] <= cusp["time"] <= cusp["t_out"]
+        assert cusp["dwell_s"] == pytest.approx(cusp["t_out"] - cusp["t_in"], abs=2e-4)
+    assert ("roll" in behaviour) == bool(entry["loops"])
+    text = run("classify", STROKES / strokes, "-c", CHARACTERS / character)
+    assert text.exit_code == 0 and f"space-time {behaviour}" in text.output
+    if hops > 1:
+        assert "cusp at u" in text.output and "dwell" in text.output
+    converted = run(
+        "convert",
+        STROKES / strokes,
+        "-c",
+        CHARACTERS / character,
+        "-o",
+        "/dev/null",
+        "--format",
+        "glb",
+    )
+    assert f"space-time {behaviour}" in converted.output
+
+
+def test_classify_without_a_character_and_for_keys():
+    result = run("classify", STROKES / "humanoid_keys.json", "--json")
+    assert result.exit_code == 0
+    entries = json.loads(result.output)["strokes"]
+    assert {e["kind"] for e in entries} == {"key"}
+
+
+def curve_doc(points, **stroke):
+    base = {
+        "id": "c",
+        "kind": "space-time",
+        "body_line": {"from": "Head", "to": "LeftFoot"},
+        "points": points,
+    }
+    base.update(stroke)
+    return {"format": "sketchanim.strokes", "version": 1, "strokes": [base]}
+
+
+@pytest.mark.parametrize(
+    "doc, message",
+    [
+        (
+            curve_doc([[500, 500, 0.0], [520, 500, 0.1], [540, 500, 0.2]]),
+            "the space-time curve is shorter than its body line",
+        ),
+        (curve_doc([[100, 500, 0.0], [500, 500, 0.0], [900, 500, 0.0]]), "times do not increase"),
+        (
+            curve_doc([[100, 500, 0.0], [500, 500, 0.1]], behaviour="hop"),
+            "behaviour must be one of",
+        ),
+        (
+            curve_doc([[100, 500, 0.0], [900, 500, 1.0]], time_scale=0),
+            "(strokes[0].time_scale): must be positive",
+        ),
+        (curve_doc([[100, 500, 0.0], [900, 500, 1.0]], start=-1), "start must not be negative"),
+    ],
+)
+def test_bad_space_time_curves_exit_3(tmp_path, doc, message):
+    result = run(
+        "convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", tmp_path / "o.glb"
+    )
+    assert_error(result, 3, message, tmp_path)
+
+
+def test_a_body_line_takes_keys_or_one_curve(tmp_path):
+    doc = curve_doc([[100 + 8 * i, 500 + 30 * np.sin(i / 9), i / 60] for i in range(100)])
+    doc["strokes"].append(key_doc()["strokes"][0])
+    result = run(
+        "convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", tmp_path / "o.glb"
+    )
+    assert_error(result, 3, "already driven by the space-time curve", tmp_path)
+
+
+def test_an_auto_stroke_that_looks_like_a_key_needs_a_key_time(tmp_path):
+    doc = key_doc(kind="auto")
+    del doc["strokes"][0]["key_time"]
+    result = run(
+        "convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", tmp_path / "o.glb"
+    )
+    assert_error(result, 3, "is a key line (it is 1.0 times its body line's length", tmp_path)
