@@ -120,6 +120,8 @@ class Sketch:
         Views the file defines (a ``front`` entry replaces the default framing).
     body_lines : dict name -> BodyLineRef
     strokes : tuple of Stroke, in file order
+    notes : tuple of str
+        What the reader passed over (elements that are not strokes), for ``--verbose``.
     """
 
     canvas: tuple[float, float] = (1000.0, 1000.0)
@@ -127,3 +129,4 @@ class Sketch:
     views: dict[str, View] = field(default_factory=dict)
     body_lines: dict[str, BodyLineRef] = field(default_factory=dict)
     strokes: tuple[Stroke, ...] = ()
+    notes: tuple[str, ...] = ()
