@@ -460,3 +460,86 @@ def _embed_external(document: pygltflib.GLTF2, folder: Path) -> None:
             mime = image.mimeType or mimetypes.guess_type(image.uri)[0] or "image/png"
             image.uri = f"data:{mime};base64," + base64.b64encode(raw).decode()
             image.mimeType = None
+
+
+# data access for other writers ------------------------------------------------------------
+
+_COMPONENTS = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+
+
+def buffer_bytes(source: GltfSource) -> list[bytes]:
+    """The bytes of every buffer of the asset (GLB chunk, data URI or external file)."""
+    document = source.document
+    out = []
+    for buffer in document.buffers:
+        if buffer.uri is None:
+            out.append(bytes(document.binary_blob() or b""))
+        elif buffer.uri.startswith("data:"):
+            out.append(base64.b64decode(buffer.uri.partition(",")[2]))
+        else:
+            try:
+                out.append((source.folder / buffer.uri).read_bytes())
+            except OSError as err:
+                raise InputError(f"cannot read its buffer {buffer.uri!r}: {err.strerror}") from None
+    return out
+
+
+def accessor_array(source: GltfSource, index: int, buffers: list[bytes] | None = None) -> NDArray:
+    """An accessor's elements as a ``(count, width)`` array (normalised integers scaled to
+    [0, 1], sparse accessors not supported)."""
+    document = source.document
+    accessor = document.accessors[index]
+    if accessor.sparse is not None:
+        raise InputError(f"accessor {index} is sparse, which sketchanim does not read")
+    width = _WIDTHS[accessor.type]
+    dtype = np.dtype(_COMPONENTS[accessor.componentType])
+    if accessor.bufferView is None:
+        return np.zeros((accessor.count, width), dtype=dtype)
+    view = document.bufferViews[accessor.bufferView]
+    data = (buffers or buffer_bytes(source))[view.buffer]
+    start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
+    stride = view.byteStride or dtype.itemsize * width
+    rows = np.ndarray(
+        shape=(accessor.count, width),
+        dtype=dtype,
+        buffer=data,
+        offset=start,
+        strides=(stride, dtype.itemsize),
+    ).copy()
+    if accessor.normalized and dtype.kind in "iu":
+        rows = rows.astype(np.float64) / np.iinfo(dtype).max
+    return rows
+
+
+def inverse_bind_matrices(character: Character) -> dict[int, FloatArray]:
+    """Skeleton joint index -> its inverse bind matrix ``(4, 4)`` (column vectors) from the
+    first skin that holds the joint; a skin without matrices binds at identity."""
+    source = character.source
+    assert isinstance(source, GltfSource)
+    joint_of_node = {int(n): j for j, n in enumerate(source.joint_nodes)}
+    buffers = buffer_bytes(source)
+    out: dict[int, FloatArray] = {}
+    for skin in source.document.skins:
+        if skin.inverseBindMatrices is None:
+            matrices = np.tile(np.eye(4), (len(skin.joints), 1, 1))
+        else:
+            flat = accessor_array(source, skin.inverseBindMatrices, buffers).astype(np.float64)
+            matrices = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
+        for node, matrix in zip(skin.joints, matrices, strict=False):
+            out.setdefault(joint_of_node[int(node)], matrix)
+    return out
+
+
+def node_world_matrices(source: GltfSource) -> FloatArray:
+    """Rest world matrices of every node of the asset, ``(N, 4, 4)``."""
+    document = source.document
+    local = [_node_matrix(node) for node in document.nodes]
+    parent_of = _node_parents(document)
+    world: dict[int, FloatArray] = {}
+    for node in _depth_first(document, parent_of):
+        up = parent_of.get(node)
+        world[node] = local[node] if up is None else world[up] @ local[node]
+    return (
+        np.stack([world[i] for i in range(len(document.nodes))]) if local else np.zeros((0, 4, 4))
+    )

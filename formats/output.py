@@ -3,8 +3,10 @@ rename, so a failed run never leaves a partial file behind."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from sketchanim.engine.errors import OutputError
@@ -45,3 +47,30 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+@contextlib.contextmanager
+def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary sibling of ``path`` (same suffix) for a library that writes files by
+    name; renamed onto ``path`` when the block succeeds, removed when it fails. OutputError
+    (exit status 4) when the folder is missing or unwritable."""
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(
+            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
+        )
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=folder)
+        os.close(fd)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o644 & ~_umask())
+        os.replace(tmp, target)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

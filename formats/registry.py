@@ -10,9 +10,16 @@ from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.sketch import Sketch
 
-CHARACTER_SUFFIXES = {".gltf": "gltf", ".glb": "gltf"}
+CHARACTER_SUFFIXES = {
+    ".gltf": "gltf",
+    ".glb": "gltf",
+    ".usd": "usd",
+    ".usda": "usd",
+    ".usdc": "usd",
+    ".usdz": "usd",
+}
 SKETCH_SUFFIXES = {".json": "json"}
-OUTPUT_FORMATS = {".glb": "glb", ".gltf": "gltf"}
+OUTPUT_FORMATS = {".glb": "glb", ".gltf": "gltf", ".usda": "usda", ".usdc": "usdc", ".usd": "usd"}
 
 
 def read_character(path: str | Path) -> Character:
@@ -25,6 +32,10 @@ def read_character(path: str | Path) -> Character:
             f"sketchanim reads {', '.join(sorted(CHARACTER_SUFFIXES))}",
             file=str(path),
         )
+    if kind == "usd":
+        from .usd import read_character_usd
+
+        return read_character_usd(path)
     from .gltf import read_character_gltf
 
     return read_character_gltf(path)
@@ -86,5 +97,15 @@ def write_clip(
             keep_animations=keep_animations,
             binary=output == "glb",
         )
+        return
+    if output in ("usda", "usdc", "usd"):
+        from .usd import write_clip_usd
+
+        target = Path(path)
+        if target.suffix.lower() != f".{output}":
+            raise OutputError(
+                f"a USD file written as {output} needs the suffix .{output}", file=str(path)
+            )
+        write_clip_usd(target, character, clip, keep_animations=keep_animations)
         return
     raise OutputError(f"unknown output format {output!r}", file=str(path))

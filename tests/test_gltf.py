@@ -89,19 +89,33 @@ def test_broken_files_are_input_errors(data, message):
 
 
 def clip_for(character, fps=15.0, stretch="translate", preserve_volume=False):
-    """A two-key conversion along the rig's longest chain (front view)."""
+    """A two-key conversion along the rig's longest chain, drawn in the front view (or, for
+    a rig every chain of which the front view sees end-on, the left one)."""
     skeleton = character.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
     chains = sorted(maximal_chains(skeleton), key=len, reverse=True)
-    for chain in chains:
-        line, px = rest_line_pixels(skeleton, chain, view)
-        if line.projected_length > 5:
+    for view_name in ("front", "left"):
+        view = framing_view(view_name, skeleton.rest_positions(), 1000, 1000)
+        found = None
+        for chain in chains:
+            line, px = rest_line_pixels(skeleton, chain, view)
+            if line.projected_length > 5:
+                found = chain
+                break
+        if found is not None:
             break
+    chain = found
     a, b = skeleton.names[chain[0]], skeleton.names[chain[-1]]
     strokes = [
-        key_stroke("k0", bend_polyline(px, curl=0.8, stretch=1.25), 0.0, start=a, end=b),
         key_stroke(
-            "k1", bend_polyline(px, wave=-0.7, stretch=0.7, shift=(30, 10)), 1.0, start=a, end=b
+            "k0", bend_polyline(px, curl=0.8, stretch=1.25), 0.0, start=a, end=b, view=view_name
+        ),
+        key_stroke(
+            "k1",
+            bend_polyline(px, wave=-0.7, stretch=0.7, shift=(30, 10)),
+            1.0,
+            start=a,
+            end=b,
+            view=view_name,
         ),
     ]
     options = ConvertOptions(fps=fps, stretch=stretch, preserve_volume=preserve_volume)

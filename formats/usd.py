@@ -1,0 +1,503 @@
+"""USD characters in (UsdSkel) and animated USD out, with usd-core (``pxr``).
+
+Reading: the stage's first ``Skeleton`` (in traversal order) becomes the skeleton, its
+``joints`` order kept (UsdSkel puts parents before children), its ``restTransforms`` the
+rest pose (derived from ``bindTransforms`` when unauthored). A joint is named by the last
+element of its joint path where that is unique, else by its full path. The stage's
+``upAxis`` and ``metersPerUnit`` and the Skeleton prim's own world transform are folded into
+the root joints, so the engine sees +Y up, metres, as for glTF; the writer takes them out
+again.
+
+Writing (DESIGN.md "Writers"): a ``SkelRoot`` holding the ``Skeleton`` (``joints`` as path
+tokens, ``bindTransforms`` world, ``restTransforms`` local) bound by
+``skel:animationSource`` (``SkelBindingAPI`` applied) to a ``SkelAnimation`` whose
+``translations``, ``rotations`` (``quatf``, real part first) and ``scales`` are authored at
+every time sample with equal counts, each array as long as the joint list — checked here,
+because usd-core's validators do not catch a mismatch. A character read from USD is
+re-emitted from its flattened stage with the new animation bound in place of its own; a
+character from glTF gets its skinned meshes (points, faces, normals, UVs, joint influences,
+``geomBindTransform``) written beside the skeleton. ``timeCodesPerSecond`` and
+``framesPerSecond`` are the clip's fps; ``startTimeCode``/``endTimeCode`` span the clip.
+
+pxr is imported only when a USD file is read or written.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sketchanim.engine.character import Character
+from sketchanim.engine.clip import Clip
+from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.skeleton import Skeleton
+from sketchanim.engine.transforms import (
+    decompose_matrices,
+    make_hemisphere_continuous,
+    trs_to_matrices,
+)
+
+from .output import atomic_target
+
+FloatArray = NDArray[np.float64]
+
+USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
+WRITE_SUFFIXES = (".usd", ".usda", ".usdc")
+ANIMATION_NAME = "SketchanimAnimation"
+
+
+@dataclass
+class UsdSource:
+    """What the USD writer needs to re-emit a character read from USD.
+
+    Attributes
+    ----------
+    path : Path
+        The file it was read from.
+    skeleton_path : str
+        The ``Skeleton`` prim's path.
+    joint_tokens : list of str
+        The skeleton's ``joints`` as authored.
+    pre : (J, 4, 4)
+        Transform folded into each joint: for a root joint the stage's up-axis and unit
+        correction times the Skeleton prim's world transform; identity for the others.
+    animation_path : str or None
+        The ``SkelAnimation`` the skeleton was bound to.
+    """
+
+    path: Path
+    skeleton_path: str
+    joint_tokens: list[str]
+    pre: FloatArray
+    animation_path: str | None = None
+    up_axis: str = "Y"
+    meters_per_unit: float = 1.0
+
+
+# conventions ----------------------------------------------------------------------------
+
+
+def _from_gf(matrices: Any) -> FloatArray:
+    """``Gf.Matrix4d`` values (row vectors, translation in the last row) -> our column-vector
+    4x4 matrices."""
+    return np.swapaxes(np.array(matrices, dtype=np.float64).reshape(-1, 4, 4), 1, 2)
+
+
+def _to_gf(matrices: FloatArray) -> Any:
+    from pxr import Vt
+
+    return Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(np.swapaxes(matrices, -1, -2)))
+
+
+def axis_correction(up_axis: str, meters_per_unit: float) -> FloatArray:
+    """The 4x4 map from stage coordinates to the engine's (+Y up, metres): a Z-up stage is
+    turned −90° about X, and lengths are scaled by ``metersPerUnit``."""
+    m = np.eye(4)
+    if up_axis.upper() == "Z":
+        m[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    m[:3, :3] *= meters_per_unit
+    return m
+
+
+# reading --------------------------------------------------------------------------------
+
+
+def read_character_usd(path: str | Path) -> Character:
+    """Read the first UsdSkel ``Skeleton`` of a ``.usd``/``.usda``/``.usdc``/``.usdz``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", file=str(path))
+    from pxr import Tf, Usd
+
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as err:
+        first = str(err).strip().splitlines()[-1] if str(err).strip() else "unreadable"
+        raise InputError(f"is not a valid USD file: {first.strip()}", file=str(path)) from None
+    if stage is None:
+        raise InputError("is not a valid USD file", file=str(path))
+    try:
+        return _character_from_stage(stage, path)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
+
+
+def _character_from_stage(stage: Any, path: Path) -> Character:
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    skeleton_prim = next(
+        (p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)),
+        None,
+    )
+    if skeleton_prim is None:
+        raise InputError("has no UsdSkel Skeleton; sketchanim needs a rigged character")
+    skel = UsdSkel.Skeleton(skeleton_prim)
+    where = f"Skeleton {skeleton_prim.GetPath()}"
+    tokens = [str(t) for t in (skel.GetJointsAttr().Get() or [])]
+    if not tokens:
+        raise InputError(f"{where} has no joints")
+    topology = UsdSkel.Topology(tokens)
+    valid, reason = topology.Validate()
+    if not valid:
+        raise InputError(f"{where}: {reason}")
+    parents = np.array(topology.GetParentIndices(), dtype=np.int64)
+    if np.any(parents >= np.arange(len(parents))):
+        raise InputError(f"{where}: its joints do not list parents before children")
+
+    rest = skel.GetRestTransformsAttr().Get()
+    bind = skel.GetBindTransformsAttr().Get()
+    n = len(tokens)
+    if rest is not None and len(rest) == n:
+        local = _from_gf(rest)
+    elif bind is not None and len(bind) == n:
+        world_bind = _from_gf(bind)
+        local = np.empty_like(world_bind)
+        for j, p in enumerate(parents):
+            local[j] = world_bind[j] if p < 0 else np.linalg.inv(world_bind[p]) @ world_bind[j]
+    else:
+        raise InputError(
+            f"{where} has neither restTransforms nor bindTransforms for its {n} joints"
+        )
+    if not np.all(np.isfinite(local)):
+        raise InputError(f"{where} has a non-finite rest transform")
+
+    up = str(UsdGeom.GetStageUpAxis(stage))
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    fix = axis_correction(up, mpu)
+    skel_world = _from_gf(
+        [UsdGeom.Xformable(skeleton_prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())]
+    )[0]
+    pre = np.tile(np.eye(4), (n, 1, 1))
+    pre[parents < 0] = fix @ skel_world
+    t, r, s = decompose_matrices(pre @ local)
+
+    skeleton = Skeleton(
+        names=tuple(_joint_names(tokens)),
+        parents=parents,
+        translations=t,
+        rotations=r,
+        scales=s,
+    )
+    binding = UsdSkel.BindingAPI(skeleton_prim)
+    targets = binding.GetAnimationSourceRel().GetTargets() if binding else []
+    source = UsdSource(
+        path=path,
+        skeleton_path=str(skeleton_prim.GetPath()),
+        joint_tokens=tokens,
+        pre=pre,
+        animation_path=str(targets[0]) if targets else None,
+        up_axis=up,
+        meters_per_unit=mpu,
+    )
+    return Character(skeleton=skeleton, name=path.stem, source_format="usd", source=source)
+
+
+def _joint_names(tokens: list[str]) -> list[str]:
+    """A USD joint is the last element of its path where that is unique, else its path."""
+    last = [t.rsplit("/", 1)[-1] for t in tokens]
+    counts: dict[str, int] = {}
+    for name in last:
+        counts[name] = counts.get(name, 0) + 1
+    return [name if counts[name] == 1 else token for name, token in zip(last, tokens, strict=True)]
+
+
+# writing --------------------------------------------------------------------------------
+
+
+@dataclass
+class UsdReport:
+    """What the USD writer says about what it wrote."""
+
+    warnings: list[str] = field(default_factory=list)
+
+
+def write_clip_usd(
+    path: str | Path,
+    character: Character,
+    clip: Clip,
+    *,
+    keep_animations: bool = False,
+) -> UsdReport:
+    """Write ``character`` animated by ``clip`` to a ``.usda`` (text), ``.usdc`` or ``.usd``
+    (binary crate) file, atomically."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in WRITE_SUFFIXES:
+        raise OutputError(
+            f"cannot write USD as {suffix or '(no suffix)'}; "
+            f"use one of {', '.join(WRITE_SUFFIXES)}",
+            file=str(path),
+        )
+    if clip.joint_names != character.skeleton.names:
+        raise ValueError("the clip is not for this character's skeleton")
+    stage, report = build_stage(character, clip, keep_animations=keep_animations)
+    check_animation_arrays(stage)
+    args = {"format": "usda"} if suffix == ".usda" else {"format": "usdc"}
+    with atomic_target(path) as tmp:
+        if not stage.GetRootLayer().Export(str(tmp), args=args):
+            raise OutputError("cannot write output: USD export failed", file=str(path))
+    return report
+
+
+def build_stage(
+    character: Character, clip: Clip, *, keep_animations: bool = False
+) -> tuple[Any, UsdReport]:
+    """An in-memory stage holding ``character`` animated by ``clip``."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    report = UsdReport()
+    source = character.source
+    if character.source_format == "usd" and isinstance(source, UsdSource):
+        flat = Usd.Stage.Open(str(source.path)).Flatten()
+        stage = Usd.Stage.Open(flat)
+        skel_prim = stage.GetPrimAtPath(source.skeleton_path)
+        tokens = source.joint_tokens
+        pre = source.pre
+        anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
+        # Say what the reader assumed, even where the source left it to the fallbacks.
+        UsdGeom.SetStageUpAxis(
+            stage, UsdGeom.Tokens.z if source.up_axis == "Z" else UsdGeom.Tokens.y
+        )
+        UsdGeom.SetStageMetersPerUnit(stage, source.meters_per_unit)
+        if not stage.GetDefaultPrim():
+            top = skel_prim
+            while top.GetParent() and not top.GetParent().IsPseudoRoot():
+                top = top.GetParent()
+            stage.SetDefaultPrim(top)
+        if source.animation_path and not keep_animations:
+            old = stage.GetPrimAtPath(source.animation_path)
+            if old and old.GetPath() != anim_path:
+                stage.RemovePrim(old.GetPath())
+    else:
+        stage = Usd.Stage.CreateInMemory()
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+        root_name = _prim_name(character.name) or "Character"
+        root = UsdSkel.Root.Define(stage, f"/{root_name}")
+        stage.SetDefaultPrim(root.GetPrim())
+        skel_path = f"/{root_name}/Skeleton"
+        skel = UsdSkel.Skeleton.Define(stage, skel_path)
+        skel_prim = skel.GetPrim()
+        tokens = joint_paths(character.skeleton)
+        pre = np.tile(np.eye(4), (character.skeleton.n_joints, 1, 1))
+        skel.CreateJointsAttr(tokens)
+        rest_local = character.skeleton.rest_local_matrices()
+        skel.CreateRestTransformsAttr(_to_gf(rest_local))
+        bind = _bind_transforms(character)
+        skel.CreateBindTransformsAttr(_to_gf(bind))
+        anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
+        if character.source_format == "gltf":
+            from .usd_mesh import write_gltf_meshes
+
+            report.warnings.extend(write_gltf_meshes(stage, root.GetPrim(), skel_prim, character))
+
+    fps = float(clip.fps)
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    codes = np.asarray(clip.times) * fps
+    stage.SetStartTimeCode(float(codes[0]))
+    stage.SetEndTimeCode(float(codes[-1]))
+
+    anim = UsdSkel.Animation.Define(stage, anim_path)
+    anim.CreateJointsAttr(tokens)
+    binding = UsdSkel.BindingAPI.Apply(skel_prim)
+    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    _author_samples(anim, clip, pre, codes, character.skeleton.parents)
+    return stage, report
+
+
+def _author_samples(
+    anim: Any, clip: Clip, pre: FloatArray, codes: FloatArray, parents: NDArray[np.int64]
+) -> None:
+    from pxr import Usd, Vt
+
+    translations = np.array(clip.translations)
+    rotations = np.array(clip.rotations)
+    scales = np.array(clip.scales)
+    folded = ~np.all(pre == np.eye(4), axis=(1, 2))
+    for j in np.flatnonzero(folded):
+        m = np.linalg.inv(pre[j]) @ trs_to_matrices(
+            clip.translations[:, j], clip.rotations[:, j], clip.scales[:, j]
+        )
+        t, r, s = decompose_matrices(m)
+        translations[:, j], rotations[:, j], scales[:, j] = t, make_hemisphere_continuous(r), s
+    if not (
+        np.all(np.isfinite(translations))
+        and np.all(np.isfinite(rotations))
+        and np.all(np.isfinite(scales))
+    ):
+        raise OutputError("the clip holds a non-finite value; nothing was written")
+    translations, scales = _half_scales(parents, translations, rotations, scales)
+    # A quatf is written and printed real part first, (w, x, y, z), but GfQuatf stores its
+    # imaginary part first, so Vt.QuatfArray.FromNumpy takes rows (x, y, z, w): scipy's
+    # order as it is (checked by the round-trip tests against UsdSkel's own evaluation).
+    xyzw = np.ascontiguousarray(rotations, dtype=np.float32)
+    t_attr = anim.CreateTranslationsAttr()
+    r_attr = anim.CreateRotationsAttr()
+    s_attr = anim.CreateScalesAttr()
+    for k, code in enumerate(codes):
+        time = Usd.TimeCode(float(code))
+        t_attr.Set(
+            Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(translations[k], dtype=np.float32)), time
+        )
+        r_attr.Set(Vt.QuatfArray.FromNumpy(xyzw[k]), time)
+        s_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales[k], dtype=np.float16)), time)
+
+
+def _half_scales(
+    parents: NDArray[np.int64],
+    translations: FloatArray,
+    rotations: FloatArray,
+    scales: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """UsdSkel stores scales as half floats (3 significant digits): round them so, and
+    re-solve the translations under the rounded scales, so joint positions stay exact."""
+    half = scales.astype(np.float16).astype(np.float64)
+    if np.array_equal(half, scales):
+        return translations, scales
+    from sketchanim.engine.transforms import quaternions_to_matrices
+
+    rot = quaternions_to_matrices(rotations)
+    n_frames, n_joints = translations.shape[:2]
+    exact_lin = np.empty((n_frames, n_joints, 3, 3))
+    exact_pos = np.empty((n_frames, n_joints, 3))
+    half_lin = np.empty((n_frames, n_joints, 3, 3))
+    out = translations.copy()
+    for j, p in enumerate(parents):
+        lin_exact = rot[:, j] * scales[:, j, None, :]
+        lin_half = rot[:, j] * half[:, j, None, :]
+        if p < 0:
+            exact_lin[:, j], half_lin[:, j] = lin_exact, lin_half
+            exact_pos[:, j] = translations[:, j]
+            continue
+        exact_pos[:, j] = exact_pos[:, p] + np.einsum(
+            "tik,tk->ti", exact_lin[:, p], translations[:, j]
+        )
+        exact_lin[:, j] = exact_lin[:, p] @ lin_exact
+        half_lin[:, j] = half_lin[:, p] @ lin_half
+        delta = exact_pos[:, j] - exact_pos[:, p]
+        out[:, j] = np.linalg.solve(half_lin[:, p], delta[..., None])[..., 0]
+    return out, half
+
+
+def check_animation_arrays(stage: Any) -> None:
+    """Every SkelAnimation's translations, rotations and scales: authored at the same time
+    samples, each array as long as its joint list (usd-core's checker misses a mismatch,
+    and Blender then drops the animation). Raises OutputError."""
+    from pxr import UsdSkel
+
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdSkel.Animation):
+            continue
+        anim = UsdSkel.Animation(prim)
+        n = len(anim.GetJointsAttr().Get() or [])
+        attrs = [anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr()]
+        samples = [tuple(a.GetTimeSamples()) for a in attrs]
+        if len(set(samples)) != 1:
+            raise OutputError(
+                f"{prim.GetPath()}: translations, rotations and scales have different time samples"
+            )
+        for attr in attrs:
+            for time in samples[0]:
+                value = attr.Get(time)
+                if value is None or len(value) != n:
+                    raise OutputError(
+                        f"{prim.GetPath()}.{attr.GetName()} at time {time} holds "
+                        f"{0 if value is None else len(value)} values for {n} joints"
+                    )
+
+
+_INVALID = re.compile(r"[^A-Za-z0-9_]")
+
+
+def _prim_name(name: str) -> str:
+    """A valid USD prim name: other characters become ``_``; a leading digit gets ``_``."""
+    clean = _INVALID.sub("_", name)
+    if clean and clean[0].isdigit():
+        clean = "_" + clean
+    return clean
+
+
+def joint_paths(skeleton: Skeleton) -> list[str]:
+    """UsdSkel joint path tokens (``Hips/Spine/Chest``) from joint names made prim-safe,
+    siblings kept unique."""
+    paths: list[str] = []
+    used: dict[str, set[str]] = {}
+    for j, p in enumerate(skeleton.parents):
+        parent = paths[p] if p >= 0 else ""
+        name = _prim_name(skeleton.names[j]) or f"joint{j}"
+        siblings = used.setdefault(parent, set())
+        base, k = name, 2
+        while name in siblings:
+            name, k = f"{base}_{k}", k + 1
+        siblings.add(name)
+        paths.append(f"{parent}/{name}" if parent else name)
+    return paths
+
+
+def _bind_transforms(character: Character) -> FloatArray:
+    """World bind matrices: a glTF skin's inverse bind matrices inverted (first skin that
+    holds the joint), else the rest pose."""
+    bind = np.array(character.skeleton.rest_world_matrices())
+    if character.source_format == "gltf":
+        from .gltf import inverse_bind_matrices
+
+        for j, ibm in inverse_bind_matrices(character).items():
+            bind[j] = np.linalg.inv(ibm)
+    return bind
+
+
+def animation_clip_usd(character: Character, path: str | Path | None = None) -> Clip:
+    """The clip a USD file's bound ``SkelAnimation`` holds for ``character``'s skeleton (a
+    character read from that file; ``path`` defaults to where it came from), in the
+    engine's frame. Joints the animation does not list keep their rest transforms."""
+    from pxr import Usd, UsdSkel
+
+    source = character.source
+    if not isinstance(source, UsdSource):
+        raise ValueError("animation_clip_usd needs a character read from USD")
+    stage = Usd.Stage.Open(str(path or source.path))
+    skel_prim = stage.GetPrimAtPath(source.skeleton_path)
+    targets = UsdSkel.BindingAPI(skel_prim).GetAnimationSourceRel().GetTargets()
+    if not targets:
+        raise InputError(f"Skeleton {source.skeleton_path} has no bound SkelAnimation")
+    anim = UsdSkel.Animation(stage.GetPrimAtPath(targets[0]))
+    anim_tokens = [str(t) for t in anim.GetJointsAttr().Get()]
+    index = {t: j for j, t in enumerate(source.joint_tokens)}
+    columns = [index[t] for t in anim_tokens]
+    attrs = (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr())
+    codes = sorted(set().union(*(a.GetTimeSamples() for a in attrs))) or [0.0]
+    skeleton = character.skeleton
+    n_frames = len(codes)
+    # Rest in the file's own frame: the engine's rest with the fold taken out again.
+    rest = np.linalg.inv(source.pre) @ skeleton.rest_local_matrices()
+    t0, r0, s0 = decompose_matrices(rest)
+    translations = np.tile(t0, (n_frames, 1, 1))
+    rotations = np.tile(r0, (n_frames, 1, 1))
+    scales = np.tile(s0, (n_frames, 1, 1))
+    for k, code in enumerate(codes):
+        time = Usd.TimeCode(code)
+        t, r, s = (a.Get(time) for a in attrs)
+        if t is not None:
+            translations[k, columns] = np.array(t, dtype=np.float64)
+        if r is not None:
+            rotations[k, columns] = np.array(r, dtype=np.float64)  # GfQuatf rows are xyzw
+        if s is not None:
+            scales[k, columns] = np.array(s, dtype=np.float64)
+    local = source.pre @ trs_to_matrices(translations, rotations, scales)
+    t, r, s = decompose_matrices(local)
+    fps = float(stage.GetTimeCodesPerSecond())
+    times = (np.array(codes) - codes[0]) / fps
+    return Clip(
+        fps=fps,
+        times=times,
+        rotations=make_hemisphere_continuous(r, axis=0),
+        translations=t,
+        scales=s,
+        joint_names=skeleton.names,
+    )
