@@ -8,16 +8,31 @@ from pathlib import Path
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
+from sketchanim.engine.sketch import BodyLineRef
 from sketchanim.formats.registry import output_format as pick_output_format
 from sketchanim.formats.registry import read_character, read_sketch, write_clip
 
 
 @dataclass(frozen=True)
 class ConvertSummary:
-    """What ``convert`` tells its user: a few lines of summary and the warnings."""
+    """What ``convert`` tells its user: a few lines of summary, the warnings, and (for
+    ``--verbose``) the reader's notes."""
 
     lines: tuple[str, ...]
     warnings: tuple[str, ...]
+    notes: tuple[str, ...] = ()
+
+
+def parse_body_line(text: str) -> BodyLineRef:
+    """``From:To`` names a tree path, ``A,B,C`` an explicit joint list, a single word a
+    named line (``auto``: the nearest chain). The last ``:`` splits, so ``From`` may keep
+    a namespace (``mixamorig:Head:mixamorig:LeftFoot`` is ambiguous; drop namespaces)."""
+    if "," in text:
+        return BodyLineRef(joints=tuple(part.strip() for part in text.split(",")))
+    if ":" in text:
+        start, _, end = text.rpartition(":")
+        return BodyLineRef(from_joint=start.strip(), to_joint=end.strip())
+    return BodyLineRef(name=text.strip())
 
 
 def run_convert(
@@ -29,27 +44,35 @@ def run_convert(
     stretch: str = "translate",
     preserve_volume: bool = False,
     view: str | None = None,
+    body_line: str | None = None,
+    drawing: int | None = None,
+    bvh_order: str = "ZXY",
     output_format: str | None = None,
     keep_animations: bool = False,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file."""
     fmt = pick_output_format(output, output_format)  # fail on a bad output before any work
-    sketch = read_sketch(strokes)
+    sketch = read_sketch(strokes, drawing=drawing)
     character = read_character(character_path)
     options = ConvertOptions(
-        fps=fps, stretch=stretch, preserve_volume=preserve_volume, default_view=view
+        fps=fps,
+        stretch=stretch,
+        preserve_volume=preserve_volume,
+        default_view=view,
+        default_body_line=parse_body_line(body_line) if body_line else None,
     )
     try:
         result = convert_sketch(sketch, character.skeleton, options)
     except InputError as err:
         raise err.located(file=str(strokes)) from None
-    write_clip(
+    written = write_clip(
         output,
         character,
         result.clip,
         output=fmt,
         animation_name=strokes.stem,
         keep_animations=keep_animations,
+        bvh_order=bvh_order,
     )
     clip = result.clip
     lines = [
@@ -69,4 +92,7 @@ def run_convert(
         report = result.report
         where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""
         lines.append(f"  --stretch scale: largest shear {report.max_shear_deg:.3f} deg{where}")
-    return ConvertSummary(lines=tuple(lines), warnings=result.warnings)
+    warnings = (*result.warnings, *written)
+    return ConvertSummary(
+        lines=tuple(lines), warnings=tuple(dict.fromkeys(warnings)), notes=sketch.notes
+    )

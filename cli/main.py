@@ -27,7 +27,8 @@ EXIT_INPUT = 3
 EXIT_OUTPUT = 4
 
 STRETCH_CHOICES = ("translate", "scale", "off")
-FORMAT_CHOICES = ("glb", "gltf")
+FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "bvh")
+ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 
 
@@ -76,14 +77,15 @@ def cli() -> None:
     "--character",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Rigged character: .glb or .gltf with a skin.",
+    help="Rigged character: .glb/.gltf with a skin, .usd/.usda/.usdc/.usdz with a UsdSkel "
+    "Skeleton, or .bvh.",
 )
 @click.option(
     "-o",
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Output file; its suffix (.glb, .gltf) picks the format.",
+    help="Output file; its suffix (.glb, .gltf, .usda, .usdc, .usd, .bvh) picks the format.",
 )
 @click.option(
     "--fps",
@@ -104,8 +106,19 @@ def cli() -> None:
     is_flag=True,
     help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
 )
+@click.option("--view", default=None, help="View of strokes that name none (default front).")
 @click.option(
-    "--view", "view", default=None, help="View of strokes that name none (default front)."
+    "--body-line",
+    "body_line",
+    default=None,
+    metavar="FROM:TO|NAME",
+    help="Body line of strokes that name none (default auto: the nearest chain).",
+)
+@click.option(
+    "--drawing",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
 )
 @click.option(
     "--format",
@@ -115,11 +128,19 @@ def cli() -> None:
     help="Output format, overriding the suffix.",
 )
 @click.option(
+    "--bvh-order",
+    type=click.Choice(ROTATION_ORDERS),
+    default="ZXY",
+    show_default=True,
+    help="BVH rotation channel order (ZXY writes Zrotation Xrotation Yrotation).",
+)
+@click.option(
     "--keep-animations",
     is_flag=True,
     help="Keep the character's own animations after the new one (which is index 0).",
 )
-@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
+@click.option("-v", "--verbose", is_flag=True, help="Also say what the stroke reader skipped.")
 @reports_errors
 def convert(
     strokes: Path,
@@ -129,11 +150,19 @@ def convert(
     stretch: str,
     preserve_volume: bool,
     view: str | None,
+    body_line: str | None,
+    drawing: int | None,
     output_format: str | None,
+    bvh_order: str,
     keep_animations: bool,
     quiet: bool,
+    verbose: bool,
 ) -> None:
-    """Animate CHARACTER with the strokes of STROKES and write the result to OUTPUT."""
+    """Animate CHARACTER with the strokes of STROKES and write the result to OUTPUT.
+
+    STROKES is a sketchanim stroke file (.json), an SVG (.svg), an InkML file (.inkml) or
+    Quick, Draw! raw data (.ndjson, or a .json list of drawings).
+    """
     from .convert import run_convert
 
     if preserve_volume and stretch != "scale":
@@ -146,9 +175,15 @@ def convert(
         stretch=stretch,
         preserve_volume=preserve_volume,
         view=view,
+        body_line=body_line,
+        drawing=drawing,
+        bvh_order=bvh_order,
         output_format=output_format,
         keep_animations=keep_animations,
     )
+    if verbose:
+        for line in summary.notes:
+            click.echo(f"sketchanim: note: {line}", err=True)
     for line in summary.warnings:
         click.echo(f"sketchanim: warning: {line}", err=True)
     if not quiet:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .clip import STRETCH_MODES, STRETCH_TRANSLATE
+from .sketch import BodyLineRef
 
 DEFAULT_FPS = 30.0
 #: Uniform samples along a key line (the body line's joint parameters are added to them).
@@ -27,6 +28,9 @@ class ConvertOptions:
         The view of strokes that name none (None: ``front``).
     line_samples : int
         Uniform samples along each key line before interpolation.
+    default_body_line : BodyLineRef or None
+        The body line of strokes that name none (None: ``"auto"``, the nearest maximal
+        chain) — stroke formats without body lines (Quick, Draw!, InkML) rely on it.
     """
 
     fps: float | None = None
@@ -34,6 +38,7 @@ class ConvertOptions:
     preserve_volume: bool = False
     default_view: str | None = None
     line_samples: int = DEFAULT_LINE_SAMPLES
+    default_body_line: BodyLineRef | None = None
 
     def __post_init__(self) -> None:
         if self.stretch not in STRETCH_MODES:

@@ -3,6 +3,7 @@ match_skeleton → pose_to_clip``, each step importable and tested alone."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -19,7 +20,7 @@ from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .skeleton import Skeleton
-from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, Sketch, Stroke
+from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
 from .strokes import arc_length_parameter, clean_stroke, sample_polyline
@@ -95,14 +96,17 @@ def plan_lines(
     skeleton: Skeleton,
     views: dict[str, View],
     default_view: str,
+    default_body_line: BodyLineRef | None = None,
 ) -> tuple[list[PlannedLine], list[str]]:
     """Group the strokes by body line, fix each line's mapping in its view and classify its
     strokes (key lines or one space-time curve).
 
     ``strokes`` are as read (a space-time curve's pauses are timing, so cleaning depends on
-    the use). Returns the lines sorted root-side first (by the depth of their root, ties in
-    stroke order), and warnings.
+    the use); a stroke naming no body line takes ``default_body_line`` (else ``"auto"``).
+    Returns the lines sorted root-side first (by the depth of their root, ties in stroke
+    order), and warnings.
     """
+    default_body_line = default_body_line or BodyLineRef(name=AUTO_LINE)
     rest = skeleton.rest_positions()
     by_key: dict[frozenset[int], _LineDraft] = {}
     warnings: list[str] = []
@@ -117,7 +121,8 @@ def plan_lines(
                 where=stroke.where,
             )
         if stroke.body_line is None:
-            raise InputError("the stroke names no body_line", where=stroke.where)
+            stroke = dataclasses.replace(stroke, body_line=default_body_line)
+            raw = dataclasses.replace(raw, body_line=default_body_line)
         view_name = stroke.view or default_view
         if view_name not in views:
             raise InputError(
@@ -316,7 +321,9 @@ def convert_sketch(
     for stroke in strokes:
         if stroke.key_time is not None and stroke.key_time < 0:
             raise InputError("key_time must not be negative", where=stroke.where)
-    lines, warnings = plan_lines(sketch, strokes, skeleton, views, default_view)
+    lines, warnings = plan_lines(
+        sketch, strokes, skeleton, views, default_view, options.default_body_line
+    )
     times = output_times(lines, fps) if lines else np.zeros(1)
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
@@ -381,6 +388,8 @@ def classify_strokes(
             out.append(None)
             continue
         body_length = None
+        if stroke.body_line is None:
+            stroke = dataclasses.replace(stroke, body_line=BodyLineRef(name=AUTO_LINE))
         if skeleton is not None and rest is not None and stroke.body_line is not None:
             view_name = stroke.view or default
             if view_name not in views:

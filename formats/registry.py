@@ -1,8 +1,10 @@
 """Which reader or writer handles a file: one suffix registry, the modules imported only when
-a file of theirs is read or written (so ``sketchanim --help`` never loads pygltflib)."""
+a file of theirs is read or written (so ``sketchanim --help`` never loads pygltflib, and USD's
+import cost is paid only for USD files)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from sketchanim.engine.character import Character
@@ -17,9 +19,22 @@ CHARACTER_SUFFIXES = {
     ".usda": "usd",
     ".usdc": "usd",
     ".usdz": "usd",
+    ".bvh": "bvh",
 }
-SKETCH_SUFFIXES = {".json": "json"}
-OUTPUT_FORMATS = {".glb": "glb", ".gltf": "gltf", ".usda": "usda", ".usdc": "usdc", ".usd": "usd"}
+SKETCH_SUFFIXES = {
+    ".json": "json",
+    ".svg": "svg",
+    ".inkml": "inkml",
+    ".ndjson": "quickdraw",
+}
+OUTPUT_FORMATS = {
+    ".glb": "glb",
+    ".gltf": "gltf",
+    ".usda": "usda",
+    ".usdc": "usdc",
+    ".usd": "usd",
+    ".bvh": "bvh",
+}
 
 
 def read_character(path: str | Path) -> Character:
@@ -36,13 +51,21 @@ def read_character(path: str | Path) -> Character:
         from .usd import read_character_usd
 
         return read_character_usd(path)
+    if kind == "bvh":
+        from .bvh import read_character_bvh
+
+        return read_character_bvh(path)
     from .gltf import read_character_gltf
 
     return read_character_gltf(path)
 
 
-def read_sketch(path: str | Path) -> Sketch:
-    """Read a stroke file, chosen by the file's suffix."""
+def read_sketch(path: str | Path, *, drawing: int | None = None) -> Sketch:
+    """Read a stroke file, chosen by its suffix (and, for ``.json``, by its content: a
+    sketchanim stroke file is an object, Quick, Draw! data a drawing or a list of them).
+
+    ``drawing`` picks a drawing of a Quick, Draw! file (default the first).
+    """
     path = Path(path)
     kind = SKETCH_SUFFIXES.get(path.suffix.lower())
     if kind is None:
@@ -51,9 +74,43 @@ def read_sketch(path: str | Path) -> Sketch:
             f"sketchanim reads {', '.join(sorted(SKETCH_SUFFIXES))}",
             file=str(path),
         )
+    if kind == "json" and _is_quickdraw_json(path):
+        kind = "quickdraw"
+    if drawing is not None and kind != "quickdraw":
+        raise InputError("--drawing picks a drawing of a Quick, Draw! file", file=str(path))
+    if kind == "svg":
+        from .strokes_svg import read_sketch_svg
+
+        return read_sketch_svg(path)
+    if kind == "inkml":
+        from .strokes_inkml import read_sketch_inkml
+
+        return read_sketch_inkml(path)
+    if kind == "quickdraw":
+        from .strokes_quickdraw import read_sketch_quickdraw
+
+        return read_sketch_quickdraw(path, drawing=drawing or 0)
     from .strokes_json import read_sketch_json
 
     return read_sketch_json(path)
+
+
+def _is_quickdraw_json(path: Path) -> bool:
+    """A ``.json`` file holding Quick, Draw! raw data (a drawing, or a list of them)."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(4096).lstrip()
+    except OSError:
+        return False
+    if head.startswith(b"["):
+        return True
+    if head.startswith(b"{") and b'"drawing"' in head and b"sketchanim.strokes" not in head:
+        try:
+            document = json.loads(path.read_bytes())
+        except (OSError, ValueError):
+            return False
+        return isinstance(document, dict) and "drawing" in document and "format" not in document
+    return False
 
 
 def output_format(path: str | Path, override: str | None = None) -> str:
@@ -84,8 +141,10 @@ def write_clip(
     output: str,
     animation_name: str = "sketchanim",
     keep_animations: bool = False,
-) -> None:
-    """Write ``clip`` on ``character`` to ``path`` in format ``output``."""
+    bvh_order: str = "ZXY",
+) -> tuple[str, ...]:
+    """Write ``clip`` on ``character`` to ``path`` in format ``output``; returns warnings
+    (what the format could not hold)."""
     if output in ("glb", "gltf"):
         from .gltf import write_clip_gltf
 
@@ -97,7 +156,7 @@ def write_clip(
             keep_animations=keep_animations,
             binary=output == "glb",
         )
-        return
+        return ()
     if output in ("usda", "usdc", "usd"):
         from .usd import write_clip_usd
 
@@ -106,6 +165,10 @@ def write_clip(
             raise OutputError(
                 f"a USD file written as {output} needs the suffix .{output}", file=str(path)
             )
-        write_clip_usd(target, character, clip, keep_animations=keep_animations)
-        return
+        report = write_clip_usd(target, character, clip, keep_animations=keep_animations)
+        return tuple(report.warnings)
+    if output == "bvh":
+        from .bvh import write_clip_bvh
+
+        return tuple(write_clip_bvh(path, character, clip, rotation_order=bvh_order))
     raise OutputError(f"unknown output format {output!r}", file=str(path))
