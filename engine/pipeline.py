@@ -120,9 +120,11 @@ def plan_lines(
                 f"(supported: {', '.join(SUPPORTED_KINDS)})",
                 where=stroke.where,
             )
-        if stroke.body_line is None:
-            stroke = dataclasses.replace(stroke, body_line=default_body_line)
-            raw = dataclasses.replace(raw, body_line=default_body_line)
+        body_line = stroke.body_line
+        if body_line is None:
+            body_line = default_body_line
+            stroke = dataclasses.replace(stroke, body_line=body_line)
+            raw = dataclasses.replace(raw, body_line=body_line)
         view_name = stroke.view or default_view
         if view_name not in views:
             raise InputError(
@@ -130,10 +132,10 @@ def plan_lines(
                 where=stroke.where,
             )
         try:
-            if stroke.body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
+            if body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
                 path = nearest_chain(skeleton, stroke.points, views[view_name], rest)
             else:
-                path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
+                path = resolve_path(skeleton, body_line, sketch.body_lines)
         except InputError as err:
             raise err.located(where=stroke.where) from None
         key = frozenset(path)
@@ -146,7 +148,7 @@ def plan_lines(
             draft = by_key[key] = _LineDraft(line=line, view=view_name, order=order)
         if draft.view != view_name:
             raise InputError(
-                f"its body line {stroke.body_line.describe()} is drawn in view "
+                f"its body line {body_line.describe()} is drawn in view "
                 f"{draft.view!r} by an earlier stroke and in view {view_name!r} here; "
                 "the strokes of one body line share one view",
                 where=stroke.where,

@@ -279,7 +279,7 @@ def encode_clip_gltf(
     """The bytes of a GLB (``binary``) or self-contained ``.gltf`` holding the animation."""
     source = character.source
     if character.source_format != "gltf" or not isinstance(source, GltfSource):
-        raise OutputError(f"cannot write glTF for a character read from {character.source_format}")
+        source = skeleton_source(character.skeleton)
     if clip.joint_names != character.skeleton.names:
         raise ValueError("the clip is not for this character's skeleton")
     document = copy.deepcopy(source.document)
@@ -354,6 +354,38 @@ def encode_clip_gltf(
     document.buffers[0].uri = pygltflib.DATA_URI_HEADER + base64.b64encode(bytes(blob)).decode()
     document.destroy_binary_blob()
     return document.gltf_to_json().encode("utf-8")
+
+
+def skeleton_source(skeleton: Skeleton) -> GltfSource:
+    """A glTF asset holding just a skeleton's joints as a node tree at their rest TRS (for a
+    character read from USD or BVH, whose meshes glTF output does not carry)."""
+    children: dict[int, list[int]] = {j: [] for j in range(skeleton.n_joints)}
+    for j, p in enumerate(skeleton.parents):
+        if p >= 0:
+            children[int(p)].append(j)
+    nodes = [
+        pygltflib.Node(
+            name=skeleton.names[j],
+            children=children[j],
+            translation=[float(v) for v in skeleton.translations[j]],
+            rotation=[float(v) for v in skeleton.rotations[j]],
+            scale=[float(v) for v in skeleton.scales[j]],
+        )
+        for j in range(skeleton.n_joints)
+    ]
+    roots = [j for j, p in enumerate(skeleton.parents) if p < 0]
+    document = pygltflib.GLTF2(
+        asset=pygltflib.Asset(generator="sketchanim"),
+        scene=0,
+        scenes=[pygltflib.Scene(nodes=roots)],
+        nodes=nodes,
+    )
+    return GltfSource(
+        document=document,
+        folder=Path("."),
+        joint_nodes=np.arange(skeleton.n_joints, dtype=np.int64),
+        pre=np.tile(np.eye(4), (skeleton.n_joints, 1, 1)),
+    )
 
 
 def _node_channels(

@@ -156,6 +156,11 @@ def write_clip(
             keep_animations=keep_animations,
             binary=output == "glb",
         )
+        if character.source_format != "gltf":
+            return (
+                f"the character was read from {character.source_format.upper()}: the glTF "
+                "holds its skeleton and animation, not its meshes",
+            )
         return ()
     if output in ("usda", "usdc", "usd"):
         from .usd import write_clip_usd

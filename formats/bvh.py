@@ -1,0 +1,746 @@
+"""BVH (Biovision Hierarchy) characters in, BVH motion out (see ``BVH.md``).
+
+Reading: the HIERARCHY's ROOT and JOINTs become the skeleton in file (depth-first) order,
+each joint's rest local translation its OFFSET, rest rotation identity, scale 1. An
+``End Site`` becomes a leaf joint ``<parent>_End`` only when its OFFSET is not zero. BVH
+declares no units: values are taken as metres, +Y up, without scaling. The MOTION table is
+kept (``BvhSource``) and :func:`motion_clip_bvh` turns it into a :class:`Clip`.
+
+Writing (DESIGN.md "Writers"): one ROOT (a forest goes under a synthetic ``Root``); names
+sanitised to ``[A-Za-z0-9_.-]``; every joint a JOINT with rotation channels, a leaf ending
+in a zero ``End Site``. BVH has neither scale nor rest rotations, so each joint's world
+matrix is reduced to its orthonormal rotation ``U`` and position ``p``; the local rotation
+is ``U_parent^T U`` and the local offset ``U_parent^T (p − p_parent)``. OFFSETs are those
+offsets in the rest pose; a non-root joint whose offset leaves its OFFSET in some frame (a
+stretched bone) also gets position channels, which replace its OFFSET. Joint positions are
+therefore exact in every frame.
+
+Conventions converted here and nowhere else: BVH's degrees and per-joint Euler order.
+``Zrotation Xrotation Yrotation`` means the local rotation ``Rz · Rx · Ry`` (column
+vectors), scipy's intrinsic ``Rotation.from_euler("ZXY", [z, x, y])``.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from sketchanim.engine.character import Character
+from sketchanim.engine.clip import Clip
+from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.skeleton import Skeleton, world_matrices
+from sketchanim.engine.transforms import make_hemisphere_continuous
+
+from .output import write_atomically
+
+FloatArray = NDArray[np.float64]
+
+BVH_SUFFIXES = (".bvh",)
+POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
+#: The rotation orders the writer takes (``"ZXY"``: ``Zrotation Xrotation Yrotation``).
+ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+DEFAULT_ROTATION_ORDER = "ZXY"
+#: A non-root joint gets position channels when its local offset leaves its OFFSET by more
+#: than this times the rest size (the largest side of the rest joints' bounding box).
+STRETCH_TOLERANCE = 1e-6
+#: Scales this close to 1 are no scale.
+SCALE_TOLERANCE = 1e-6
+#: A clip time within this many seconds of ``k / fps`` is frame ``k``.
+GRID_TOLERANCE = 1e-6
+#: The name of the ROOT added over a skeleton with several roots.
+SYNTHETIC_ROOT = "Root"
+SCALE_WARNING = (
+    "BVH has no scale: scaled joints are written as rotations and positions "
+    "(exact joint positions; mesh stretch is lost)"
+)
+
+#: Motion values: 10 significant digits (positions in metres, angles in degrees) keep joint
+#: positions within 1e-8 of the rig's size; OFFSETs get 15.
+MOTION_FORMAT = "%.10g"
+OFFSET_FORMAT = "%.15g"
+#: ``Frame Time`` with at least 7 significant digits, trailing zeros kept (1/25 s is
+#: ``0.04000000``): ``0.041667`` would read back as 23.9998 fps.
+FRAME_TIME_FORMAT = "%#.7g"
+
+_CHANNEL_LOOKUP = {name.lower(): name for name in CHANNEL_NAMES}
+_UNSAFE_NAME = re.compile(r"[^A-Za-z0-9_.\-]")
+_TOKEN = re.compile(r"[{}]|[^\s{}]+")
+
+
+@dataclass(frozen=True)
+class BvhSource:
+    """What a BVH file held beyond the skeleton: its channels and its own motion.
+
+    Attributes
+    ----------
+    channels : tuple of tuple of str, (J,)
+        The CHANNELS of each skeleton joint as listed (canonical spelling, ``Xposition`` …
+        ``Zrotation``); ``()`` for a leaf made from an End Site.
+    frames : (F, C) float
+        The MOTION rows: C is the total channel count, columns in hierarchy order.
+    frame_time : float, seconds
+        ``Frame Time``.
+    """
+
+    channels: tuple[tuple[str, ...], ...]
+    frames: FloatArray
+    frame_time: float
+
+    def __post_init__(self) -> None:
+        frames = np.array(self.frames, dtype=np.float64)
+        frames.setflags(write=False)
+        object.__setattr__(self, "frames", frames)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+
+# reading ------------------------------------------------------------------------------------
+
+
+def read_character_bvh(path: str | Path) -> Character:
+    """Read a BVH file into a :class:`Character` (InputError naming the file and line)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such file", file=str(path)) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
+    try:
+        return decode_character_bvh(data, name=path.stem)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
+
+
+def decode_character_bvh(data: bytes | str, *, name: str = "character") -> Character:
+    """A :class:`Character` from the text (or bytes) of a BVH file.
+
+    Errors are :class:`InputError` whose ``where`` is the line (``line 412``).
+    """
+    if isinstance(data, bytes):
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            text = data.decode("latin-1")
+    else:
+        text = data
+    lines = text.splitlines()
+    motion_line = next(
+        (n for n, line in enumerate(lines, start=1) if line.split()[:1] == ["MOTION"]), None
+    )
+    hierarchy = lines[: motion_line - 1] if motion_line else lines
+    joints = _HierarchyParser(hierarchy, end_line=motion_line or max(len(lines), 1)).parse()
+    if motion_line is None:
+        raise _error(len(lines), "the file has no MOTION section")
+    frames, frame_time = _parse_motion(lines, motion_line, sum(len(j.channels) for j in joints))
+
+    skeleton_joints = joints  # depth-first, each End Site after its joint's channels
+    index = {id(j): i for i, j in enumerate(skeleton_joints)}
+    parents = np.array(
+        [-1 if j.parent is None else index[id(j.parent)] for j in skeleton_joints], dtype=np.int64
+    )
+    names = _joint_names(skeleton_joints, parents)
+    n_joints = len(skeleton_joints)
+    skeleton = Skeleton(
+        names=tuple(names),
+        parents=parents,
+        translations=np.array([j.offset for j in skeleton_joints]).reshape(n_joints, 3),
+        rotations=np.tile([0.0, 0.0, 0.0, 1.0], (n_joints, 1)),
+        scales=np.ones((n_joints, 3)),
+    )
+    source = BvhSource(
+        channels=tuple(j.channels for j in skeleton_joints),
+        frames=frames,
+        frame_time=frame_time,
+    )
+    return Character(skeleton=skeleton, name=name, source_format="bvh", source=source)
+
+
+@dataclass(eq=False)
+class _Joint:
+    name: str
+    parent: _Joint | None
+    line: int
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    channels: tuple[str, ...] = ()
+    is_end_site: bool = False
+
+
+def _error(line: int, message: str) -> InputError:
+    return InputError(message, where=f"line {line}")
+
+
+class _HierarchyParser:
+    """Recursive descent over the HIERARCHY's tokens; every token knows its line."""
+
+    def __init__(self, lines: list[str], *, end_line: int):
+        self.tokens: list[tuple[int, str]] = [
+            (number, token)
+            for number, line in enumerate(lines, start=1)
+            for token in _TOKEN.findall(line)
+        ]
+        self.pos = 0
+        self.end_line = end_line  # the MOTION line, else the file's last
+        self.joints: list[_Joint] = []
+
+    def peek(self) -> tuple[int, str] | None:
+        return self.tokens[self.pos] if self.pos < len(self.tokens) else None
+
+    def take(self, expected: str) -> tuple[int, str]:
+        item = self.peek()
+        if item is None:
+            raise _error(
+                self.end_line,
+                f"the hierarchy ends where {expected} was expected"
+                + (" (the hierarchy's braces do not balance)" if "'}'" in expected else ""),
+            )
+        self.pos += 1
+        return item
+
+    def rest_of_line(self, line: int) -> list[str]:
+        """The tokens left on ``line`` up to (not including) a brace."""
+        out = []
+        while (item := self.peek()) is not None and item[0] == line and item[1] not in "{}":
+            out.append(item[1])
+            self.pos += 1
+        return out
+
+    def parse(self) -> list[_Joint]:
+        """The joints, depth-first (End Sites with a non-zero OFFSET included)."""
+        if self.peek() is None:
+            raise _error(1, "is empty; a BVH file starts with HIERARCHY")
+        line, token = self.take("HIERARCHY")
+        if token != "HIERARCHY":
+            raise _error(line, f"expected HIERARCHY, found {token!r}; is this a BVH file?")
+        root: _Joint | None = None
+        while (item := self.peek()) is not None:
+            line, token = item
+            if token == "ROOT":
+                if root is not None:
+                    self.pos += 1
+                    name = " ".join(self.rest_of_line(line))
+                    raise _error(
+                        line,
+                        f"a second ROOT {name!r} (the first, {root.name!r}, is on line "
+                        f"{root.line}); sketchanim reads BVH files with exactly one ROOT",
+                    )
+                root = self.parse_joint(None)
+            elif token == "}":
+                raise _error(line, "'}' closes nothing: the hierarchy's braces do not balance")
+            else:
+                raise _error(line, f"expected ROOT or MOTION, found {token!r}")
+        if root is None:
+            raise _error(self.end_line, "the hierarchy has no ROOT")
+        return self.joints
+
+    def parse_joint(self, parent: _Joint | None) -> _Joint:
+        line, keyword = self.take("ROOT or JOINT")
+        name = " ".join(self.rest_of_line(line))
+        if not name:
+            raise _error(line, f"{keyword} without a name")
+        joint = _Joint(name=name, parent=parent, line=line)
+        self.joints.append(joint)
+        self.expect_open(f"{keyword} {name}")
+        has_offset = has_channels = False
+        label = f"{keyword} {name!r} (line {line})"
+        while True:
+            at, token = self.take(f"'}}' closing {label}")
+            if token == "}":
+                break
+            if token == "OFFSET":
+                if has_offset:
+                    raise _error(at, f"a second OFFSET in {label}")
+                joint.offset = self.parse_offset(at)
+                has_offset = True
+            elif token == "CHANNELS":
+                if has_channels:
+                    raise _error(at, f"a second CHANNELS in {label}")
+                joint.channels = self.parse_channels(at)
+                has_channels = True
+            elif token == "JOINT":
+                self.pos -= 1
+                self.parse_joint(joint)
+            elif token == "End":
+                self.parse_end_site(joint, at)
+            elif token == "ROOT":
+                raise _error(
+                    at,
+                    f"ROOT inside {label}: a '}}' is missing (the hierarchy's braces do "
+                    "not balance)",
+                )
+            else:
+                raise _error(at, f"unexpected {token!r} in {label}")
+        if not has_offset:
+            raise _error(line, f"{label} has no OFFSET")
+        return joint
+
+    def expect_open(self, what: str) -> None:
+        at, token = self.take(f"'{{' after {what}")
+        if token != "{":
+            raise _error(at, f"expected '{{' after {what}, found {token!r}")
+
+    def parse_offset(self, line: int) -> tuple[float, float, float]:
+        values = self.rest_of_line(line)
+        if len(values) != 3:
+            raise _error(line, f"OFFSET needs 3 numbers, found {len(values)}")
+        x, y, z = (_number(v, line, "OFFSET value") for v in values)
+        return (x, y, z)
+
+    def parse_channels(self, line: int) -> tuple[str, ...]:
+        words = self.rest_of_line(line)
+        if not words:
+            raise _error(line, "CHANNELS without a count")
+        try:
+            count = int(words[0])
+        except ValueError:
+            raise _error(line, f"CHANNELS count {words[0]!r} is not a whole number") from None
+        names = words[1:]
+        if count != len(names):
+            raise _error(line, f"CHANNELS says {count} but {len(names)} channel names follow it")
+        channels = []
+        for word in names:
+            channel = _CHANNEL_LOOKUP.get(word.lower())
+            if channel is None:
+                raise _error(
+                    line, f"unknown channel {word!r}; BVH channels are {', '.join(CHANNEL_NAMES)}"
+                )
+            if channel in channels:
+                raise _error(line, f"channel {channel} is listed twice")
+            channels.append(channel)
+        return tuple(channels)
+
+    def parse_end_site(self, joint: _Joint, line: int) -> None:
+        at, token = self.take("'Site' after 'End'")
+        if token != "Site":
+            raise _error(at, f"expected 'End Site', found 'End {token}'")
+        self.expect_open("End Site")
+        at, token = self.take("OFFSET in End Site")
+        if token != "OFFSET":
+            raise _error(at, f"expected OFFSET in End Site, found {token!r}")
+        offset = self.parse_offset(at)
+        at, token = self.take("'}' closing End Site")
+        if token != "}":
+            raise _error(at, f"expected '}}' closing End Site (line {line}), found {token!r}")
+        if any(v != 0.0 for v in offset):
+            self.joints.append(
+                _Joint(name="", parent=joint, line=line, offset=offset, is_end_site=True)
+            )
+
+
+def _joint_names(joints: list[_Joint], parents: NDArray[np.int64]) -> list[str]:
+    """File names made unique (``_2``, ``_3`` … on repeats); an End Site is
+    ``<parent>_End``, numbered the same way if a joint already has that name."""
+    names = _unique([j.name for j in joints if not j.is_end_site], suffix="_")
+    real = iter(names)
+    out = [next(real) if not j.is_end_site else "" for j in joints]
+    taken = set(out)
+    for i, joint in enumerate(joints):
+        if joint.is_end_site:
+            base = out[int(parents[i])] + "_End"
+            name, k = base, 2
+            while name in taken:
+                name, k = f"{base}_{k}", k + 1
+            out[i] = name
+            taken.add(name)
+    return out
+
+
+def _number(text: str, line: int, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise _error(line, f"{what} {text!r} is not a number") from None
+    if not np.isfinite(value):
+        raise _error(line, f"{what} {text!r} is not a finite number")
+    return value
+
+
+_FRAMES = re.compile(r"^\s*Frames\s*:\s*(\S+)\s*$", re.IGNORECASE)
+_FRAME_TIME = re.compile(r"^\s*Frame\s+Time\s*:\s*(\S+)\s*$", re.IGNORECASE)
+
+
+def _parse_motion(lines: list[str], motion_line: int, n_channels: int) -> tuple[FloatArray, float]:
+    """The MOTION table ``(F, C)`` and the frame time; rows past ``Frames:`` are ignored."""
+    if lines[motion_line - 1].split() != ["MOTION"]:
+        raise _error(motion_line, "MOTION must stand alone on its line")
+    rows = [
+        (n, line)
+        for n, line in enumerate(lines[motion_line:], start=motion_line + 1)
+        if line.strip()
+    ]
+    cursor = 0
+
+    def header(pattern: re.Pattern[str], what: str) -> tuple[int, str]:
+        nonlocal cursor
+        if cursor >= len(rows):
+            raise _error(len(lines), f"the file ends where '{what}' was expected")
+        n, line = rows[cursor]
+        cursor += 1
+        match = pattern.match(line)
+        if match is None:
+            raise _error(n, f"expected '{what}', found {line.strip()!r}")
+        return n, match.group(1)
+
+    n, text = header(_FRAMES, "Frames: <count>")
+    try:
+        n_frames = int(text)
+    except ValueError:
+        raise _error(n, f"Frames: {text!r} is not a whole number") from None
+    if n_frames < 0:
+        raise _error(n, f"Frames: {n_frames} is negative")
+    n, text = header(_FRAME_TIME, "Frame Time: <seconds>")
+    frame_time = _number(text, n, "Frame Time")
+    if not frame_time > 0:
+        raise _error(n, f"Frame Time {text} is not positive")
+    if n_channels == 0:
+        return np.zeros((n_frames, 0)), frame_time
+
+    body = rows[cursor : cursor + n_frames]
+    if len(body) < n_frames:
+        last = body[-1][0] if body else n
+        raise _error(
+            last,
+            f"the file is truncated: Frames: {n_frames} but it ends after {len(body)} motion rows",
+        )
+    tokens: list[str] = []
+    numbers: list[int] = []
+    for row, (number, line) in enumerate(body):
+        values = line.split()
+        if len(values) != n_channels:
+            cut = row == len(rows) - cursor - 1 and len(values) < n_channels
+            raise _error(
+                number,
+                f"{len(values)} values, the hierarchy has {n_channels} channels"
+                + (" (the file is truncated)" if cut else ""),
+            )
+        tokens.extend(values)
+        numbers.append(number)
+    try:
+        frames = np.array(tokens, dtype=np.float64).reshape(n_frames, n_channels)
+    except ValueError:
+        frames = None
+    if frames is None or not np.all(np.isfinite(frames)):
+        for row, line_number in enumerate(numbers):
+            for text in tokens[row * n_channels : (row + 1) * n_channels]:
+                _number(text, line_number, "motion value")
+    assert frames is not None
+    return frames, frame_time
+
+
+def motion_clip_bvh(character: Character) -> Clip:
+    """The file's own MOTION as a :class:`Clip` on ``character.skeleton``.
+
+    Position channels replace the OFFSET's components for that frame; rotation channels
+    compose in their listed order (``Zrotation Xrotation Yrotation``: ``Rz · Rx · Ry``).
+    Frame ``k`` is at ``k × Frame Time``; a file with ``Frames: 0`` gives one frame at rest.
+    """
+    source = character.source
+    if character.source_format != "bvh" or not isinstance(source, BvhSource):
+        raise InputError(f"has no BVH motion (it was read from {character.source_format})")
+    skeleton = character.skeleton
+    frames = source.frames
+    n_frames, n_joints = max(source.n_frames, 1), skeleton.n_joints
+    channels_of = source.channels if source.n_frames else ((),) * n_joints
+    translations = np.empty((n_frames, n_joints, 3))
+    translations[:] = skeleton.translations
+    rotations = np.empty((n_frames, n_joints, 4))
+    rotations[:] = (0.0, 0.0, 0.0, 1.0)
+    column = 0
+    for j, channels in enumerate(channels_of):
+        order = ""
+        angle_columns = []
+        for channel in channels:
+            if channel in POSITION_CHANNELS:
+                translations[:, j, "XYZ".index(channel[0])] = frames[:, column]
+            else:
+                order += channel[0]
+                angle_columns.append(column)
+            column += 1
+        if order:
+            rotations[:, j] = Rotation.from_euler(
+                order, frames[:, angle_columns], degrees=True
+            ).as_quat()
+    return Clip(
+        fps=source.fps,
+        times=np.arange(n_frames) * source.frame_time,
+        rotations=make_hemisphere_continuous(rotations, axis=0),
+        translations=translations,
+        scales=np.ones((n_frames, n_joints, 3)),
+        joint_names=skeleton.names,
+    )
+
+
+# writing ------------------------------------------------------------------------------------
+
+
+def write_clip_bvh(
+    path: str | Path,
+    character: Character,
+    clip: Clip,
+    *,
+    rotation_order: str = DEFAULT_ROTATION_ORDER,
+    stretch_scale_warning: bool = False,
+) -> tuple[str, ...]:
+    """Write ``clip`` on ``character``'s skeleton as a BVH file; return the warnings."""
+    data, notes = encode_clip_bvh(
+        character,
+        clip,
+        rotation_order=rotation_order,
+        stretch_scale_warning=stretch_scale_warning,
+    )
+    write_atomically(path, data)
+    return notes
+
+
+def encode_clip_bvh(
+    character: Character,
+    clip: Clip,
+    *,
+    rotation_order: str = DEFAULT_ROTATION_ORDER,
+    stretch_scale_warning: bool = False,
+) -> tuple[bytes, tuple[str, ...]]:
+    """The bytes of a BVH file holding ``clip``, and the warnings of what BVH lost.
+
+    Any character will do (glTF, USD, BVH): only its skeleton is used. Only the clip's
+    frames on the grid ``k / clip.fps`` are written (BVH has one frame time); key times off
+    the grid are dropped. ``stretch_scale_warning`` (``--stretch scale`` asked for) adds
+    :data:`SCALE_WARNING` even when no scale in the clip leaves 1.
+    """
+    order = rotation_order.upper()
+    if order not in ROTATION_ORDERS:
+        raise ValueError(
+            f"rotation_order must be one of {', '.join(ROTATION_ORDERS)}, not {rotation_order!r}"
+        )
+    skeleton = character.skeleton
+    if clip.joint_names != skeleton.names:
+        raise ValueError("the clip is not for this character's skeleton")
+    if skeleton.n_joints == 0:
+        raise OutputError("cannot write BVH for a skeleton without joints")
+    selected = _grid_frames(clip)
+    notes: list[str] = []
+    if (
+        stretch_scale_warning
+        or np.any(np.abs(clip.scales[selected] - 1.0) > SCALE_TOLERANCE)
+        or np.any(np.abs(skeleton.scales - 1.0) > SCALE_TOLERANCE)
+    ):
+        notes.append(SCALE_WARNING)
+
+    size = _rest_size(skeleton)
+    world = np.concatenate(
+        [
+            skeleton.rest_world_matrices()[None],
+            world_matrices(
+                skeleton,
+                clip.rotations[selected],
+                clip.translations[selected],
+                clip.scales[selected],
+            ),
+        ]
+    )
+    linear = world[..., :3, :3]  # frame 0 is the rest pose, then the T written frames
+    # BVH frames are aligned with the world at rest (Blender's convention): all channels
+    # zero is the rest pose, so a written file read back has the same rest pose.
+    frame_axes = _rotation_parts(linear)
+    frame_axes = frame_axes @ frame_axes[0].swapaxes(-1, -2)[None]
+    parents = skeleton.parents
+    is_root = parents < 0
+    up = np.where(is_root, 0, parents)
+    parent_axes_t = frame_axes[:, up].swapaxes(-1, -2)  # U_parent^T
+    parent_axes_t[:, is_root] = np.eye(3)
+    parent_linear = linear[:, up]
+    parent_linear[:, is_root] = np.eye(3)
+    local_rotations = parent_axes_t[1:] @ frame_axes[1:]
+    # p_j - p_parent is the parent's world linear part times j's local translation: taking
+    # it so (not as a difference of positions) keeps OFFSETs free of cancellation.
+    local_translations = np.concatenate([skeleton.translations[None], clip.translations[selected]])
+    local_offsets = np.einsum(
+        "tjki,tjk->tji",
+        parent_axes_t.swapaxes(-1, -2),
+        np.einsum("tjik,tjk->tji", parent_linear, local_translations),
+    )
+    offsets, moves = local_offsets[0], local_offsets[1:]
+
+    n_roots = int(np.count_nonzero(is_root))
+    forest = n_roots > 1
+    stretched = np.abs(moves - offsets).max(axis=(0, 2)) > STRETCH_TOLERANCE * size
+    with_position = stretched | (is_root & (not forest))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # scipy's "Gimbal lock detected"
+        angles = Rotation.from_matrix(local_rotations.reshape(-1, 3, 3)).as_euler(order)
+    angles = np.unwrap(angles.reshape(local_rotations.shape[:2] + (3,)), axis=0)
+    values = np.concatenate([moves, np.degrees(angles)], axis=2)  # (T, J, 6)
+
+    names = _unique([_sanitise(n) for n in skeleton.names], suffix="_")
+    node_parents = parents
+    if forest:
+        root_name = _unique([*names, SYNTHETIC_ROOT], suffix="_")[-1]
+        notes.append(
+            f"the skeleton has {n_roots} roots and BVH one ROOT: its trees are written under "
+            f"a ROOT {root_name!r} added at the origin"
+        )
+        names = [root_name, *names]
+        node_parents = np.concatenate([[-1], np.where(is_root, 0, parents + 1)])
+        offsets = np.vstack([np.zeros((1, 3)), offsets])
+        values = np.concatenate([np.zeros((values.shape[0], 1, 6)), values], axis=1)
+        with_position = np.concatenate([[True], with_position])
+
+    hierarchy, columns = _hierarchy_text(
+        names, node_parents, _snap(offsets, 1e-12 * size), with_position, order
+    )
+    motion = values[:, columns[:, 0], columns[:, 1]]  # (T, C)
+    motion = _snap(motion, np.where(columns[:, 1] < 3, 1e-12 * size, 1e-10))
+    if not (np.all(np.isfinite(motion)) and np.all(np.isfinite(offsets))):
+        raise OutputError("the BVH motion would hold a non-finite value (NaN or infinity)")
+    frame_time = FRAME_TIME_FORMAT % (1.0 / clip.fps)
+    row = " ".join([MOTION_FORMAT] * motion.shape[1]) + "\n"
+    text = "".join(
+        [
+            hierarchy,
+            "MOTION\n",
+            f"Frames: {motion.shape[0]}\n",
+            f"Frame Time: {frame_time}\n",
+            *(row % tuple(r) for r in motion.tolist()),
+        ]
+    )
+    return text.encode("ascii"), tuple(notes)
+
+
+def _grid_frames(clip: Clip) -> NDArray[np.int64]:
+    """Indices of the clip frames at ``k / fps`` for ``k = 0, 1, …`` (consecutive)."""
+    if not (np.isfinite(clip.fps) and clip.fps > 0):
+        raise OutputError(f"cannot write BVH at {clip.fps} fps")
+    if clip.n_frames == 0:
+        raise OutputError("cannot write BVH for a clip without frames")
+    k = np.rint(clip.times * clip.fps)
+    on_grid = np.abs(clip.times - k / clip.fps) <= GRID_TOLERANCE
+    selected = np.flatnonzero(on_grid)
+    if not np.array_equal(k[selected], np.arange(len(selected))):
+        raise OutputError(
+            "BVH needs one frame every 1/fps s from 0: the clip's frames on the "
+            f"{clip.fps:g} fps grid are not consecutive from time 0"
+        )
+    return selected
+
+
+def _rest_size(skeleton: Skeleton) -> float:
+    """The largest side of the rest joints' bounding box (1 for a single point)."""
+    size = float(np.ptp(skeleton.rest_positions(), axis=0).max())
+    return size if size > 0 else 1.0
+
+
+def _rotation_parts(linear: FloatArray) -> FloatArray:
+    """Proper rotations ``(..., 3, 3)`` nearest the linear parts of world matrices.
+
+    Columns are normalised (removing scale); a mirror flips the x axis back; where scale
+    has sheared the axes, the orthonormal polar factor (SVD) is taken instead.
+    """
+    columns = np.ascontiguousarray(linear.swapaxes(-1, -2))  # (..., axis, xyz)
+    norms = np.sqrt(np.einsum("...ij,...ij->...i", columns, columns))
+    columns /= np.maximum(norms, 1e-300)[..., None]
+    x, y, z = columns[..., 0, :], columns[..., 1, :], columns[..., 2, :]
+    # np.linalg.det costs ~10x more than these products on (T, J) stacks of 3x3
+    det = (
+        x[..., 0] * (y[..., 1] * z[..., 2] - y[..., 2] * z[..., 1])
+        - x[..., 1] * (y[..., 0] * z[..., 2] - y[..., 2] * z[..., 0])
+        + x[..., 2] * (y[..., 0] * z[..., 1] - y[..., 1] * z[..., 0])
+    )
+    x *= np.where(det < 0, -1.0, 1.0)[..., None]
+    skew = np.maximum(
+        np.abs(np.einsum("...i,...i->...", x, y)),
+        np.maximum(
+            np.abs(np.einsum("...i,...i->...", x, z)), np.abs(np.einsum("...i,...i->...", y, z))
+        ),
+    )
+    axes = columns.swapaxes(-1, -2)
+    sheared = (skew > 1e-9) | (norms.min(axis=-1) < 1e-300)
+    if np.any(sheared):
+        u, _, vt = np.linalg.svd(linear[sheared])
+        flip = np.linalg.det(u @ vt) < 0
+        u[flip, :, 2] *= -1.0
+        axes[sheared] = u @ vt
+    return axes
+
+
+def _snap(values: FloatArray, tiny: float | FloatArray) -> FloatArray:
+    """Zero what is below ``tiny`` (rounding noise) and turn ``-0.0`` into ``0.0``."""
+    return np.where(np.abs(values) < tiny, 0.0, values) + 0.0
+
+
+def _sanitise(name: str) -> str:
+    """``mixamorig:Hips`` -> ``mixamorig_Hips``: spaces, ``:`` and any character outside
+    ``[A-Za-z0-9_.-]`` become ``_``."""
+    return _UNSAFE_NAME.sub("_", name) or "_"
+
+
+def _unique(names: list[str], *, suffix: str) -> list[str]:
+    """Names made unique: the first of each keeps it, later ones get ``_2``, ``_3`` … (never
+    a name another joint has)."""
+    taken = set(names)
+    seen: set[str] = set()
+    out = []
+    for name in names:
+        if name in seen:
+            k = 2
+            while f"{name}{suffix}{k}" in taken:
+                k += 1
+            name = f"{name}{suffix}{k}"
+            taken.add(name)
+        seen.add(name)
+        out.append(name)
+    return out
+
+
+def _hierarchy_text(
+    names: list[str],
+    parents: NDArray[np.int64],
+    offsets: FloatArray,
+    with_position: NDArray[np.bool_],
+    order: str,
+) -> tuple[str, NDArray[np.int64]]:
+    """The HIERARCHY section, depth-first, and the ``(node, value)`` of every motion column
+    (value 0-2: position x y z, 3-5: the angles in ``order``)."""
+    children: list[list[int]] = [[] for _ in names]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            children[int(p)].append(j)
+    rotation_channels = " ".join(f"{axis}rotation" for axis in order)
+    out = ["HIERARCHY\n"]
+    columns: list[tuple[int, int]] = []
+    stack: list[tuple[int, int, bool]] = [(0, 0, False)]
+    while stack:
+        j, depth, closing = stack.pop()
+        pad = "\t" * depth
+        if closing:
+            out.append(f"{pad}}}\n")
+            continue
+        offset = " ".join(OFFSET_FORMAT % v for v in offsets[j])
+        if with_position[j]:
+            channels = f"6 Xposition Yposition Zposition {rotation_channels}"
+            columns.extend((j, c) for c in range(6))
+        else:
+            channels = f"3 {rotation_channels}"
+            columns.extend((j, c) for c in range(3, 6))
+        out.append(
+            f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {names[j]}\n{pad}{{\n"
+            f"{pad}\tOFFSET {offset}\n{pad}\tCHANNELS {channels}\n"
+        )
+        if not children[j]:
+            out.append(f"{pad}\tEnd Site\n{pad}\t{{\n{pad}\t\tOFFSET 0 0 0\n{pad}\t}}\n")
+        stack.append((j, depth, True))
+        stack.extend((c, depth + 1, False) for c in reversed(children[j]))
+    return "".join(out), np.array(columns, dtype=np.int64).reshape(-1, 2)
