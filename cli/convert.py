@@ -92,7 +92,7 @@ def run_convert(
         report = result.report
         where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""
         lines.append(f"  --stretch scale: largest shear {report.max_shear_deg:.3f} deg{where}")
-    warnings = (*result.warnings, *written)
+    warnings = (*sketch.warnings, *result.warnings, *written)
     return ConvertSummary(
         lines=tuple(lines), warnings=tuple(dict.fromkeys(warnings)), notes=sketch.notes
     )

@@ -4,6 +4,7 @@ match_skeleton → pose_to_clip``, each step importable and tested alone."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -111,7 +112,14 @@ def plan_lines(
     by_key: dict[frozenset[int], _LineDraft] = {}
     warnings: list[str] = []
     for order, raw in enumerate(strokes):
-        stroke = clean_stroke(raw)  # validation for every kind
+        try:
+            stroke = clean_stroke(raw)  # validation for every kind
+        except InputError as err:
+            automatic = raw.body_line is None and default_body_line.name == AUTO_LINE
+            if not (automatic and raw.n_samples >= 1 and _is_a_tap(err)):
+                raise
+            warnings.append(f"{raw.where}: {err.message}; the stroke (a tap) is skipped")
+            continue
         if stroke.kind not in KINDS:
             raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
         if stroke.kind not in SUPPORTED_KINDS:
@@ -146,13 +154,18 @@ def plan_lines(
             except InputError as err:
                 raise err.located(where=stroke.where) from None
             draft = by_key[key] = _LineDraft(line=line, view=view_name, order=order)
+        # With its body line chosen automatically, a stroke that cannot join the line it
+        # landed on is passed over with a warning; with a line the file names, it is an error.
+        chosen = body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines
+        refuse = functools.partial(_refuse, stroke, draft.line.label, chosen, warnings)
+
         if draft.view != view_name:
-            raise InputError(
+            refuse(
                 f"its body line {body_line.describe()} is drawn in view "
                 f"{draft.view!r} by an earlier stroke and in view {view_name!r} here; "
-                "the strokes of one body line share one view",
-                where=stroke.where,
+                "the strokes of one body line share one view"
             )
+            continue
         classified = classify_stroke(
             raw if stroke.kind != KEY else stroke,
             body_length_px=draft.line.projected_length or None,
@@ -161,12 +174,12 @@ def plan_lines(
         if classified.kind == SPACE_TIME:
             if draft.curve is not None or draft.keys:
                 other = draft.curve.stroke if draft.curve is not None else draft.keys[0]
-                raise InputError(
+                refuse(
                     f"its body line is already driven by {other.where}; a body line takes "
                     "key strokes or one space-time curve (over-sketching keys onto a curve "
-                    "is not supported yet)",
-                    where=stroke.where,
+                    "is not supported yet)"
                 )
+                continue
             draft.curve = classified
             continue
         if stroke.key_time is None:
@@ -178,24 +191,26 @@ def plan_lines(
                 where=stroke.where,
             )
         if draft.curve is not None:
-            raise InputError(
+            refuse(
                 f"its body line is already driven by the space-time curve "
                 f"{draft.curve.stroke.where}; over-sketching keys onto a curve is not "
-                "supported yet",
-                where=stroke.where,
+                "supported yet"
             )
-        for other in draft.keys:
-            if abs(_key_time(other) - stroke.key_time) <= 1e-9:
-                raise InputError(
-                    f"key_time {stroke.key_time:g} s is also the key time of {other.where} "
-                    "on the same body line",
-                    where=stroke.where,
-                )
+            continue
+        clash = next((o for o in draft.keys if abs(_key_time(o) - stroke.key_time) <= 1e-9), None)
+        if clash is not None:
+            refuse(
+                f"key_time {stroke.key_time:g} s is also the key time of {clash.where} "
+                "on the same body line"
+            )
+            continue
         draft.keys.append(stroke)
 
     depths = skeleton.depths()
     planned: list[PlannedLine] = []
     for draft in by_key.values():
+        if not draft.keys and draft.curve is None:
+            continue  # every stroke that landed on it was passed over
         view = views[draft.view]
         line = draft.line
         if line.projected_length <= 0:
@@ -210,6 +225,17 @@ def plan_lines(
     return planned, warnings
 
 
+def _refuse(stroke: Stroke, label: str, chosen: bool, warnings: list[str], problem: str) -> None:
+    """A stroke that cannot join its body line: an error when the file named the line, a
+    warning (the stroke passed over) when the line was chosen as the nearest chain."""
+    if not chosen:
+        raise InputError(problem, where=stroke.where)
+    warnings.append(
+        f"{stroke.where}: {problem}; the stroke is skipped (its body line {label} was "
+        "chosen as the nearest chain)"
+    )
+
+
 @dataclass
 class _LineDraft:
     """A body line while its strokes are being gathered."""
@@ -219,6 +245,11 @@ class _LineDraft:
     order: int
     keys: list[Stroke] = field(default_factory=list)
     curve: StrokeClassification | None = None
+
+
+def _is_a_tap(err: InputError) -> bool:
+    """A pen tap: a stroke of one sample or with no length (recordings hold many)."""
+    return "single sample" in err.message or "no length" in err.message
 
 
 def _key_time(stroke: Stroke) -> float:

@@ -122,6 +122,9 @@ class Sketch:
     strokes : tuple of Stroke, in file order
     notes : tuple of str
         What the reader passed over (elements that are not strokes), for ``--verbose``.
+    warnings : tuple of str
+        What the reader had to assume (strokes without timing drawn at constant speed),
+        always reported.
     """
 
     canvas: tuple[float, float] = (1000.0, 1000.0)
@@ -130,3 +133,4 @@ class Sketch:
     body_lines: dict[str, BodyLineRef] = field(default_factory=dict)
     strokes: tuple[Stroke, ...] = ()
     notes: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()

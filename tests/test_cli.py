@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import FIXTURES, ROOT, SHARED_GLTF
+from conftest import FIXTURES, ROOT, SHARED, SHARED_GLTF
 from gltf_eval import GltfFile
 
 from sketchanim.cli.main import cli
@@ -394,3 +394,110 @@ def test_an_auto_stroke_that_looks_like_a_key_needs_a_key_time(tmp_path):
         "convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", tmp_path / "o.glb"
     )
     assert_error(result, 3, "is a key line (it is 1.0 times its body line's length", tmp_path)
+
+
+OTHER_STROKES = sorted(STROKES.glob("*.svg")) + sorted(STROKES.glob("*.inkml"))
+RECORDINGS = (
+    [
+        (SHARED / "strokes" / "quickdraw" / "small_raw_airplane.json", ["--drawing", "0"]),
+        (SHARED / "strokes" / "quickdraw" / "small_raw_bee.json", ["--drawing", "3"]),
+        (SHARED / "strokes" / "inkml" / "wacom_reference.inkml", []),
+        (SHARED / "strokes" / "svg" / "delfem2_shape0.svg", []),
+        (SHARED / "strokes" / "svg" / "delfem2_shape2.svg", []),
+    ]
+    if SHARED.is_dir()
+    else []
+)
+
+
+@pytest.mark.parametrize("strokes", OTHER_STROKES, ids=[p.name for p in OTHER_STROKES])
+def test_svg_and_inkml_fixtures_convert(strokes, tmp_path, gltf_validator):
+    out = tmp_path / "out.glb"
+    result = run("convert", strokes, "-c", HUMANOID, "-o", out, "--verbose")
+    assert result.exit_code == 0, result.output
+    assert gltf_validator.error_codes(out) == {}
+
+
+@pytest.mark.parametrize("strokes, extra", RECORDINGS, ids=[p.name for p, _ in RECORDINGS])
+def test_real_recordings_convert_with_automatic_body_lines(
+    strokes, extra, tmp_path, gltf_validator
+):
+    out = tmp_path / "out.glb"
+    result = run("convert", strokes, "-c", HUMANOID, "-o", out, *extra)
+    assert result.exit_code == 0, result.output
+    assert "wrote" in result.output
+    assert gltf_validator.error_codes(out) == {}
+
+
+def test_body_line_option_drives_strokes_that_name_none(tmp_path):
+    svg = tmp_path / "s.svg"
+    svg.write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 1000">'
+        '<path d="M 500 240 C 560 400 560 600 540 810" data-kind="key" data-key-time="0"/></svg>'
+    )
+    result = run(
+        "convert", svg, "-c", HUMANOID, "-o", tmp_path / "o.glb", "--body-line", "Head:LeftFoot"
+    )
+    assert result.exit_code == 0, result.output
+    assert "primary line mixamorig:Head:mixamorig:LeftFoot" in result.output
+    result = run(
+        "convert", svg, "-c", HUMANOID, "-o", tmp_path / "o.glb", "--body-line", "Hed:LeftFoot"
+    )
+    assert_error(result, 3, "unknown joint 'Hed'")
+    result = run(
+        "convert",
+        STROKES / "humanoid_pose.json",
+        "-c",
+        HUMANOID,
+        "-o",
+        tmp_path / "o.glb",
+        "--drawing",
+        "2",
+    )
+    assert_error(result, 3, "--drawing picks a drawing of a Quick, Draw! file")
+
+
+@pytest.mark.parametrize(
+    "suffix, fmt", [(".usda", None), (".usdc", None), (".bvh", None), (".out", "bvh")]
+)
+def test_convert_writes_every_output_format(suffix, fmt, tmp_path):
+    out = tmp_path / f"o{suffix}"
+    args = ["convert", STROKES / "humanoid_keys.json", "-c", HUMANOID, "-o", out]
+    result = run(*args, *(["--format", fmt] if fmt else []))
+    assert result.exit_code == 0, result.output
+    head = out.read_bytes()[:16]
+    assert (
+        head.startswith(b"HIERARCHY")
+        if suffix in (".bvh", ".out")
+        else head.startswith(b"#usda") or head.startswith(b"PXR-USDC")
+    )
+
+
+def test_bvh_order_option(tmp_path):
+    out = tmp_path / "o.bvh"
+    result = run(
+        "convert", STROKES / "humanoid_pose.json", "-c", HUMANOID, "-o", out, "--bvh-order", "XYZ"
+    )
+    assert result.exit_code == 0
+    assert "Xrotation Yrotation Zrotation" in out.read_text()
+
+
+def test_usd_and_bvh_characters_are_inspected_and_animated(tmp_path):
+    if not SHARED.is_dir():
+        pytest.skip("the shared characters are absent")
+    for rig in ("CesiumMan.usdz", "cmu_walk_cgspeed.bvh", "openusd_twoBends.usda"):
+        result = run("inspect", SHARED / "characters" / rig, "--json")
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.output)["joint_count"] > 0
+    doc = key_doc(body_line={"from": "Head", "to": "LeftFoot"})
+    strokes = write(tmp_path, "s.json", doc)
+    result = run(
+        "convert",
+        strokes,
+        "-c",
+        SHARED / "characters" / "cmu_walk_cgspeed.bvh",
+        "-o",
+        tmp_path / "w.glb",
+    )
+    assert result.exit_code == 0, result.output
+    assert "holds its skeleton and animation, not its meshes" in result.output
