@@ -501,3 +501,128 @@ def test_usd_and_bvh_characters_are_inspected_and_animated(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "holds its skeleton and animation, not its meshes" in result.output
+
+
+def recording_strokes(kind):
+    """Tablet logs as stroke files (a test helper, as the issue asks): the .svc columns x y
+    time pen_status …, split into pen-down strokes; the browser pointer log's x/y/time."""
+    base = SHARED / "strokes" / "tablet"
+    if kind == "pointer":
+        log = json.loads((base / "html_pointer_signal.json").read_text())
+        rows = [[x, y, t / 1000.0] for x, y, t in zip(log["x"], log["y"], log["time"], strict=True)]
+        return [rows]
+    name = "signal.svc" if kind == "svc-seconds" else "jack_18-07-2014_M_0006_Doe_12-10-2020.svc"
+    table = np.loadtxt(base / name, skiprows=1)
+    seconds = table[:, 2] if kind == "svc-seconds" else (table[:, 2] - table[0, 2]) / 1000.0
+    down = table[:, 3] > 0
+    strokes, current = [], []
+    for (x, y), t, d in zip(table[:, :2], seconds, down, strict=True):
+        if d:
+            current.append([float(x), float(-y), float(t)])  # tablet y points up
+        elif current:
+            strokes.append(current)
+            current = []
+    if current:
+        strokes.append(current)
+    return [s for s in strokes if len(s) > 20]
+
+
+@pytest.mark.parametrize("kind", ["pointer", "svc-seconds", "svc-ms"])
+def test_tablet_recordings_convert_as_space_time_curves(kind, tmp_path, gltf_validator):
+    if not SHARED.is_dir():
+        pytest.skip("the shared recordings are absent")
+    strokes = recording_strokes(kind)
+    longest = max(strokes, key=len)
+    pts = np.array(longest)
+    # Fit the recording to the canvas the humanoid is framed in.
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    pts[:, :2] = (pts[:, :2] - lo) / max(hi - lo) * 900 + 50
+    doc = {
+        "format": "sketchanim.strokes",
+        "version": 1,
+        "strokes": [
+            {
+                "id": kind,
+                "kind": "space-time",
+                "body_line": {"from": "Head", "to": "LeftFoot"},
+                "behaviour": "path",
+                "points": pts.round(3).tolist(),
+            }
+        ],
+    }
+    out = tmp_path / "out.glb"
+    result = run("convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", out)
+    assert result.exit_code == 0, result.output
+    assert gltf_validator.error_codes(out) == {}
+    times = np.array(longest)[:, 2]
+    assert np.all(np.diff(times) >= 0)
+
+
+BAD_FILES = [
+    (
+        "strokes",
+        "empty.svg",
+        '<svg xmlns="http://www.w3.org/2000/svg"><rect width="5" height="5"/></svg>',
+        "has no <path>, <polyline>, <polygon> or <line> to read as a stroke",
+    ),
+    ("strokes", "none.inkml", '<ink xmlns="http://www.w3.org/2003/InkML"></ink>', "has no <trace>"),
+    (
+        "strokes",
+        "bad.inkml",
+        '<ink xmlns="http://www.w3.org/2003/InkML"><traceFormat><channel name="X"/>'
+        '<channel name="Y"/><channel name="T"/></traceFormat>'
+        '<trace xml:id="t7">1 2 0, 3 4</trace></ink>',
+        "a point has 2 values but the traceFormat has 3 channels",
+    ),
+    (
+        "strokes",
+        "cut.svg",
+        '<svg xmlns="http://www.w3.org/2000/svg"><path d="M0 0 L5',
+        "is not valid XML",
+    ),
+    ("character", "noskel.usda", '#usda 1.0\ndef Xform "W" {}\n', "has no UsdSkel Skeleton"),
+    ("character", "cut.usda", '#usda 1.0\ndef Xform "W" {\n def Sk', "is not a valid USD file"),
+    (
+        "character",
+        "bad.bvh",
+        "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition\n}\n"
+        "MOTION\nFrames: 1\nFrame Time: 0.1\n0 0\n",
+        "line 5:",
+    ),
+    (
+        "character",
+        "cut.bvh",
+        "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xrotation Yrotation "
+        "Zrotation\n}\nMOTION\nFrames: 3\nFrame Time: 0.1\n0 0 0\n",
+        "truncated",
+    ),
+    ("character", "cut.glb", b"glTF\x02\x00\x00\x00\x00\x10\x00\x00" + b"\x00" * 8, "truncated"),
+]
+
+
+@pytest.mark.parametrize("role, name, content, message", BAD_FILES, ids=[b[1] for b in BAD_FILES])
+def test_bad_files_of_every_format_exit_3_naming_the_file(role, name, content, message, tmp_path):
+    path = tmp_path / name
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    if role == "strokes":
+        result = run("convert", path, "-c", HUMANOID, "-o", tmp_path / "o.glb")
+    else:
+        result = run(
+            "convert", STROKES / "humanoid_pose.json", "-c", path, "-o", tmp_path / "o.glb"
+        )
+    assert_error(result, 3, message, tmp_path)
+    assert str(path) in result.output
+
+
+def test_usd_is_imported_only_for_usd_files(tmp_path):
+    code = (
+        "import sys\n"
+        "from click.testing import CliRunner\n"
+        "from sketchanim.cli.main import cli\n"
+        f"r = CliRunner().invoke(cli, ['convert', {str(STROKES / 'humanoid_pose.json')!r}, '-c', "
+        f"{str(HUMANOID)!r}, '-o', {str(tmp_path / 'o.glb')!r}])\n"
+        "assert r.exit_code == 0, r.output\n"
+        "print('pxr' in sys.modules, 'svgelements' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False False"
