@@ -40,7 +40,8 @@ def test_help_does_not_import_heavy_modules():
         "from sketchanim.cli.main import cli\n"
         "r = CliRunner().invoke(cli, ['--help'])\n"
         "assert r.exit_code == 0, r.output\n"
-        "heavy = [m for m in ('numpy', 'scipy', 'pygltflib', 'pxr', 'svgelements') if m in sys.modules]\n"
+        "mods = ('numpy', 'scipy', 'pygltflib', 'pxr', 'svgelements')\n"
+        "heavy = [m for m in mods if m in sys.modules]\n"
         "print(heavy)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
