@@ -37,7 +37,7 @@ from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.skeleton import Skeleton, world_matrices
 from sketchanim.engine.transforms import make_hemisphere_continuous
 
-from .output import write_atomically
+from .files import read_input, write_atomically
 
 FloatArray = NDArray[np.float64]
 
@@ -114,16 +114,7 @@ class BvhSource:
 def read_character_bvh(path: str | Path) -> Character:
     """Read a BVH file into a :class:`Character` (InputError naming the file and line)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_character_bvh(data, name=path.stem)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(path, lambda data: decode_character_bvh(data, name=path.stem))
 
 
 def decode_character_bvh(data: bytes | str, *, name: str = "character") -> Character:

@@ -36,7 +36,7 @@ from sketchanim.engine.transforms import (
     trs_to_matrices,
 )
 
-from .output import write_atomically
+from .files import read_input, write_atomically
 
 FloatArray = NDArray[np.float64]
 
@@ -74,16 +74,9 @@ class GltfSource:
 def read_character_gltf(path: str | Path) -> Character:
     """Read a skinned glTF/GLB file into a :class:`Character` (InputError naming the file)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_character_gltf(data, name=path.stem, folder=path.parent)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(
+        path, lambda data: decode_character_gltf(data, name=path.stem, folder=path.parent)
+    )
 
 
 def decode_character_gltf(

@@ -42,6 +42,7 @@ import numpy as np
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.sketch import AUTO, FloatArray, Sketch, Stroke
 
+from .files import read_input
 from .strokes_quickdraw import padded_canvas
 
 INKML_NS = "http://www.w3.org/2003/InkML"
@@ -84,16 +85,7 @@ Where = Callable[..., str]
 def read_sketch_inkml(path: str | Path) -> Sketch:
     """Read an InkML file (InputError naming the file and the trace in it)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_sketch_inkml(data)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(path, decode_sketch_inkml)
 
 
 def decode_sketch_inkml(data: bytes | str) -> Sketch:

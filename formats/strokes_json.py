@@ -29,6 +29,8 @@ from sketchanim.engine.sketch import (
 )
 from sketchanim.engine.view import ORTHOGRAPHIC, PERSPECTIVE, View
 
+from .files import read_input
+
 FORMAT = "sketchanim.strokes"
 VERSION = 1
 
@@ -51,16 +53,7 @@ def stroke_schema() -> dict[str, Any]:
 def read_sketch_json(path: str | Path) -> Sketch:
     """Read a stroke file (InputError naming the file and the place in it)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_sketch_json(data)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(path, decode_sketch_json)
 
 
 def decode_sketch_json(data: bytes | str) -> Sketch:

@@ -28,6 +28,8 @@ import numpy as np
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.sketch import AUTO, FloatArray, Sketch, Stroke
 
+from .files import read_input
+
 #: The margin around the drawing's bounding box, as a fraction of the box's size.
 PAD_FRACTION = 0.1
 
@@ -36,16 +38,7 @@ def read_sketch_quickdraw(path: str | Path, *, drawing: int = 0) -> Sketch:
     """Read drawing ``drawing`` of a Quick, Draw! file (InputError naming the file and the
     drawing and stroke in it)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_sketch_quickdraw(data, drawing=drawing)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(path, lambda data: decode_sketch_quickdraw(data, drawing=drawing))
 
 
 def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:

@@ -52,6 +52,8 @@ from sketchanim.engine.sketch import (
     Stroke,
 )
 
+from .files import read_input
+
 #: Elements read as strokes.
 STROKE_TAGS = ("path", "polyline", "polygon", "line")
 #: Drawable elements passed over with a note.
@@ -77,16 +79,7 @@ _SEPARATORS = re.compile(r"[\s,]+")
 def read_sketch_svg(path: str | Path) -> Sketch:
     """Read an SVG stroke file (InputError naming the file and the element in it)."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("no such file", file=str(path)) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", file=str(path)) from None
-    try:
-        return decode_sketch_svg(data)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
+    return read_input(path, decode_sketch_svg)
 
 
 def decode_sketch_svg(data: bytes | str) -> Sketch:

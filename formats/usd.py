@@ -42,7 +42,7 @@ from sketchanim.engine.transforms import (
     trs_to_matrices,
 )
 
-from .output import atomic_target
+from .files import atomic_target
 
 FloatArray = NDArray[np.float64]
 

@@ -1,15 +1,37 @@
-"""Writing output files whole or not at all: a temporary file in the target folder, then a
-rename, so a failed run never leaves a partial file behind."""
+"""The file edges of every format: reading an input with its errors naming the file, and
+writing an output whole or not at all (a temporary file in the target folder, then a
+rename, so a failed run never leaves a partial file behind)."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
-from sketchanim.engine.errors import OutputError
+from sketchanim.engine.errors import InputError, OutputError
+
+T = TypeVar("T")
+
+
+def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
+    """Read ``path`` and decode its bytes; every InputError (exit status 3) names the file:
+    ``no such file``, ``cannot read: …``, or whatever ``decode`` finds wrong."""
+    where = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such file", file=where) from None
+    except IsADirectoryError:
+        raise InputError("is a folder, not a file", file=where) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=where) from None
+    try:
+        return decode(data)
+    except InputError as err:
+        raise err.located(file=where) from None
 
 
 def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
