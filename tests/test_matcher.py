@@ -34,6 +34,18 @@ def humanoid():
     return read_character_gltf(FIXTURES / "characters" / "humanoid.glb")
 
 
+def head_to_left_foot(character):
+    """The humanoid's Head-to-LeftFoot body line in the front view: skeleton, view, the
+    planned line and its rest pixels."""
+    skeleton = character.skeleton
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    path, _ = tree_path(
+        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
+    )
+    line, px = rest_line_pixels(skeleton, path, view)
+    return skeleton, view, line, px
+
+
 def stroke_targets(stroke, line):
     """The stroke at the line's group parameters (independent of the dynamic line code)."""
     pts = oriented_points(stroke, line)
@@ -67,12 +79,7 @@ def pose_by_turns(skeleton, line, view, angles, shift):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_matcher_recovers_a_known_pose(humanoid, seed):
     """Pose the character, project its body line, feed it back as a key: get the pose back."""
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    line, _ = rest_line_pixels(skeleton, path, view)
+    skeleton, view, line, _ = head_to_left_foot(humanoid)
     rng = np.random.default_rng(seed)
     angles = rng.uniform(-0.8, 0.8, size=len(line.segments))
     posed = pose_by_turns(skeleton, line, view, angles, shift=rng.uniform(-0.2, 0.2, 2))
@@ -184,12 +191,7 @@ def test_perspective_children_project_exactly_onto_the_stroke(name):
 
 
 def test_stretch_off_keeps_every_bone_length_and_matches_directions(humanoid):
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    line, rest_px = rest_line_pixels(skeleton, path, view)
+    skeleton, view, line, rest_px = head_to_left_foot(humanoid)
     stroke = key_stroke(
         "k", bend_polyline(rest_px, curl=0.9, stretch=1.6), 0.0, start="Head", end="LeftFoot"
     )
@@ -212,12 +214,7 @@ def test_stretch_off_keeps_every_bone_length_and_matches_directions(humanoid):
 
 def test_translate_stretch_scales_bones_by_the_chord_ratio(humanoid):
     """eq 5.10: l(t) = l(0) · a(t) / a(0) for each matched bone (orthographic)."""
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    line, rest_px = rest_line_pixels(skeleton, path, view)
+    skeleton, view, line, rest_px = head_to_left_foot(humanoid)
     stroke = key_stroke(
         "k", bend_polyline(rest_px, wave=0.5, stretch=1.5), 0.0, start="Head", end="LeftFoot"
     )
@@ -310,12 +307,7 @@ def test_a_line_with_nothing_left_to_match_is_a_warning(humanoid):
 
 
 def test_keys_hold_before_the_first_and_after_the_last(humanoid):
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    line, px = rest_line_pixels(skeleton, path, view)
+    skeleton, view, line, px = head_to_left_foot(humanoid)
     a = key_stroke("a", bend_polyline(px, curl=0.5), 0.5, start="Head", end="LeftFoot")
     b = key_stroke("b", bend_polyline(px, curl=-0.5), 1.0, start="Head", end="LeftFoot")
     result = convert_sketch(sketch_of(a, b), skeleton, ConvertOptions(fps=10))
@@ -327,12 +319,7 @@ def test_keys_hold_before_the_first_and_after_the_last(humanoid):
 
 
 def test_a_key_time_off_the_grid_is_sampled_exactly(humanoid):
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    line, px = rest_line_pixels(skeleton, path, view)
+    skeleton, view, line, px = head_to_left_foot(humanoid)
     a = key_stroke("a", bend_polyline(px, curl=0.5), 0.0, start="Head", end="LeftFoot")
     b = key_stroke("b", bend_polyline(px, curl=-0.7), 0.55, start="Head", end="LeftFoot")
     c = key_stroke("c", bend_polyline(px, curl=0.2), 1.0, start="Head", end="LeftFoot")
@@ -346,12 +333,7 @@ def test_a_key_time_off_the_grid_is_sampled_exactly(humanoid):
 
 
 def test_a_stroke_drawn_from_the_other_end_gives_the_same_pose(humanoid):
-    skeleton = humanoid.skeleton
-    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
-    path, _ = tree_path(
-        skeleton, skeleton.index("mixamorig:Head"), skeleton.index("mixamorig:LeftFoot")
-    )
-    _, px = rest_line_pixels(skeleton, path, view)
+    skeleton, view, _, px = head_to_left_foot(humanoid)
     drawn = bend_polyline(px, curl=0.9)
     forward = convert_sketch(
         sketch_of(key_stroke("k", drawn, 0.0, start="Head", end="LeftFoot")), skeleton
