@@ -307,7 +307,7 @@ SPACE_TIME_RUNS = [
 @pytest.mark.parametrize(
     "strokes, character, behaviour, hops", SPACE_TIME_RUNS, ids=[r[0] for r in SPACE_TIME_RUNS]
 )
-def test_classify_explains_each_behaviour(strokes, character, behaviour, hops):
+def test_classify_explains_each_behaviour(strokes, character, behaviour, hops, tmp_path):
     result = run("classify", STROKES / strokes, "-c", CHARACTERS / character, "--json")
     assert result.exit_code == 0, result.output
     (entry,) = json.loads(result.output)["strokes"]
@@ -327,9 +327,7 @@ def test_classify_explains_each_behaviour(strokes, character, behaviour, hops):
         "-c",
         CHARACTERS / character,
         "-o",
-        "/dev/null",
-        "--format",
-        "glb",
+        tmp_path / "out.glb",
     )
     assert f"space-time {behaviour}" in converted.output
 
