@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .mesh import MeshLoader, MeshSet
 from .skeleton import Skeleton
 
 
@@ -23,9 +24,18 @@ class Character:
     source : Any
         Format-specific payload (the parsed document, mesh and skin data). Opaque to the
         engine.
+    mesh_loader : callable or None
+        Returns the character's meshes in the format-neutral form of
+        :mod:`sketchanim.engine.mesh`, decoded on first use (a conversion between files of
+        one format never needs them).
     """
 
     skeleton: Skeleton
     name: str
     source_format: str
     source: Any = None
+    mesh_loader: MeshLoader | None = None
+
+    def meshes(self) -> MeshSet:
+        """The character's meshes (none for a skeleton-only format such as BVH)."""
+        return self.mesh_loader() if self.mesh_loader is not None else MeshSet()

@@ -148,20 +148,16 @@ def write_clip(
     if output in ("glb", "gltf"):
         from .gltf import write_clip_gltf
 
-        write_clip_gltf(
-            path,
-            character,
-            clip,
-            animation_name=animation_name,
-            keep_animations=keep_animations,
-            binary=output == "glb",
-        )
-        if character.source_format != "gltf":
-            return (
-                f"the character was read from {character.source_format.upper()}: the glTF "
-                "holds its skeleton and animation, not its meshes",
+        return tuple(
+            write_clip_gltf(
+                path,
+                character,
+                clip,
+                animation_name=animation_name,
+                keep_animations=keep_animations,
+                binary=output == "glb",
             )
-        return ()
+        )
     if output in ("usda", "usdc", "usd"):
         from .usd import write_clip_usd
 

@@ -288,13 +288,16 @@ def build_stage(
         skel.CreateJointsAttr(tokens)
         rest_local = character.skeleton.rest_local_matrices()
         skel.CreateRestTransformsAttr(_to_gf(rest_local))
-        bind = _bind_transforms(character)
+        from .usd_mesh import bind_transforms, write_meshes
+
+        mesh_set = character.meshes()
+        report.warnings.extend(
+            f"the character's {d} cannot be written to USD" for d in mesh_set.dropped
+        )
+        bind = bind_transforms(mesh_set, character.skeleton.rest_world_matrices())
         skel.CreateBindTransformsAttr(_to_gf(bind))
         anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
-        if character.source_format == "gltf":
-            from .usd_mesh import write_gltf_meshes
-
-            report.warnings.extend(write_gltf_meshes(stage, root.GetPrim(), skel_prim, character))
+        report.warnings.extend(write_meshes(stage, root.GetPrim(), skel_prim, mesh_set, bind))
 
     fps = float(clip.fps)
     stage.SetTimeCodesPerSecond(fps)
@@ -438,18 +441,6 @@ def joint_paths(skeleton: Skeleton) -> list[str]:
         siblings.add(name)
         paths.append(f"{parent}/{name}" if parent else name)
     return paths
-
-
-def _bind_transforms(character: Character) -> FloatArray:
-    """World bind matrices: a glTF skin's inverse bind matrices inverted (first skin that
-    holds the joint), else the rest pose."""
-    bind = np.array(character.skeleton.rest_world_matrices())
-    if character.source_format == "gltf":
-        from .gltf import inverse_bind_matrices
-
-        for j, ibm in inverse_bind_matrices(character).items():
-            bind[j] = np.linalg.inv(ibm)
-    return bind
 
 
 def animation_clip_usd(character: Character, path: str | Path | None = None) -> Clip:

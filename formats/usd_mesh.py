@@ -1,17 +1,22 @@
-"""A glTF character's meshes written into a USD stage beside its skeleton.
+"""A character's meshes (the format-neutral :class:`MeshSet`) written into a USD stage beside
+its skeleton.
 
-- A skinned mesh (a node with a ``skin``): each triangle primitive becomes a ``Mesh`` with
-  ``points``, ``faceVertexCounts``/``faceVertexIndices``, ``normals``, ``primvars:st``
-  (glTF's v flipped: USD's st origin is bottom-left), ``primvars:skel:jointIndices`` and
-  ``jointWeights`` (vertex interpolation, ``elementSize`` 4, indices in the skeleton's
-  joint order) and an identity ``primvars:skel:geomBindTransform`` (glTF vertices are in
-  the space its inverse bind matrices expect).
-- A mesh under a joint without a skin (a rigid part, as in RobotExpressive) is bound
-  rigidly: constant ``jointIndices`` naming that joint, weight 1, its rest world transform
-  as ``geomBindTransform``.
-- Any other mesh is a static ``Mesh`` with its rest world transform.
+Each mesh becomes a ``Mesh`` with ``points``, ``faceVertexCounts``/``faceVertexIndices``,
+``normals``, ``primvars:st`` (glTF's v flipped: USD's st origin is bottom-left),
+``primvars:skel:jointIndices`` and ``jointWeights`` (vertex interpolation, ``elementSize``
+the influences per vertex, indices in the skeleton's joint order) and a
+``primvars:skel:geomBindTransform``; a static mesh is a plain ``Mesh`` (its points are in the
+world already).
 
-Each mesh gets the primitive material's ``baseColorFactor`` as ``primvars:displayColor``.
+Binding: the Skeleton's ``bindTransforms`` are the world bind matrices the skinned meshes
+imply (``B_j = (B⁻¹_j)⁻¹`` of the first mesh with several joints that uses joint ``j``; the
+rest pose for joints no such mesh uses), and each mesh's ``geomBindTransform`` is
+``G = B_j · B⁻¹_j(mesh)``, the same for every joint the mesh uses — so UsdSkel's skinning
+``Σ w · W_j · B_j⁻¹ · G · p`` equals the mesh's own ``Σ w · W_j · B⁻¹_j(mesh) · p``. A mesh
+rigidly under a joint (RobotExpressive's parts) thus gets ``G = B_j · W_j⁻¹ · N``, not its
+world matrix ``N``.
+
+Each mesh gets its material's base colour as ``primvars:displayColor``.
 """
 
 from __future__ import annotations
@@ -20,26 +25,51 @@ import re
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from sketchanim.engine.character import Character
+from sketchanim.engine.mesh import MeshSet, SkinnedMesh
 
-from .gltf import GltfSource, accessor_array, buffer_bytes, node_world_matrices
-
-TRIANGLES = 4
+FloatArray = NDArray[np.float64]
 _INVALID = re.compile(r"[^A-Za-z0-9_]")
+#: Geom bind transforms of one mesh's joints agree within this (relative to the mesh's size).
+BIND_TOLERANCE = 1e-6
 
 
-def write_gltf_meshes(stage: Any, root: Any, skeleton_prim: Any, character: Character) -> list[str]:
-    """Define the character's meshes under ``root``; returns warnings (skipped parts)."""
+def bind_transforms(mesh_set: MeshSet, rest_world: FloatArray) -> FloatArray:
+    """World bind matrices ``(J, 4, 4)`` of the skeleton (see the module docstring)."""
+    bind = np.array(rest_world, dtype=np.float64)
+    claimed = np.zeros(len(bind), dtype=bool)
+    for mesh in mesh_set.meshes:
+        if mesh.joints is None or mesh.inverse_binds is None or mesh.weights is None:
+            continue
+        used = np.unique(mesh.joints[mesh.weights > 0])
+        if len(used) < 2:
+            continue
+        fresh = used[~claimed[used]]
+        bind[fresh] = np.linalg.inv(mesh.inverse_binds[fresh])
+        claimed[fresh] = True
+    return bind
+
+
+def geom_bind_transform(mesh: SkinnedMesh, bind: FloatArray) -> tuple[FloatArray, float]:
+    """The mesh's ``geomBindTransform`` under the skeleton's ``bind`` matrices and how far
+    (in the mesh's units) the joints it uses disagree on it (0 when the binding is exact)."""
+    assert mesh.joints is not None and mesh.weights is not None and mesh.inverse_binds is not None
+    used = np.unique(mesh.joints[mesh.weights > 0])
+    if len(used) == 0:
+        used = np.array([int(mesh.joints[0, 0])]) if mesh.joints.size else np.array([0])
+    each = bind[used] @ mesh.inverse_binds[used]
+    size = float(np.ptp(mesh.points, axis=0).max()) if mesh.n_points else 1.0
+    spread = float(np.abs(each - each[:1]).max()) * max(size, 1e-12)
+    return each[0], spread
+
+
+def write_meshes(
+    stage: Any, root: Any, skeleton_prim: Any, mesh_set: MeshSet, bind: FloatArray
+) -> list[str]:
+    """Define ``mesh_set``'s meshes under ``root``; returns warnings."""
     from pxr import Gf, Sdf, UsdGeom, UsdSkel, Vt
 
-    source = character.source
-    assert isinstance(source, GltfSource)
-    document = source.document
-    buffers = buffer_bytes(source)
-    worlds = node_world_matrices(source)
-    joint_of_node = {int(n): j for j, n in enumerate(source.joint_nodes)}
-    parent_of = {c: i for i, node in enumerate(document.nodes) for c in (node.children or ())}
     warnings: list[str] = []
     used: set[str] = set()
 
@@ -53,97 +83,52 @@ def write_gltf_meshes(stage: Any, root: Any, skeleton_prim: Any, character: Char
         used.add(candidate)
         return candidate
 
-    for node_index, node in enumerate(document.nodes):
-        if node.mesh is None:
+    for mesh in mesh_set.meshes:
+        points = mesh.points
+        usd_mesh = UsdGeom.Mesh.Define(stage, root.GetPath().AppendChild(unique(mesh.name)))
+        usd_mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
+        usd_mesh.CreateFaceVertexCountsAttr(
+            Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, dtype=np.int32))
+        )
+        usd_mesh.CreateFaceVertexIndicesAttr(
+            Vt.IntArray.FromNumpy(mesh.faces.reshape(-1).astype(np.int32))
+        )
+        usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+        usd_mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        usd_mesh.CreateExtentAttr(
+            Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+        )
+        if mesh.normals is not None:
+            usd_mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(mesh.normals.astype(np.float32)))
+            usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+        if mesh.uvs is not None:
+            st = np.stack([mesh.uvs[:, 0], 1.0 - mesh.uvs[:, 1]], axis=1).astype(np.float32)
+            primvar = UsdGeom.PrimvarsAPI(usd_mesh).CreatePrimvar(
+                "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
+            )
+            primvar.Set(Vt.Vec2fArray.FromNumpy(st))
+        color = (0.8, 0.8, 0.8)
+        if mesh.material is not None:
+            color = mesh_set.materials[mesh.material].base_color[:3]
+        usd_mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, color))]))
+
+        if mesh.joints is None or mesh.weights is None:
             continue
-        mesh = document.meshes[node.mesh]
-        rigid_joint = None
-        if node.skin is None:
-            up = parent_of.get(node_index)
-            while up is not None and up not in joint_of_node:
-                up = parent_of.get(up)
-            rigid_joint = joint_of_node.get(up) if up is not None else None
-        for p_index, primitive in enumerate(mesh.primitives):
-            label = f"mesh {node.mesh} primitive {p_index}"
-            if (primitive.mode if primitive.mode is not None else TRIANGLES) != TRIANGLES:
-                warnings.append(f"{label}: only triangle meshes are written to USD; skipped")
-                continue
-            attrs = primitive.attributes
-            if attrs.POSITION is None:
-                continue
-            points = accessor_array(source, attrs.POSITION, buffers).astype(np.float64)
-            if primitive.indices is not None:
-                faces = (
-                    accessor_array(source, primitive.indices, buffers).reshape(-1).astype(np.int64)
-                )
-            else:
-                faces = np.arange(len(points), dtype=np.int64)
-            faces = faces[: len(faces) // 3 * 3]
-            name = unique(
-                f"{mesh.name or node.name or 'Mesh'}_{p_index}"
-                if len(mesh.primitives) > 1
-                else (mesh.name or node.name or f"Mesh{node.mesh}")
+        geom_bind, spread = geom_bind_transform(mesh, bind)
+        if spread > BIND_TOLERANCE:
+            warnings.append(
+                f"mesh {mesh.name!r} is bound with a bind pose of its own that the skeleton's "
+                f"bind transforms cannot hold (off by {spread:.3g}); it may deform wrongly"
             )
-            usd_mesh = UsdGeom.Mesh.Define(stage, root.GetPath().AppendChild(name))
-            usd_mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
-            usd_mesh.CreateFaceVertexCountsAttr(
-                Vt.IntArray.FromNumpy(np.full(len(faces) // 3, 3, dtype=np.int32))
-            )
-            usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.astype(np.int32)))
-            usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
-            usd_mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-            lo, hi = points.min(axis=0), points.max(axis=0)
-            usd_mesh.CreateExtentAttr(
-                Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
-            )
-            if attrs.NORMAL is not None:
-                normals = accessor_array(source, attrs.NORMAL, buffers).astype(np.float32)
-                usd_mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(normals))
-                usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-            if attrs.TEXCOORD_0 is not None:
-                uv = accessor_array(source, attrs.TEXCOORD_0, buffers).astype(np.float64)
-                st = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32)
-                primvar = UsdGeom.PrimvarsAPI(usd_mesh).CreatePrimvar(
-                    "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
-                )
-                primvar.Set(Vt.Vec2fArray.FromNumpy(st))
-            color = _base_color(document, primitive.material)
-            usd_mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*color)]))
-
-            binding = None
-            if node.skin is not None and attrs.JOINTS_0 is not None and attrs.WEIGHTS_0 is not None:
-                skin = document.skins[node.skin]
-                remap = np.array([joint_of_node[int(n)] for n in skin.joints], dtype=np.int64)
-                joints = accessor_array(source, attrs.JOINTS_0, buffers).astype(np.int64)
-                weights = accessor_array(source, attrs.WEIGHTS_0, buffers).astype(np.float64)
-                total = weights.sum(axis=1, keepdims=True)
-                weights = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
-                indices = remap[np.clip(joints, 0, len(remap) - 1)]
-                binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
-                binding.CreateJointIndicesPrimvar(False, 4).Set(
-                    Vt.IntArray.FromNumpy(indices.reshape(-1).astype(np.int32))
-                )
-                binding.CreateJointWeightsPrimvar(False, 4).Set(
-                    Vt.FloatArray.FromNumpy(weights.reshape(-1).astype(np.float32))
-                )
-                binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-            elif rigid_joint is not None:
-                binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
-                binding.CreateJointIndicesPrimvar(True, 1).Set(Vt.IntArray([int(rigid_joint)]))
-                binding.CreateJointWeightsPrimvar(True, 1).Set(Vt.FloatArray([1.0]))
-                binding.CreateGeomBindTransformAttr(Gf.Matrix4d(worlds[node_index].T.tolist()))
-            else:
-                UsdGeom.Xformable(usd_mesh).AddTransformOp().Set(
-                    Gf.Matrix4d(worlds[node_index].T.tolist())
-                )
-            if binding is not None:
-                binding.CreateSkeletonRel().SetTargets([skeleton_prim.GetPath()])
+        k = mesh.joints.shape[1]
+        binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
+        binding.CreateJointIndicesPrimvar(False, k).Set(
+            Vt.IntArray.FromNumpy(mesh.joints.reshape(-1).astype(np.int32))
+        )
+        binding.CreateJointWeightsPrimvar(False, k).Set(
+            Vt.FloatArray.FromNumpy(mesh.weights.reshape(-1).astype(np.float32))
+        )
+        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(geom_bind.T.tolist()))
+        binding.CreateSkeletonRel().SetTargets([skeleton_prim.GetPath()])
     return warnings
-
-
-def _base_color(document: Any, material: int | None) -> tuple[float, float, float]:
-    if material is None or material >= len(document.materials):
-        return (0.8, 0.8, 0.8)
-    pbr = document.materials[material].pbrMetallicRoughness
-    factor = (pbr.baseColorFactor if pbr is not None else None) or [0.8, 0.8, 0.8, 1.0]
-    return (float(factor[0]), float(factor[1]), float(factor[2]))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -498,7 +499,16 @@ def test_usd_and_bvh_characters_are_inspected_and_animated(tmp_path):
         tmp_path / "w.glb",
     )
     assert result.exit_code == 0, result.output
-    assert "holds its skeleton and animation, not its meshes" in result.output
+    assert "warning" not in result.output  # a BVH has no mesh to lose
+    written = json.loads(_glb_json(tmp_path / "w.glb"))
+    (skin,) = written["skins"]
+    assert len(skin["joints"]) == len(written["nodes"])  # clients see every joint as a bone
+
+
+def _glb_json(path):
+    data = path.read_bytes()
+    (length,) = struct.unpack_from("<I", data, 12)
+    return data[20 : 20 + length]
 
 
 def recording_strokes(kind):

@@ -60,7 +60,7 @@ def test_glb_usda_and_bvh_carry_the_same_motion(rig, tmp_path, gltf_validator):
     size = float(np.ptp(skeleton.rest_positions(), axis=0).max())
 
     glb = tmp_path / "out.glb"
-    glb.write_bytes(encode_clip_gltf(character, clip, binary=True))
+    glb.write_bytes(encode_clip_gltf(character, clip, binary=True)[0])
     g = GltfFile(glb)
     times, worlds = g.world_at_keys(0)
     nodes = (

@@ -144,7 +144,7 @@ def test_written_files_validate_and_carry_the_solved_motion(
     paths = []
     for suffix in (".glb", ".gltf"):
         path = tmp_path / f"out{suffix}"
-        path.write_bytes(encode_clip_gltf(character, clip, binary=suffix == ".glb"))
+        path.write_bytes(encode_clip_gltf(character, clip, binary=suffix == ".glb")[0])
         paths.append(path)
     reports = gltf_validator.reports(*paths)
     for path in paths:
@@ -179,15 +179,19 @@ def test_keep_animations_puts_the_new_one_first(tmp_path, gltf_validator):
     rig = FIXTURES / "characters" / "humanoid.glb"
     fox = next((p for p in SHARED_GLTF if p.name == "Fox.glb"), None)
     character = read_character_gltf(fox or rig)
-    original = len(character.source.document.animations)
+    original = len(character.source.document.json["animations"])
     clip = clip_for(character).clip
     kept = GltfFile_from(
-        encode_clip_gltf(character, clip, binary=True, keep_animations=True), tmp_path
+        encode_clip_gltf(character, clip, binary=True, keep_animations=True)[0], tmp_path
     )
-    dropped = GltfFile_from(encode_clip_gltf(character, clip, binary=True), tmp_path)
+    dropped = GltfFile_from(encode_clip_gltf(character, clip, binary=True)[0], tmp_path)
     assert len(dropped.json["animations"]) == 1
     assert len(kept.json["animations"]) == 1 + original
-    assert kept.json["animations"][0] == dropped.json["animations"][0]
+    new_kept, new_dropped = kept.json["animations"][0], dropped.json["animations"][0]
+    assert new_kept["channels"] == new_dropped["channels"]
+    for a, b in zip(new_kept["samplers"], new_dropped["samplers"], strict=True):
+        for key in ("input", "output"):
+            assert np.array_equal(kept.accessor(a[key]), dropped.accessor(b[key]))
     for g in (kept, dropped):
         assert gltf_validator.error_codes(g.path) == {}
 
@@ -204,10 +208,10 @@ def test_output_is_deterministic_and_reads_back_as_the_same_character(
 ):
     character = read_character_gltf(rig)
     clip = clip_for(character).clip
-    first = encode_clip_gltf(character, clip, binary=True)
+    first = encode_clip_gltf(character, clip, binary=True)[0]
     second = encode_clip_gltf(
         read_character_gltf(rig), clip_for(read_character_gltf(rig)).clip, binary=True
-    )
+    )[0]
     assert first == second
     back = decode_character_gltf(first)
     assert back.skeleton.names == character.skeleton.names
@@ -216,16 +220,25 @@ def test_output_is_deterministic_and_reads_back_as_the_same_character(
         back.skeleton.rest_positions(), character.skeleton.rest_positions(), atol=1e-6
     )
     # The mesh, skin and inverse bind matrices are re-emitted unchanged.
-    original = character.source.document
-    document = back.source.document
-    assert len(document.meshes) == len(original.meshes)
-    assert [s.joints for s in document.skins] == [s.joints for s in original.skins]
+    original = character.source.document.json
+    document = back.source.document.json
+    assert [s["joints"] for s in document["skins"]] == [s["joints"] for s in original["skins"]]
     written = GltfFile_from(first, tmp_path)
     assert set(gltf_validator.error_codes(written.path)) <= input_errors[str(rig)]
-    ibm_new = written.accessor(document.skins[0].inverseBindMatrices)
     g = GltfFile(rig)
-    ibm_old = g.accessor(original.skins[0].inverseBindMatrices)
-    assert np.array_equal(ibm_new, ibm_old)
+    for new, old in zip(document["skins"], original["skins"], strict=True):
+        if "inverseBindMatrices" in old:
+            ibm_new = written.accessor(new["inverseBindMatrices"])
+            assert np.array_equal(ibm_new, g.accessor(old["inverseBindMatrices"]))
+    assert len(document["meshes"]) == len(original["meshes"])
+    for new_mesh, old_mesh in zip(document["meshes"], original["meshes"], strict=True):
+        for new, old in zip(new_mesh["primitives"], old_mesh["primitives"], strict=True):
+            assert new.keys() == old.keys() and new["attributes"].keys() == old["attributes"].keys()
+            pairs = [(new["attributes"][k], old["attributes"][k]) for k in old["attributes"]]
+            if "indices" in old:
+                pairs.append((new["indices"], old["indices"]))
+            for a, b in pairs:
+                assert np.array_equal(written.accessor(a), g.accessor(b))
 
 
 def test_scale_stretch_keeps_joint_positions_and_reports_shear():
@@ -268,7 +281,7 @@ def test_scale_stretch_of_a_straight_line_scales_along_each_bone_exactly():
 def test_unwritten_animation_channels_stay_at_rest():
     character = read_character_gltf(FIXTURES / "characters" / "humanoid.glb")
     clip = clip_for(character).clip
-    document = pygltflib.GLTF2.load_from_bytes(encode_clip_gltf(character, clip, binary=True))
+    document = pygltflib.GLTF2.load_from_bytes(encode_clip_gltf(character, clip, binary=True)[0])
     animated = {c.target.node for c in document.animations[0].channels}
     skeleton = character.skeleton
     for j, node in enumerate(character.source.joint_nodes):
@@ -308,7 +321,7 @@ def test_a_gltf_with_an_external_buffer_writes_a_self_contained_file(tmp_path, g
     clip = clip_for(character).clip
     for binary, name in ((True, "out.glb"), (False, "out.gltf")):
         out = tmp_path / name
-        out.write_bytes(encode_clip_gltf(character, clip, binary=binary))
+        out.write_bytes(encode_clip_gltf(character, clip, binary=binary)[0])
         assert gltf_validator.error_codes(out) == {}
         g = GltfFile(out)
         assert all(b.get("uri", "data:").startswith("data:") for b in g.json["buffers"])

@@ -146,11 +146,11 @@ def test_a_gltf_characters_mesh_is_written_skinned(rig, tmp_path):
     stage = Usd.Stage.Open(str(out))
     meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     assert meshes
-    document = character.source.document
+    document = character.source.document.json
     vertices = sum(
-        document.accessors[p.attributes.POSITION].count
-        for m in document.meshes
-        for p in m.primitives
+        document["accessors"][p["attributes"]["POSITION"]]["count"]
+        for m in document["meshes"]
+        for p in m["primitives"]
     )
     assert sum(len(UsdGeom.Mesh(m).GetPointsAttr().Get()) for m in meshes) == vertices
     for prim in meshes:
