@@ -330,7 +330,9 @@ def build_dynamic_lines(
 
 def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
     """Frame times from 0 to the end of the last layer, plus key times off the grid (and the
-    start and end of each space-time curve)."""
+    start and end of each space-time curve). A sketch that spans no time (one key at 0) is
+    held for one frame: two samples, 1/fps apart, since players divide by the duration
+    (three.js's mixer turns a zero-length clip's time into NaN)."""
     extra = [_key_time(k) for p in lines for k in p.keys]
     for planned in lines:
         if planned.curve is not None:
@@ -338,7 +340,8 @@ def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
             extra += [curve.start, curve.end]
     marks = np.array(extra)
     end = float(marks.max()) if len(marks) else 0.0
-    return sample_times(end, fps, marks)
+    times = sample_times(end, fps, marks)
+    return times if len(times) > 1 else np.array([0.0, 1.0 / fps])
 
 
 def convert_sketch(

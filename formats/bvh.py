@@ -66,9 +66,9 @@ SCALE_WARNING = (
 #: positions within 1e-8 of the rig's size; OFFSETs get 15.
 MOTION_FORMAT = "%.10g"
 OFFSET_FORMAT = "%.15g"
-#: ``Frame Time`` with at least 7 significant digits, trailing zeros kept (1/25 s is
-#: ``0.04000000``): ``0.041667`` would read back as 23.9998 fps.
-FRAME_TIME_FORMAT = "%#.7g"
+#: ``Frame Time`` with 10 significant digits, trailing zeros kept (1/25 s is
+#: ``0.04000000000``): with 7, ``0.03333333`` reads back in Blender as 30.000004 fps.
+FRAME_TIME_FORMAT = "%#.10g"
 
 _CHANNEL_LOOKUP = {name.lower(): name for name in CHANNEL_NAMES}
 _UNSAFE_NAME = re.compile(r"[^A-Za-z0-9_.\-]")
@@ -523,6 +523,14 @@ def encode_clip_bvh(
         raise OutputError("cannot write BVH for a skeleton without joints")
     selected = _grid_frames(clip)
     notes: list[str] = []
+    if len(selected) < clip.n_frames:
+        off = np.delete(clip.times, selected)
+        shown = ", ".join(f"{t:.4g} s" for t in off[:4]) + (", …" if len(off) > 4 else "")
+        notes.append(
+            f"BVH holds one frame every 1/{clip.fps:g} s: {len(off)} key "
+            f"time{'s' if len(off) != 1 else ''} off that grid ({shown}) "
+            f"{'are' if len(off) != 1 else 'is'} not written"
+        )
     if (
         stretch_scale_warning
         or np.any(np.abs(clip.scales[selected] - 1.0) > SCALE_TOLERANCE)

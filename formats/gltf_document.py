@@ -240,12 +240,14 @@ def read_resource(uri: str, folder: Path | None, what: str, files: list[str]) ->
         raise InputError(f"{what} URI {shown!r}: no such file") from None
     except OSError as err:
         raise InputError(f"{what} URI {shown!r}: cannot read: {err.strerror}") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise InputError(f"{what} URI {shown!r} is not a regular file")
+    if info.st_size > MAX_RESOURCE_BYTES:
+        os.close(fd)
+        raise InputError(f"{what} URI {shown!r} is {info.st_size} bytes, over the limit")
     with os.fdopen(fd, "rb") as handle:
-        info = os.fstat(handle.fileno())
-        if not stat.S_ISREG(info.st_mode):
-            raise InputError(f"{what} URI {shown!r} is not a regular file")
-        if info.st_size > MAX_RESOURCE_BYTES:
-            raise InputError(f"{what} URI {shown!r} is {info.st_size} bytes, over the limit")
         data = handle.read(info.st_size)
     files.append(str(target))
     return data

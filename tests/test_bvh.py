@@ -438,7 +438,7 @@ def test_bvh_round_trips_keep_skeleton_and_joint_positions(order):
     assert np.array_equal(back.skeleton.parents, skeleton.parents)
     assert np.abs(back.skeleton.rest_positions() - skeleton.rest_positions()).max() < 1e-9
     assert back.source.n_frames == 344
-    assert frame_time_text(data) == "0.008333300"
+    assert frame_time_text(data) == "0.008333300000"
     assert_same_motion(character, back, 1e-6 * size_of(skeleton))
     channels = " ".join(f"{axis}rotation" for axis in order)
     assert f"CHANNELS 6 Xposition Yposition Zposition {channels}\n" in data.decode()
@@ -521,7 +521,7 @@ def test_gltf_characters_write_bvh_that_both_parsers_read_back(rig, stretch, tmp
     assert b"nan" not in data.lower() and b"inf" not in data.lower()
     scaled = np.abs(clip.scales - 1).max() > 1e-6 or np.abs(skeleton.scales - 1).max() > 1e-6
     assert notes == ((SCALE_WARNING,) if scaled else ())
-    assert significant_digits(frame_time_text(data)) >= 7
+    assert significant_digits(frame_time_text(data)) == 10
     names = [sanitised(n) for n in skeleton.names]
     assert len(set(names)) == len(names)
     file_name = dict(zip(skeleton.names, names, strict=True))
@@ -647,14 +647,17 @@ def test_rotation_channels_are_unwrapped_over_frames():
 
 @pytest.mark.parametrize(
     "fps, text",
-    [(24, "0.04166667"), (30, "0.03333333"), (25, "0.04000000"), (120, "0.008333333")],
+    [(24, "0.04166666667"), (30, "0.03333333333"), (25, "0.04000000000"), (120, "0.008333333333")],
 )
-def test_frame_time_has_seven_significant_digits(fps, text):
+def test_frame_time_has_ten_significant_digits(fps, text):
     skeleton = chain_skeleton(["a", "b"])
     clip = rigid_clip(skeleton, np.tile(skeleton.rotations, (2, 1, 1)), fps=fps)
     data, _ = encode_clip_bvh(character_of(skeleton), clip)
     assert frame_time_text(data) == text
-    assert significant_digits(text) >= 7
+    assert significant_digits(text) == 10
+    # Blender takes the scene rate as 1 / Frame Time: it must read back as the rate itself
+    # (with 7 digits 30 fps came back as 30.000004).
+    assert abs(1.0 / float(text) - fps) < 1e-6
 
 
 def test_only_frames_on_the_grid_are_written():
@@ -662,7 +665,10 @@ def test_only_frames_on_the_grid_are_written():
     times = np.array([0.0, 1 / 30, 0.05, 2 / 30, 3 / 30 + 5e-7])
     rotations = Rotation.random(5 * 3, random_state=7).as_quat().reshape(5, 3, 4)
     clip = rigid_clip(skeleton, rotations, times=times)
-    data, _ = encode_clip_bvh(character_of(skeleton), clip)
+    data, notes = encode_clip_bvh(character_of(skeleton), clip)
+    assert notes == (
+        "BVH holds one frame every 1/30 s: 1 key time off that grid (0.05 s) is not written",
+    )
     back = decode_character_bvh(data)
     assert back.source.n_frames == 4
     got = positions(back.skeleton, motion_clip_bvh(back))

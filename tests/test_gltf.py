@@ -325,3 +325,129 @@ def test_a_gltf_with_an_external_buffer_writes_a_self_contained_file(tmp_path, g
         assert gltf_validator.error_codes(out) == {}
         g = GltfFile(out)
         assert all(b.get("uri", "data:").startswith("data:") for b in g.json["buffers"])
+
+
+def referenced(document):
+    """The accessor and buffer view indices something in the document refers to."""
+    accessors, views = set(), set()
+    for mesh in document.get("meshes", []):
+        for primitive in mesh["primitives"]:
+            accessors.update(primitive["attributes"].values())
+            if "indices" in primitive:
+                accessors.add(primitive["indices"])
+            for target in primitive.get("targets", []):
+                accessors.update(target.values())
+    for skin in document.get("skins", []):
+        if "inverseBindMatrices" in skin:
+            accessors.add(skin["inverseBindMatrices"])
+    for animation in document.get("animations", []):
+        for sampler in animation["samplers"]:
+            accessors.update((sampler["input"], sampler["output"]))
+    for index in accessors:
+        accessor = document["accessors"][index]
+        if "bufferView" in accessor:
+            views.add(accessor["bufferView"])
+        for part in ("indices", "values"):
+            if "sparse" in accessor:
+                views.add(accessor["sparse"][part]["bufferView"])
+    views.update(i["bufferView"] for i in document.get("images", []) if "bufferView" in i)
+    return accessors, views
+
+
+@pytest.mark.parametrize("rig", RIGS, ids=IDS)
+def test_dropped_animations_leave_no_dead_data(rig, tmp_path):
+    """Every accessor and buffer view written is used, and the buffer holds nothing else; the
+    kept data are the input's bytes (checked by the read-back test above)."""
+    character = read_character_gltf(rig)
+    data, _ = encode_clip_gltf(character, clip_for(character).clip, binary=True)
+    written = GltfFile_from(data, tmp_path)
+    document = written.json
+    accessors, views = referenced(document)
+    assert accessors == set(range(len(document["accessors"])))
+    assert views == set(range(len(document["bufferViews"])))
+    (buffer,) = document["buffers"]
+    used = sum(v["byteLength"] for v in document["bufferViews"])
+    assert used <= buffer["byteLength"] < used + 4 * len(document["bufferViews"])
+    source = GltfFile(rig).json
+    if source.get("animations"):
+        # The input's animation data are gone: the output is smaller by at least their bytes.
+        old_accessors, _ = referenced({**source, "animations": []})
+        dead = set(range(len(source["accessors"]))) - old_accessors
+        dead_views = {source["accessors"][i]["bufferView"] for i in dead}
+        dead_bytes = sum(source["bufferViews"][v]["byteLength"] for v in dead_views)
+        (time_view,) = {
+            document["accessors"][s["input"]]["bufferView"]
+            for s in document["animations"][0]["samplers"]
+        }
+        new_bytes = document["bufferViews"][time_view]["byteLength"]
+        assert len(data) <= rig.stat().st_size - dead_bytes + new_bytes + 4096
+
+
+def test_the_generator_names_sketchanim_and_its_version():
+    from importlib.metadata import version
+
+    character = read_character_gltf(FIXTURES / "characters" / "lamp.glb")
+    data, _ = encode_clip_gltf(character, clip_for(character).clip, binary=False)
+    assert json.loads(data)["asset"] == {
+        "version": "2.0",
+        "generator": f"sketchanim {version('sketchanim')}",
+    }
+
+
+def test_a_single_pose_is_held_for_one_frame(tmp_path, gltf_validator):
+    """One key gives two samples 1/fps apart (three.js's mixer divides by the duration)."""
+    from click.testing import CliRunner
+
+    from sketchanim.cli.main import cli
+
+    out = tmp_path / "pose.glb"
+    result = CliRunner().invoke(
+        cli,
+        [
+            "convert",
+            str(FIXTURES / "strokes" / "humanoid_pose.json"),
+            "-c",
+            str(FIXTURES / "characters" / "humanoid.glb"),
+            "-o",
+            str(out),
+            "--fps",
+            "24",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "2 frames, 0.042 s at 24 fps" in result.output
+    g = GltfFile(out)
+    (animation,) = g.json["animations"]
+    times = g.accessor(animation["samplers"][0]["input"])
+    assert times.ravel().tolist() == [0.0, np.float32(1 / 24)]
+    for sampler in animation["samplers"]:
+        values = g.accessor(sampler["output"])
+        assert np.array_equal(values[0], values[1])
+    assert gltf_validator.error_codes(out) == {}
+
+
+def test_a_skeleton_only_character_is_written_with_a_skin(tmp_path, gltf_validator):
+    """A BVH character's glTF has every joint in a skin whose inverse bind matrices are the
+    inverse rest world matrices, so clients (three.js, Blender) build bones."""
+    from sketchanim.formats.bvh import decode_character_bvh
+
+    text = (
+        "HIERARCHY\nROOT hips\n{\n OFFSET 0 1 0\n CHANNELS 6 Xposition Yposition Zposition "
+        "Zrotation Xrotation Yrotation\n JOINT spine\n {\n  OFFSET 0 0.5 0\n  CHANNELS 3 "
+        "Zrotation Xrotation Yrotation\n  JOINT head\n  {\n   OFFSET 0 0.4 0.1\n   CHANNELS 3 "
+        "Zrotation Xrotation Yrotation\n   End Site\n   {\n    OFFSET 0 0 0\n   }\n  }\n }\n}\n"
+        "MOTION\nFrames: 1\nFrame Time: 0.04\n0 1 0 0 0 0 0 0 0 0 0 0\n"
+    )
+    character = decode_character_bvh(text.encode())
+    data, warnings = encode_clip_gltf(character, clip_for(character).clip, binary=True)
+    assert warnings == []
+    out = tmp_path / "bvh.glb"
+    out.write_bytes(data)
+    assert gltf_validator.error_codes(out) == {}
+    g = GltfFile(out)
+    (skin,) = g.json["skins"]
+    assert skin["joints"] == [0, 1, 2] and skin["skeleton"] == 0
+    ibm = g.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+    rest = character.skeleton.rest_world_matrices()
+    assert np.allclose(ibm @ rest, np.eye(4), atol=1e-6)
+    assert [n["name"] for n in g.json["nodes"]] == ["hips", "spine", "head"]
