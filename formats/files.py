@@ -1,19 +1,41 @@
 """The file edges of every format: reading an input with its errors naming the file, and
-writing an output whole or not at all (a temporary file in the target folder, then a
-rename, so a failed run never leaves a partial file behind)."""
+writing an output whole or not at all.
+
+Where an output goes depends on what its path names (``os.stat`` after following
+symlinks):
+
+- a regular file or nothing yet: a temporary sibling in the folder of the file finally
+  written, then ``os.replace`` onto it, so a failed or interrupted run leaves the old file
+  (or none) and no temporary file. A replaced file keeps its permission bits (and, where
+  the process may, its owner); a new one gets ``0o666 & ~umask`` as other tools give;
+- a symlink: followed, so the link stays and the file it names is replaced as above;
+- a character device or a FIFO (``/dev/null``, a pipe made with ``mkfifo``): opened and
+  written directly, never renamed over (a rename would replace the device node itself);
+- standard output (:func:`stdout_target`): the bytes are copied there.
+
+A library that writes by file name (usd-core) gets a temporary path from
+:func:`atomic_target`; for a device, a FIFO or standard output that path lies in a private
+temporary folder and its bytes are copied to the destination afterwards.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import BinaryIO, TypeVar
 
 from sketchanim.engine.errors import InputError, OutputError
 
 T = TypeVar("T")
+
+STDOUT_NAME = "<stdout>"  # how errors name standard output
 
 
 def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
@@ -34,35 +56,139 @@ def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
         raise err.located(file=where) from None
 
 
-def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary sibling and ``os.replace``.
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether ``a`` and ``b`` name one existing file, after following symlinks; two hard
+    links to one file are the same file (same device and inode)."""
+    try:
+        return os.path.samestat(os.stat(a), os.stat(b))
+    except (OSError, ValueError):
+        return False
 
-    Raises :class:`OutputError` (exit status 4) naming the path when the folder does not
-    exist or cannot be written.
+
+def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path``, whole or not at all (see the module docstring for
+    symlinks, devices and FIFOs).
+
+    Raises :class:`OutputError` (exit status 4) naming the path when its folder does not
+    exist, it is a folder, or it cannot be written.
     """
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise OutputError(
-            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
-        )
-    if target.is_dir():
-        raise OutputError("cannot write output: it is a folder", file=str(path))
+    where = str(path)
+    destination = _destination(path)
+    if destination.direct:
+        _write_direct(destination.path, where, lambda handle: handle.write(data))
+        return
+    with _temporary_sibling(destination, where, suffix=".part") as tmp:
+        tmp.write_bytes(data)
+
+
+@contextlib.contextmanager
+def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """A temporary path (with ``path``'s suffix) for a library that writes files by name;
+    its file becomes ``path`` when the block succeeds and is removed when it fails or is
+    interrupted. OutputError (exit status 4) when the output cannot be written."""
+    where = str(path)
+    suffix = Path(path).suffix
+    destination = _destination(path)
+    if destination.direct:
+        with _private_file(suffix, where) as tmp:
+            yield tmp
+            _write_direct(destination.path, where, lambda handle: _copy_file(tmp, handle))
+        return
+    with _temporary_sibling(destination, where, suffix=suffix) as tmp:
+        yield tmp
+
+
+@contextlib.contextmanager
+def stdout_target(suffix: str) -> Iterator[Path]:
+    """A temporary path (named ``output<suffix>``, in a private folder) whose file's bytes
+    are copied to standard output when the block succeeds; the folder is removed either
+    way. ``suffix`` is what the writer picks its format by (``.usda``)."""
+    with _private_file(suffix, STDOUT_NAME) as tmp:
+        yield tmp
+        _copy_to_stdout(tmp)
+
+
+@dataclass(frozen=True)
+class _Destination:
+    """The file an output path finally names: ``path`` with its symlinks resolved;
+    ``direct`` for a character device or FIFO; ``existing`` the stat of a regular file it
+    replaces (None for a new file)."""
+
+    path: Path
+    direct: bool = False
+    existing: os.stat_result | None = None
+
+
+def _destination(path: str | os.PathLike[str]) -> _Destination:
+    where = str(path)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=folder)
+        # The kernel follows the links, /proc's fd links (/dev/stdout on a pipe) included.
+        info = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        # A dangling symlink creates the file it names, so that file's folder must exist.
+        resolved = Path(os.path.realpath(path))
+        folder = resolved.parent if os.path.islink(path) else _folder_of(Path(path))
+        if not folder.is_dir():
+            what = "is not a folder" if folder.exists() else "does not exist"
+            raise OutputError(
+                f"cannot write output: folder {str(folder)!r} {what}", file=where
+            ) from None
+        return _Destination(resolved)
     except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+    mode = info.st_mode
+    if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
+        return _Destination(Path(path), direct=True)
+    if stat.S_ISREG(mode):
+        # The file the links name, so that its temporary sibling shares its folder.
+        return _Destination(Path(os.path.realpath(path)), existing=info)
+    if stat.S_ISDIR(mode):
+        what = "it is a folder"
+    elif stat.S_ISBLK(mode):
+        what = "it is a block device; sketchanim writes files, character devices and FIFOs"
+    else:
+        what = "it is not a file, a character device or a FIFO"
+    raise OutputError(f"cannot write output: {what}", file=where)
+
+
+def _folder_of(path: Path) -> Path:
+    return path.parent if str(path.parent) else Path(".")
+
+
+@contextlib.contextmanager
+def _temporary_sibling(destination: _Destination, where: str, *, suffix: str) -> Iterator[Path]:
+    """A new temporary file beside ``destination.path`` with the permissions the output
+    will have; renamed onto it after the block, removed if the block raises anything
+    (an error, KeyboardInterrupt, the CLI's SIGTERM exception)."""
+    target = destination.path
     try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.chmod(tmp, 0o644 & ~_umask())
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
+        os.close(fd)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+    tmp = Path(name)
+    try:
+        yield tmp
+        _give_permissions(tmp, destination.existing)
         os.replace(tmp, target)
     except OSError as err:
-        try:
+        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except OSError:
-            pass
-        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+
+
+def _give_permissions(tmp: Path, existing: os.stat_result | None) -> None:
+    """The replaced file's owner and mode bits, or a new file's ``0o666 & ~umask``. Applied
+    after the write because a library may itself replace the file it was given."""
+    if existing is None:
+        os.chmod(tmp, 0o666 & ~_umask())
+        return
+    if (existing.st_uid, existing.st_gid) != (os.geteuid(), os.getegid()):
+        # Only root (or a member of the file's group) may do this; others keep their own.
+        with contextlib.suppress(OSError):
+            os.chown(tmp, existing.st_uid, existing.st_gid)
+    os.chmod(tmp, stat.S_IMODE(existing.st_mode))
 
 
 def _umask() -> int:
@@ -72,27 +198,51 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """A temporary sibling of ``path`` (same suffix) for a library that writes files by
-    name; renamed onto ``path`` when the block succeeds, removed when it fails. OutputError
-    (exit status 4) when the folder is missing or unwritable."""
-    target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
+def _private_file(suffix: str, where: str) -> Iterator[Path]:
+    """A path in a new private temporary folder, removed with the folder however the block
+    ends."""
+    try:
+        folder = tempfile.mkdtemp(prefix="sketchanim-")
+    except OSError as err:
         raise OutputError(
-            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
-        )
+            f"cannot write output: no temporary folder: {err.strerror}", file=where
+        ) from None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=folder)
-        os.close(fd)
+        yield Path(folder) / f"output{suffix}"
     except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o644 & ~_umask())
-        os.replace(tmp, target)
-    except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _write_direct(path: Path, where: str, write: Callable[[BinaryIO], object]) -> None:
+    """Open an existing character device or FIFO for writing (no create, no truncate, no
+    rename) and hand it to ``write``. Opening a FIFO waits for its reader."""
+    try:
+        fd = os.open(path, os.O_WRONLY | getattr(os, "O_NOCTTY", 0))
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+
+
+def _copy_file(source: Path, handle: BinaryIO) -> None:
+    with source.open("rb") as src:
+        shutil.copyfileobj(src, handle)
+
+
+def _copy_to_stdout(source: Path) -> None:
+    sys.stdout.flush()
+    out = sys.stdout.buffer
+    try:
+        _copy_file(source, out)
+        out.flush()
+    except BrokenPipeError:
+        # The reader left (``| head``). Point stdout at the null device so the interpreter's
+        # final flush does not report the same broken pipe again (the recipe of Python's
+        # signal docs, "Note on SIGPIPE").
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise OutputError("cannot write output: Broken pipe", file=STDOUT_NAME) from None
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=STDOUT_NAME) from None
