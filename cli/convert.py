@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+
+import click
 
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.sketch import BodyLineRef
+from sketchanim.formats.files import STDOUT_NAME, same_file, stdout_target
 from sketchanim.formats.registry import output_format as pick_output_format
 from sketchanim.formats.registry import read_character, read_sketch, write_clip
 
@@ -38,7 +43,7 @@ def parse_body_line(text: str) -> BodyLineRef:
 def run_convert(
     strokes: Path,
     character_path: Path,
-    output: Path,
+    output: Path | None,
     *,
     fps: float | None = None,
     stretch: str = "translate",
@@ -50,10 +55,27 @@ def run_convert(
     output_format: str | None = None,
     keep_animations: bool = False,
 ) -> ConvertSummary:
-    """Convert one stroke file on one character into one output file."""
-    fmt = pick_output_format(output, output_format)  # fail on a bad output before any work
+    """Convert one stroke file on one character into one output file, or onto standard
+    output when ``output`` is None (``output_format`` then says the format).
+
+    Raises ``click.UsageError`` (exit status 2), before any work, when the output is one of
+    the inputs: the stroke file, the character or a file the character was read from.
+    """
+    # Fail on a bad output, or one that would overwrite an input, before reading anything.
+    fmt = pick_output_format(output if output is not None else "-", output_format)
+    refuse_overwriting_inputs(
+        output,
+        [
+            (strokes, f"the stroke file {strokes}"),
+            (character_path, f"the character {character_path}"),
+        ],
+    )
     sketch = read_sketch(strokes, drawing=drawing)
     character = read_character(character_path)
+    refuse_overwriting_inputs(
+        output,
+        [(path, f"{path}, which the character was read from") for path in character.source_files],
+    )
     options = ConvertOptions(
         fps=fps,
         stretch=stretch,
@@ -65,18 +87,21 @@ def run_convert(
         result = convert_sketch(sketch, character.skeleton, options)
     except InputError as err:
         raise err.located(file=str(strokes)) from None
-    written = write_clip(
-        output,
-        character,
-        result.clip,
-        output=fmt,
-        animation_name=strokes.stem,
-        keep_animations=keep_animations,
-        bvh_order=bvh_order,
-    )
+    with contextlib.ExitStack() as stack:
+        target = output if output is not None else stack.enter_context(stdout_target(f".{fmt}"))
+        written = write_clip(
+            target,
+            character,
+            result.clip,
+            output=fmt,
+            animation_name=strokes.stem,
+            keep_animations=keep_animations,
+            bvh_order=bvh_order,
+        )
     clip = result.clip
+    written_to = output if output is not None else STDOUT_NAME
     lines = [
-        f"wrote {output}: {clip.n_frames} frame{'s' if clip.n_frames != 1 else ''}, "
+        f"wrote {written_to}: {clip.n_frames} frame{'s' if clip.n_frames != 1 else ''}, "
         f"{clip.duration:.3f} s at {clip.fps:g} fps"
     ]
     for index, planned in enumerate(result.lines):
@@ -96,3 +121,18 @@ def run_convert(
     return ConvertSummary(
         lines=tuple(lines), warnings=tuple(dict.fromkeys(warnings)), notes=sketch.notes
     )
+
+
+def refuse_overwriting_inputs(
+    output: Path | None, inputs: Iterable[tuple[str | Path, str]]
+) -> None:
+    """A usage error (exit status 2) when ``output`` is one of ``inputs`` (each a path and
+    how to name it) after following symlinks, a hard link included: writing the output
+    would destroy the input being read."""
+    if output is None:
+        return
+    for path, description in inputs:
+        if same_file(output, path):
+            raise click.UsageError(
+                f"the output {output} is {description}; sketchanim never overwrites its inputs"
+            )

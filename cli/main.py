@@ -1,7 +1,10 @@
 """The ``sketchanim`` command line: parse, build options, call the pipeline, report.
 
-Exit statuses: 0 ok, 1 internal error (a bug), 2 usage (click), 3 invalid input data,
-4 cannot write output. Errors are one line on stderr; heavy modules (numpy, scipy,
+Exit statuses: 0 ok, 1 internal error (a bug), 2 usage (click; also an output that would
+overwrite an input), 3 invalid input data, 4 cannot write output, 130 interrupted (Ctrl-C,
+SIGINT) and 143 terminated (SIGTERM) — 128 + the signal number, as shells report a process
+a signal killed. An interrupted or terminated run removes its temporary files and leaves
+any existing output as it was. Errors are one line on stderr; heavy modules (numpy, scipy,
 pygltflib) are imported inside the commands so ``sketchanim --help`` stays instant.
 """
 
@@ -9,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +29,8 @@ EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INPUT = 3
 EXIT_OUTPUT = 4
+EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
+EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
 
 STRETCH_CHOICES = ("translate", "scale", "off")
 FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "bvh")
@@ -32,10 +38,22 @@ ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised where the process is (a BaseException, like KeyboardInterrupt, so
+    that no ``except Exception`` swallows it) so that ``finally`` blocks remove temporary
+    files before the process exits with status 143."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM kills at once
+    raise Terminated
+
+
 def reports_errors(command: F) -> F:
     """Turn sketchanim's typed errors into one line on stderr and their exit status; any
     other exception is a bug (exit 1), shown with a traceback only when SKETCHANIM_DEBUG
-    is set."""
+    is set. Ctrl-C exits 130 and SIGTERM (see :func:`main`) 143, after the ``finally``
+    blocks on the way have removed any temporary file."""
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -44,6 +62,12 @@ def reports_errors(command: F) -> F:
         except SketchanimError as err:
             click.echo(f"sketchanim: error: {err}", err=True)
             sys.exit(err.exit_status)
+        except KeyboardInterrupt:
+            click.echo("sketchanim: interrupted", err=True)
+            sys.exit(EXIT_INTERRUPTED)
+        except Terminated:
+            click.echo("sketchanim: terminated", err=True)
+            sys.exit(EXIT_TERMINATED)
         except (click.exceptions.Exit, click.ClickException, click.Abort):
             raise
         except Exception as err:
@@ -65,8 +89,9 @@ def cli() -> None:
     """Turn sketched strokes (lines of action) into 3D character animation.
 
     \b
-    Exit statuses: 0 ok, 1 internal error, 2 usage, 3 invalid input data,
-    4 cannot write output.
+    Exit statuses: 0 ok, 1 internal error, 2 usage (or an output that is an
+    input), 3 invalid input data, 4 cannot write output, 130 interrupted
+    (Ctrl-C), 143 terminated (SIGTERM).
     """
 
 
@@ -84,8 +109,9 @@ def cli() -> None:
     "-o",
     "--output",
     required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Output file; its suffix (.glb, .gltf, .usda, .usdc, .usd, .bvh) picks the format.",
+    type=click.Path(dir_okay=False, allow_dash=True),
+    help="Output file; its suffix (.glb, .gltf, .usda, .usdc, .usd, .bvh) picks the format. "
+    "'-' writes to standard output (with --format). Never one of the inputs.",
 )
 @click.option(
     "--fps",
@@ -145,7 +171,7 @@ def cli() -> None:
 def convert(
     strokes: Path,
     character: Path,
-    output: Path,
+    output: str,
     fps: float | None,
     stretch: str,
     preserve_volume: bool,
@@ -167,10 +193,12 @@ def convert(
 
     if preserve_volume and stretch != "scale":
         raise click.UsageError("--preserve-volume needs --stretch scale")
+    if output == "-" and output_format is None:
+        raise click.UsageError("-o - (standard output) needs --format")
     summary = run_convert(
         strokes,
         character,
-        output,
+        None if output == "-" else Path(output),
         fps=fps,
         stretch=stretch,
         preserve_volume=preserve_volume,
@@ -262,7 +290,14 @@ def schema() -> None:
 
 
 def main() -> None:
-    cli(prog_name="sketchanim")
+    """The console script: SIGTERM becomes :class:`Terminated` (exit 143) so that an output
+    being written leaves no temporary file; the handler is installed here, not on import,
+    so that importing the CLI (the tests' CliRunner) leaves the process's signals alone."""
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        cli(prog_name="sketchanim")
+    except Terminated:  # outside a command (while click parses the arguments)
+        sys.exit(EXIT_TERMINATED)
 
 
 if __name__ == "__main__":

@@ -23,9 +23,14 @@ class Character:
     source : Any
         Format-specific payload (the parsed document, mesh and skin data). Opaque to the
         engine.
+    source_files : tuple of str
+        The files it was read from besides the main one (a glTF's external buffers and
+        images, a USD stage's sublayers and references), so that the CLI can refuse an
+        output that would overwrite one of them.
     """
 
     skeleton: Skeleton
     name: str
     source_format: str
     source: Any = None
+    source_files: tuple[str, ...] = ()

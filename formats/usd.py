@@ -194,7 +194,30 @@ def _character_from_stage(stage: Any, path: Path) -> Character:
         up_axis=up,
         meters_per_unit=mpu,
     )
-    return Character(skeleton=skeleton, name=path.stem, source_format="usd", source=source)
+    return Character(
+        skeleton=skeleton,
+        name=path.stem,
+        source_format="usd",
+        source=source,
+        source_files=_layer_files(stage, path),
+    )
+
+
+def _layer_files(stage: Any, path: Path) -> tuple[str, ...]:
+    """The files of the stage's layers (sublayers, references, payloads) other than
+    ``path``; a layer inside a ``.usdz`` counts as the package file."""
+    from pxr import Ar
+
+    files = set()
+    for layer in stage.GetUsedLayers():
+        real = layer.realPath
+        if layer.anonymous or not real:
+            continue
+        if Ar.IsPackageRelativePath(real):
+            real = Ar.SplitPackageRelativePathOuter(real)[0]
+        files.add(real)
+    files.discard(str(path.resolve()))
+    return tuple(sorted(files))
 
 
 def _joint_names(tokens: list[str]) -> list[str]:

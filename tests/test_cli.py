@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import stat
 import subprocess
 import sys
-from pathlib import Path
+import time
 
 import numpy as np
 import pytest
@@ -155,6 +157,7 @@ def assert_error(result, status, message, tmp_path=None):
 
 
 HUMANOID = CHARACTERS / "humanoid.glb"
+SKETCHANIM = (sys.executable, "-m", "sketchanim.cli.main")  # the console script, as a process
 
 
 @pytest.mark.parametrize(
@@ -217,17 +220,31 @@ def test_unwritable_output_exits_4_and_leaves_nothing(tmp_path):
         cli, ["convert", str(strokes), "-c", str(HUMANOID), "-o", str(tmp_path)]
     )
     assert result.exit_code == 2 and "is a directory" in result.output  # click: a usage error
-    locked = tmp_path / "locked"
-    locked.mkdir()
-    locked.chmod(0o500)
+
+
+def test_an_output_that_cannot_be_written_exits_4_and_leaves_nothing(tmp_path):
+    """A folder nobody may write to; as root, who may write into any folder, a full device
+    made under tmp_path (no test writes outside it)."""
+    strokes = write(tmp_path, "s.json", key_doc())
+    if os.geteuid() != 0:
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        try:
+            result = run("convert", strokes, "-c", HUMANOID, "-o", locked / "o.glb")
+            assert_error(result, 4, f"{locked / 'o.glb'}: cannot write output: Permission denied")
+            assert list(locked.iterdir()) == []
+        finally:
+            locked.chmod(0o700)
+        return
+    full = tmp_path / "full"
     try:
-        # A folder nobody may write to; root may write anywhere, but not into /proc.
-        target = locked if not os.access(locked, os.W_OK) else Path("/proc")
-        result = run("convert", strokes, "-c", HUMANOID, "-o", target / "o.glb")
-        assert_error(result, 4, "cannot write output")
-        assert not list(target.glob("*o.glb*"))
-    finally:
-        locked.chmod(0o700)
+        os.mknod(full, stat.S_IFCHR | 0o666, os.makedev(1, 7))
+    except PermissionError:
+        pytest.skip("this container may not make device nodes")
+    result = run("convert", strokes, "-c", HUMANOID, "-o", full, "--format", "glb")
+    assert_error(result, 4, f"{full}: cannot write output: No space left on device")
+    assert stat.S_ISCHR(os.lstat(full).st_mode) and sorted(tmp_path.iterdir()) == [full, strokes]
 
 
 def test_unknown_output_suffix_exits_4(tmp_path):
@@ -261,9 +278,7 @@ def test_the_console_script_runs_as_a_process(tmp_path, gltf_validator):
     out = tmp_path / "o.glb"
     proc = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "sketchanim.cli.main",
+            *SKETCHANIM,
             "convert",
             str(STROKES / "humanoid_pose.json"),
             "-c",
@@ -279,9 +294,7 @@ def test_the_console_script_runs_as_a_process(tmp_path, gltf_validator):
     assert gltf_validator.error_codes(out) == {}
     proc = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "sketchanim.cli.main",
+            *SKETCHANIM,
             "convert",
             "nope.json",
             "-c",
@@ -624,3 +637,133 @@ def test_usd_is_imported_only_for_usd_files(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False False"
+
+
+# Where outputs go, and never over an input (issue 7, items 1 and 2) ----------------------
+
+STDOUT_FORMATS = ("glb", "gltf", "usda", "usdc", "bvh")
+
+
+@pytest.fixture
+def private_tmp(tmp_path, monkeypatch):
+    """The folder tempfile makes its private folders in, to see that none stays."""
+    folder = tmp_path / "tmp"
+    folder.mkdir()
+    monkeypatch.setattr("tempfile.tempdir", str(folder))
+    return folder
+
+
+@pytest.mark.parametrize("fmt", STDOUT_FORMATS)
+def test_dash_writes_the_same_bytes_as_a_file_to_stdout_and_nothing_else(
+    fmt, tmp_path, private_tmp
+):
+    args = ("convert", STROKES / "humanoid_keys.json", "-c", HUMANOID)
+    out = tmp_path / f"o.{fmt}"
+    assert run(*args, "-o", out).exit_code == 0
+    result = run(*args, "-o", "-", "--format", fmt)
+    assert result.exit_code == 0, result.stderr
+    assert result.stdout_bytes == out.read_bytes()
+    assert result.stderr.startswith("wrote <stdout>: 61 frames, 2.000 s at 30 fps\n")
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_dash_without_format_is_a_usage_error():
+    result = run("convert", STROKES / "humanoid_pose.json", "-c", HUMANOID, "-o", "-")
+    assert result.exit_code == 2 and result.stdout_bytes == b""
+    assert result.stderr.splitlines()[-1] == "Error: -o - (standard output) needs --format"
+
+
+@pytest.fixture
+def rigs(tmp_path):
+    """The humanoid as a GLB, a BVH and a USDA character under tmp_path."""
+    paths = {"glb": tmp_path / "rig.glb"}
+    paths["glb"].write_bytes(HUMANOID.read_bytes())
+    for fmt in ("bvh", "usda"):
+        paths[fmt] = tmp_path / f"rig.{fmt}"
+        result = run("convert", STROKES / "humanoid_pose.json", "-c", HUMANOID, "-o", paths[fmt])
+        assert result.exit_code == 0, result.output
+    return paths
+
+
+def assert_refused(result, output, description):
+    assert result.exit_code == 2, result.output
+    assert result.stderr.splitlines()[-1] == (
+        f"Error: the output {output} is {description}; sketchanim never overwrites its inputs"
+    )
+
+
+@pytest.mark.parametrize("fmt", ("glb", "bvh", "usda"))
+def test_an_output_naming_the_character_is_refused_before_any_work(fmt, rigs, tmp_path):
+    rig = rigs[fmt]
+    before = rig.read_bytes()
+    broken = write(tmp_path, "broken.json", "{oops")  # not even read: exit 2, not 3
+    result = run("convert", broken, "-c", rig, "-o", rig)
+    assert_refused(result, rig, f"the character {rig}")
+    assert rig.read_bytes() == before
+
+
+def test_an_output_naming_the_stroke_file_is_refused(tmp_path):
+    strokes = write(tmp_path, "strokes.json", key_doc())
+    before = strokes.read_bytes()
+    result = run("convert", strokes, "-c", HUMANOID, "-o", strokes, "--format", "glb")
+    assert_refused(result, strokes, f"the stroke file {strokes}")
+    assert strokes.read_bytes() == before
+
+
+def test_a_symlink_or_a_hard_link_to_the_character_is_the_character(rigs, tmp_path):
+    rig = rigs["glb"]
+    before = rig.read_bytes()
+    link = tmp_path / "link.glb"
+    link.symlink_to(rig)
+    hard = tmp_path / "hard.glb"
+    os.link(rig, hard)
+    for output in (link, hard):
+        result = run("convert", STROKES / "humanoid_pose.json", "-c", rig, "-o", output)
+        assert_refused(result, output, f"the character {rig}")
+    assert rig.read_bytes() == before and link.is_symlink()
+
+
+def test_an_output_naming_a_layer_of_the_usd_character_is_refused(rigs, tmp_path):
+    layer = rigs["usda"]
+    before = layer.read_bytes()
+    top = write(tmp_path, "top.usda", f"#usda 1.0\n(\n    subLayers = [@{layer}@]\n)\n")
+    result = run("convert", STROKES / "humanoid_pose.json", "-c", top, "-o", layer)
+    assert_refused(result, layer, f"{layer}, which the character was read from")
+    assert layer.read_bytes() == before
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs on this system")
+def test_sigterm_while_convert_waits_on_its_output_leaves_no_temporary_file(tmp_path):
+    """A USD output to a FIFO is exported in a private folder, then copied into the FIFO,
+    whose opening waits for a reader: SIGTERM then must remove the private folder."""
+    private = tmp_path / "tmp"
+    private.mkdir()
+    fifo = tmp_path / "out.usda"
+    os.mkfifo(fifo)
+    proc = subprocess.Popen(
+        [
+            *SKETCHANIM,
+            "convert",
+            str(STROKES / "humanoid_pose.json"),
+            "-c",
+            str(HUMANOID),
+            "-o",
+            str(fifo),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "TMPDIR": str(private)},
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not list(private.glob("sketchanim-*/output.usda")):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143
+    assert (stdout, stderr) == ("", "sketchanim: terminated\n")
+    assert list(private.iterdir()) == [] and stat.S_ISFIFO(os.lstat(fifo).st_mode)
