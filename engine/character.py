@@ -28,6 +28,10 @@ class Character:
         Returns the character's meshes in the format-neutral form of
         :mod:`sketchanim.engine.mesh`, decoded on first use (a conversion between files of
         one format never needs them).
+    source_files : tuple of str
+        The files it was read from besides the main one (a glTF's external buffers and
+        images, a USD stage's sublayers and references), so that the CLI can refuse an
+        output that would overwrite one of them.
     """
 
     skeleton: Skeleton
@@ -35,6 +39,7 @@ class Character:
     source_format: str
     source: Any = None
     mesh_loader: MeshLoader | None = None
+    source_files: tuple[str, ...] = ()
 
     def meshes(self) -> MeshSet:
         """The character's meshes (none for a skeleton-only format such as BVH)."""

@@ -169,6 +169,7 @@ def decode_character_gltf(
         source_format="gltf",
         source=source,
         mesh_loader=functools.cache(lambda: read_gltf_meshes(source, skeleton)),
+        source_files=tuple(document.files),
     )
 
 

@@ -199,3 +199,26 @@ def test_the_character_knows_the_files_it_was_read_from(rig):
     folder, document, _ = rig
     character = read_character_gltf(save(folder, document))
     assert character.source.document.files == [str((folder / "worm.bin").resolve())]
+
+
+def test_an_output_naming_the_characters_external_buffer_is_refused(rig, tmp_path):
+    folder, document, blob = rig
+    character = save(folder, document)
+    result = CliRunner().invoke(
+        cli,
+        [
+            "convert",
+            str(STROKES),
+            "-c",
+            str(character),
+            "-o",
+            str(folder / "worm.bin"),
+            "--format",
+            "glb",
+        ],
+    )
+    assert result.exit_code == 2
+    assert "which the character was read from; sketchanim never overwrites its inputs" in (
+        result.output
+    )
+    assert (folder / "worm.bin").read_bytes() == blob
