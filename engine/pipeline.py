@@ -20,7 +20,7 @@ from .errors import InputError
 from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
-from .skeleton import Skeleton
+from .skeleton import Skeleton, world_matrices
 from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
@@ -34,6 +34,9 @@ FloatArray = NDArray[np.float64]
 AUTO_LINE = "auto"
 #: Kinds of stroke this version turns into motion.
 SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
+#: A body line stretched beyond this many times its rest length is warned about: the stroke
+#: is probably not a line of action (an outline, several strokes joined).
+STRETCH_WARNING = 3.0
 
 
 @dataclass(frozen=True)
@@ -393,6 +396,7 @@ def convert_sketch(
         stretch=options.stretch,
         preserve_volume=options.preserve_volume,
     )
+    warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,
         lines=tuple(lines),
@@ -400,6 +404,33 @@ def convert_sketch(
         report=report,
         warnings=tuple(warnings),
     )
+
+
+def overstretch_warnings(
+    skeleton: Skeleton, clip: Clip, lines: Sequence[PlannedLine]
+) -> list[str]:
+    """A warning for each body line whose 3D length (the sum of its bones) goes beyond
+    :data:`STRETCH_WARNING` times its rest length at some frame."""
+    positions = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[
+        ..., :3, 3
+    ]
+    rest = skeleton.rest_positions()
+    out = []
+    for planned in lines:
+        path = list(planned.line.joints)
+        rest_length = float(np.linalg.norm(np.diff(rest[path], axis=0), axis=-1).sum())
+        if rest_length <= 0:
+            continue
+        length = np.linalg.norm(np.diff(positions[:, path], axis=1), axis=-1).sum(axis=1)
+        k = int(np.argmax(length))
+        ratio = float(length[k]) / rest_length
+        if ratio > STRETCH_WARNING:
+            out.append(
+                f"body line {planned.line.label} stretches to {ratio:.1f} times its rest length "
+                f"(at {clip.times[k]:.3f} s): is the stroke a line of action, or an outline or "
+                "several strokes drawn as one?"
+            )
+    return out
 
 
 def classify_strokes(
