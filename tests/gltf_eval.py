@@ -1,5 +1,7 @@
-"""An independent reader of glTF animations for the tests: decodes accessors itself and
-evaluates node world transforms at the animation's key times, straight from the file."""
+"""An independent reader of glTF animations for the tests: decodes accessors itself,
+evaluates node world transforms at the animation's key times and skins the meshes by linear
+blend skinning (the glTF spec's formula), straight from the file — it shares no code with
+sketchanim's readers."""
 
 from __future__ import annotations
 
@@ -61,8 +63,12 @@ class GltfFile:
         count = acc["count"]
         if stride:
             rows = [np.frombuffer(raw, dtype, width, start + i * stride) for i in range(count)]
-            return np.array(rows)
-        return np.frombuffer(raw, dtype, count * width, start).reshape(count, width)
+            values = np.array(rows)
+        else:
+            values = np.frombuffer(raw, dtype, count * width, start).reshape(count, width)
+        if acc.get("normalized"):
+            return values.astype(float) / np.iinfo(values.dtype).max
+        return values
 
     def node_local(self, node: dict) -> np.ndarray:
         if "matrix" in node:
@@ -115,6 +121,75 @@ class GltfFile:
                 local = np.repeat(self.node_local(nodes[i])[None], T, axis=0)
             world[:, i] = local if i not in parent else world[:, parent[i]] @ local
         return times, world
+
+    def rest_worlds(self) -> np.ndarray:
+        """Every node's world matrix as stored (no animation), ``(N, 4, 4)``."""
+        nodes = self.json["nodes"]
+        parent = {c: i for i, nd in enumerate(nodes) for c in nd.get("children", [])}
+        cache: dict[int, np.ndarray] = {}
+
+        def world(i: int) -> np.ndarray:
+            if i not in cache:
+                local = self.node_local(nodes[i])
+                cache[i] = local if i not in parent else world(parent[i]) @ local
+            return cache[i]
+
+        return np.stack([world(i) for i in range(len(nodes))])
+
+    def skinned_points(self, worlds: np.ndarray) -> np.ndarray:
+        """Every mesh node's triangle-primitive points posed by node world matrices
+        ``worlds (T, N, 4, 4)``, concatenated, ``(T, V, 3)``.
+
+        A skinned node's primitives are skinned by linear blend skinning as the glTF spec
+        defines it, ``p' = Σ_k w_k · W[joints[j_k]] · IBM[j_k] · p`` over every
+        ``JOINTS_n``/``WEIGHTS_n`` set (the node's own transform is ignored; weights
+        normalised); any other mesh node's points move with the node. Morph targets are left
+        at zero weight.
+        """
+        nodes = self.json["nodes"]
+        out = []
+        for index, node in enumerate(nodes):
+            if "mesh" not in node:
+                continue
+            skin = self.json["skins"][node["skin"]] if "skin" in node else None
+            if skin is not None:
+                joints = skin["joints"]
+                if "inverseBindMatrices" in skin:
+                    flat = self.accessor(skin["inverseBindMatrices"]).astype(float)
+                    ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major storage
+                else:
+                    ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+                skinning = worlds[:, joints] @ ibm  # (T, joints, 4, 4)
+            for primitive in self.json["meshes"][node["mesh"]]["primitives"]:
+                if primitive.get("mode", 4) not in (4, 5, 6):
+                    continue
+                attributes = primitive["attributes"]
+                p = self.accessor(attributes["POSITION"]).astype(float)
+                if skin is None:
+                    m = worlds[:, index]
+                    out.append(np.einsum("tij,vj->tvi", m[:, :3, :3], p) + m[:, None, :3, 3])
+                    continue
+                sets = []
+                while f"JOINTS_{len(sets)}" in attributes:
+                    k = len(sets)
+                    sets.append(
+                        (
+                            self.accessor(attributes[f"JOINTS_{k}"]).astype(int),
+                            self.accessor(attributes[f"WEIGHTS_{k}"]).astype(float),
+                        )
+                    )
+                j = np.concatenate([a for a, _ in sets], axis=1)
+                w = np.concatenate([b for _, b in sets], axis=1)
+                # Weights that do not sum to 1 (RobotExpressive's hands reach 1.75) are
+                # normalised, as three.js's GLTFLoader does.
+                w = w / w.sum(axis=1, keepdims=True)
+                posed = np.zeros((len(worlds), len(p), 3))
+                for c in range(j.shape[1]):
+                    m = skinning[:, j[:, c]]  # (T, V, 4, 4)
+                    moved = np.einsum("tvij,vj->tvi", m[..., :3, :3], p) + m[..., :3, 3]
+                    posed += w[None, :, c, None] * moved
+                out.append(posed)
+        return np.concatenate(out, axis=1)
 
 
 def trs(t, r, s) -> np.ndarray:
