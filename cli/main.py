@@ -33,7 +33,7 @@ EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
 EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
 
 STRETCH_CHOICES = ("translate", "scale", "off")
-FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "bvh")
+FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "usdz", "bvh")
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 

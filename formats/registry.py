@@ -33,8 +33,10 @@ OUTPUT_FORMATS = {
     ".usda": "usda",
     ".usdc": "usdc",
     ".usd": "usd",
+    ".usdz": "usdz",
     ".bvh": "bvh",
 }
+USD_OUTPUTS = ("usda", "usdc", "usd", "usdz")
 
 
 def read_character(path: str | Path) -> Character:
@@ -142,9 +144,14 @@ def write_clip(
     animation_name: str = "sketchanim",
     keep_animations: bool = False,
     bvh_order: str = "ZXY",
+    assets_beside: bool = True,
 ) -> tuple[str, ...]:
     """Write ``clip`` on ``character`` to ``path`` in format ``output``; returns warnings
-    (what the format could not hold)."""
+    (what the format could not hold).
+
+    ``assets_beside=False`` says that ``path`` is a stand-in whose folder is not where the
+    output ends up (standard output): a USD text or crate file then leaves its textures
+    out, with a warning, instead of writing them beside ``path``."""
     if output in ("glb", "gltf"):
         from .gltf import write_clip_gltf
 
@@ -158,7 +165,7 @@ def write_clip(
                 binary=output == "glb",
             )
         )
-    if output in ("usda", "usdc", "usd"):
+    if output in USD_OUTPUTS:
         from .usd import write_clip_usd
 
         target = Path(path)
@@ -166,7 +173,13 @@ def write_clip(
             raise OutputError(
                 f"a USD file written as {output} needs the suffix .{output}", file=str(path)
             )
-        report = write_clip_usd(target, character, clip, keep_animations=keep_animations)
+        report = write_clip_usd(
+            target,
+            character,
+            clip,
+            keep_animations=keep_animations,
+            assets_beside=assets_beside,
+        )
         return tuple(report.warnings)
     if output == "bvh":
         from .bvh import write_clip_bvh

@@ -24,7 +24,14 @@ pxr is imported only when a USD file is read or written.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import os
 import re
+import shutil
+import stat
+import struct
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,6 +42,7 @@ from numpy.typing import NDArray
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.mesh import MeshSet
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.transforms import (
     decompose_matrices,
@@ -43,11 +51,12 @@ from sketchanim.engine.transforms import (
 )
 
 from .files import atomic_target
+from .usd_material import NO_TEXTURES_WARNING, AssetFile
 
 FloatArray = NDArray[np.float64]
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
-WRITE_SUFFIXES = (".usd", ".usda", ".usdc")
+WRITE_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 ANIMATION_NAME = "SketchanimAnimation"
 
 
@@ -194,11 +203,25 @@ def _character_from_stage(stage: Any, path: Path) -> Character:
         up_axis=up,
         meters_per_unit=mpu,
     )
+    fold = fix @ skel_world
+
+    def load_meshes() -> MeshSet:
+        from .usd_material import MaterialReader
+        from .usd_mesh import read_usd_meshes
+
+        try:
+            return read_usd_meshes(
+                stage, source.skeleton_path, tokens, fold, fix, MaterialReader(path)
+            )
+        except InputError as err:
+            raise err.located(file=str(path)) from None
+
     return Character(
         skeleton=skeleton,
         name=path.stem,
         source_format="usd",
         source=source,
+        mesh_loader=functools.cache(load_meshes),
         source_files=_layer_files(stage, path),
     )
 
@@ -234,9 +257,18 @@ def _joint_names(tokens: list[str]) -> list[str]:
 
 @dataclass
 class UsdReport:
-    """What the USD writer says about what it wrote."""
+    """What the USD writer says about what it wrote.
+
+    Attributes
+    ----------
+    warnings : list of str
+        What the file could not hold.
+    animations : list of str
+        The paths of the ``SkelAnimation`` prims sketchanim wrote (the ones it checks).
+    """
 
     warnings: list[str] = field(default_factory=list)
+    animations: list[str] = field(default_factory=list)
 
 
 def write_clip_usd(
@@ -245,9 +277,19 @@ def write_clip_usd(
     clip: Clip,
     *,
     keep_animations: bool = False,
+    assets_beside: bool = True,
 ) -> UsdReport:
-    """Write ``character`` animated by ``clip`` to a ``.usda`` (text), ``.usdc`` or ``.usd``
-    (binary crate) file, atomically."""
+    """Write ``character`` animated by ``clip`` to a ``.usda`` (text), ``.usdc``/``.usd``
+    (binary crate) or ``.usdz`` (a package holding its textures) file, atomically.
+
+    A text or crate file's textures go to the folder ``<stem>_textures`` beside it (each
+    file atomically, removed again when the main file cannot be written), referenced by
+    relative paths. ``assets_beside=False`` says nothing can go beside the output (it is
+    standard output); a device or FIFO is treated so too: the textures are then left out,
+    with a warning.
+    """
+    from .usd_material import textures_folder
+
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in WRITE_SUFFIXES:
@@ -258,20 +300,126 @@ def write_clip_usd(
         )
     if clip.joint_names != character.skeleton.names:
         raise ValueError("the clip is not for this character's skeleton")
-    stage, report = build_stage(character, clip, keep_animations=keep_animations)
-    check_animation_arrays(stage)
-    args = {"format": "usda"} if suffix == ".usda" else {"format": "usdc"}
-    with atomic_target(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp), args=args):
-            raise OutputError("cannot write output: USD export failed", file=str(path))
+    package = suffix == ".usdz"
+    beside = package or (assets_beside and _is_file_target(path))
+    folder = textures_folder(path)
+    stage, report, files = build_stage(
+        character, clip, keep_animations=keep_animations, assets_folder=folder if beside else None
+    )
+    check_animation_arrays(stage, report.animations)
+    if package:
+        _write_usdz(path, stage, files)
+    else:
+        _write_layer(path, stage, files, binary=suffix != ".usda")
     return report
 
 
+def _is_file_target(path: Path) -> bool:
+    """Whether ``path`` names a regular file or nothing yet (a device or FIFO has no
+    folder of its own to put textures in)."""
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return True
+
+
+def _write_layer(path: Path, stage: Any, files: list[AssetFile], *, binary: bool) -> None:
+    """The stage's root layer to ``path`` and the asset files beside it, every file through
+    its own temporary sibling. The main file is renamed into place first: when that fails,
+    the asset files' temporary files go with it (and a textures folder made for them)."""
+    args = {"format": "usdc" if binary else "usda"}
+    made: list[Path] = []
+    try:
+        with contextlib.ExitStack() as stack:
+            for asset in files:
+                target = path.parent / asset.relative
+                if not target.parent.exists():
+                    try:
+                        target.parent.mkdir()
+                    except OSError as err:
+                        raise OutputError(
+                            f"cannot write output: cannot make {target.parent}: {err.strerror}",
+                            file=str(path),
+                        ) from None
+                    made.append(target.parent)
+                stack.enter_context(atomic_target(target)).write_bytes(asset.data)
+            main = stack.enter_context(atomic_target(path))  # the last entered, renamed first
+            if not stage.GetRootLayer().Export(str(main), args=args):
+                raise OutputError("cannot write output: USD export failed", file=str(path))
+    except BaseException:
+        for folder in made:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
+def _write_usdz(path: Path, stage: Any, files: list[AssetFile]) -> None:
+    """A ``.usdz`` package (``UsdUtils.CreateNewUsdzPackage``) of the stage as a crate
+    layer and its asset files, staged in a private temporary folder."""
+    from pxr import Sdf, UsdUtils
+
+    staging = Path(tempfile.mkdtemp(prefix="sketchanim-usdz-"))
+    try:
+        layer = staging / f"{path.stem}.usdc"
+        if not stage.GetRootLayer().Export(str(layer), args={"format": "usdc"}):
+            raise OutputError("cannot write output: USD export failed", file=str(path))
+        for asset in files:
+            target = staging / asset.relative
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(asset.data)
+        with atomic_target(path) as tmp:
+            if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(layer)), str(tmp)):
+                raise OutputError("cannot write output: usdz packaging failed", file=str(path))
+            _clear_zip_times(tmp)
+    except OSError as err:
+        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _clear_zip_times(path: Path) -> None:
+    """Set every entry's modification time in a zip file (usd-core stamps the packaging
+    time) to 1980-01-01 00:00, the zip format's epoch, so the same inputs give the same
+    bytes. Patched in place: rewriting the archive would lose usdz's 64-byte alignment."""
+    import zipfile
+
+    epoch = struct.pack("<HH", 0, (1 << 5) | 1)  # DOS time 00:00:00, date 1980-01-01
+    with zipfile.ZipFile(path) as archive:
+        infos = archive.infolist()
+        directory = archive.start_dir
+    with path.open("r+b") as handle:
+        for info in infos:
+            handle.seek(info.header_offset)
+            if handle.read(4) != b"PK\x03\x04":
+                raise OutputError("cannot write output: unexpected usdz layout", file=str(path))
+            handle.seek(info.header_offset + 10)
+            handle.write(epoch)
+        offset = directory
+        for _ in infos:
+            handle.seek(offset)
+            header = handle.read(46)
+            if header[:4] != b"PK\x01\x02":
+                raise OutputError("cannot write output: unexpected usdz layout", file=str(path))
+            handle.seek(offset + 12)
+            handle.write(epoch)
+            name, extra, comment = struct.unpack_from("<HHH", header, 28)
+            offset += 46 + name + extra + comment
+
+
 def build_stage(
-    character: Character, clip: Clip, *, keep_animations: bool = False
-) -> tuple[Any, UsdReport]:
-    """An in-memory stage holding ``character`` animated by ``clip``."""
+    character: Character,
+    clip: Clip,
+    *,
+    keep_animations: bool = False,
+    assets_folder: str | None = "textures",
+) -> tuple[Any, UsdReport, list[AssetFile]]:
+    """An in-memory stage holding ``character`` animated by ``clip``, and the asset files
+    (textures) it references by paths relative to the output, under ``assets_folder``
+    (None: no files can be written; textures are left out, with a warning)."""
     from pxr import Usd, UsdGeom, UsdSkel
+
+    from .gltf import generator
+    from .usd_material import localize_assets
 
     report = UsdReport()
     source = character.source
@@ -279,9 +427,9 @@ def build_stage(
         flat = Usd.Stage.Open(str(source.path)).Flatten()
         stage = Usd.Stage.Open(flat)
         skel_prim = stage.GetPrimAtPath(source.skeleton_path)
+        skel_prims = [skel_prim]
         tokens = source.joint_tokens
         pre = source.pre
-        anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
         # Say what the reader assumed, even where the source left it to the fallbacks.
         UsdGeom.SetStageUpAxis(
             stage, UsdGeom.Tokens.z if source.up_axis == "Z" else UsdGeom.Tokens.y
@@ -292,10 +440,13 @@ def build_stage(
             while top.GetParent() and not top.GetParent().IsPseudoRoot():
                 top = top.GetParent()
             stage.SetDefaultPrim(top)
-        if source.animation_path and not keep_animations:
-            old = stage.GetPrimAtPath(source.animation_path)
-            if old and old.GetPath() != anim_path:
-                stage.RemovePrim(old.GetPath())
+        if not keep_animations:
+            _drop_animations(stage, skel_prim)
+        anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
+        k = 2
+        while stage.GetPrimAtPath(anim_path):  # a kept animation of an earlier run
+            anim_path, k = skel_prim.GetPath().AppendChild(f"{ANIMATION_NAME}_{k}"), k + 1
+        files = localize_assets(stage, source.path, assets_folder, report.warnings)
     else:
         stage = Usd.Stage.CreateInMemory()
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
@@ -303,25 +454,14 @@ def build_stage(
         root_name = _prim_name(character.name) or "Character"
         root = UsdSkel.Root.Define(stage, f"/{root_name}")
         stage.SetDefaultPrim(root.GetPrim())
-        skel_path = f"/{root_name}/Skeleton"
-        skel = UsdSkel.Skeleton.Define(stage, skel_path)
-        skel_prim = skel.GetPrim()
         tokens = joint_paths(character.skeleton)
         pre = np.tile(np.eye(4), (character.skeleton.n_joints, 1, 1))
-        skel.CreateJointsAttr(tokens)
-        rest_local = character.skeleton.rest_local_matrices()
-        skel.CreateRestTransformsAttr(_to_gf(rest_local))
-        from .usd_mesh import bind_transforms, write_meshes
-
-        mesh_set = character.meshes()
-        report.warnings.extend(
-            f"the character's {d} cannot be written to USD" for d in mesh_set.dropped
-        )
-        bind = bind_transforms(mesh_set, character.skeleton.rest_world_matrices())
-        skel.CreateBindTransformsAttr(_to_gf(bind))
+        skel_prims, files = _define_character(stage, root, character, tokens, assets_folder, report)
+        skel_prim = skel_prims[0]
         anim_path = skel_prim.GetPath().AppendChild(ANIMATION_NAME)
-        report.warnings.extend(write_meshes(stage, root.GetPrim(), skel_prim, mesh_set, bind))
 
+    layer = stage.GetRootLayer()
+    layer.customLayerData = {**dict(layer.customLayerData), "creator": generator()}
     fps = float(clip.fps)
     stage.SetTimeCodesPerSecond(fps)
     stage.SetFramesPerSecond(fps)
@@ -331,10 +471,84 @@ def build_stage(
 
     anim = UsdSkel.Animation.Define(stage, anim_path)
     anim.CreateJointsAttr(tokens)
-    binding = UsdSkel.BindingAPI.Apply(skel_prim)
-    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    for prim in skel_prims:
+        UsdSkel.BindingAPI.Apply(prim).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
     _author_samples(anim, clip, pre, codes, character.skeleton.parents)
-    return stage, report
+    report.animations.append(str(anim.GetPath()))
+    return stage, report, files
+
+
+def _define_character(
+    stage: Any,
+    root: Any,
+    character: Character,
+    tokens: list[str],
+    assets_folder: str | None,
+    report: UsdReport,
+) -> tuple[list[Any], list[AssetFile]]:
+    """The Skeleton prims (the second and later ones bind meshes whose bind poses the first
+    cannot hold), materials and meshes of a character from another format."""
+    from pxr import UsdSkel
+
+    from .usd_material import texture_file_names, write_materials
+    from .usd_mesh import plan_bindings, write_meshes
+
+    mesh_set = character.meshes()
+    report.warnings.extend(f"the USD writer leaves out {d}" for d in mesh_set.dropped)
+    plan = plan_bindings(mesh_set, character.skeleton.rest_world_matrices())
+    rest_local = _to_gf(character.skeleton.rest_local_matrices())
+    skel_prims = []
+    for k, bind in enumerate(plan.binds):
+        skel = UsdSkel.Skeleton.Define(
+            stage, root.GetPath().AppendChild("Skeleton" if k == 0 else f"Skeleton_{k + 1}")
+        )
+        skel.CreateJointsAttr(tokens)
+        skel.CreateRestTransformsAttr(rest_local)
+        skel.CreateBindTransformsAttr(_to_gf(bind))
+        skel_prims.append(skel.GetPrim())
+    names = texture_file_names(mesh_set.textures)
+    files = (
+        []
+        if assets_folder is None
+        else [
+            AssetFile(f"{assets_folder}/{name}", t.data)
+            for name, t in zip(names, mesh_set.textures, strict=True)
+        ]
+    )
+    paths: list[str | None] = [f"./{f.relative}" for f in files] or [None] * len(names)
+    if assets_folder is None and names:
+        report.warnings.append(NO_TEXTURES_WARNING.format(n=len(names)))
+    materials = write_materials(stage, root, mesh_set, paths)
+    write_meshes(stage, root, skel_prims, mesh_set, plan, materials)
+    return skel_prims, files
+
+
+def _drop_animations(stage: Any, skel_prim: Any) -> None:
+    """Remove the source's animation: every ``SkelAnimation`` (and the relationships that
+    bind one), and the time samples of the transforms above the skeleton, which are frozen
+    at the values the reader folded into the root joints."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    animations = [p.GetPath() for p in stage.Traverse() if p.IsA(UsdSkel.Animation)]
+    for path in animations:
+        stage.RemovePrim(path)
+    gone = set(animations)
+    for prim in stage.Traverse():
+        rel = prim.GetRelationship("skel:animationSource")
+        if rel and any(t in gone for t in rel.GetTargets()):
+            prim.RemoveProperty("skel:animationSource")
+    prim = skel_prim
+    while prim and not prim.IsPseudoRoot():
+        xformable = UsdGeom.Xformable(prim)
+        if xformable and xformable.TransformMightBeTimeVarying():
+            local = xformable.GetLocalTransformation(Usd.TimeCode.Default())
+            reset = xformable.GetResetXformStack()
+            for op in xformable.GetOrderedXformOps():
+                prim.RemoveProperty(op.GetName())
+            xformable.ClearXformOpOrder()
+            xformable.MakeMatrixXform().Set(local)
+            xformable.SetResetXformStack(reset)
+        prim = prim.GetParent()
 
 
 def _author_samples(
@@ -411,15 +625,19 @@ def _half_scales(
     return out, half
 
 
-def check_animation_arrays(stage: Any) -> None:
-    """Every SkelAnimation's translations, rotations and scales: authored at the same time
-    samples, each array as long as its joint list (usd-core's checker misses a mismatch,
-    and Blender then drops the animation). Raises OutputError."""
+def check_animation_arrays(stage: Any, paths: list[str] | None = None) -> None:
+    """The SkelAnimations at ``paths`` (default: every one on the stage): translations,
+    rotations and scales authored at the same time samples, each array as long as its joint
+    list (usd-core's checker misses a mismatch, and Blender then drops the animation).
+    Raises OutputError. The writer checks only what it wrote: a source's own animation kept
+    by ``--keep-animations`` may legally sample its arrays at different times."""
     from pxr import UsdSkel
 
-    for prim in stage.Traverse():
-        if not prim.IsA(UsdSkel.Animation):
-            continue
+    if paths is None:
+        prims = [p for p in stage.Traverse() if p.IsA(UsdSkel.Animation)]
+    else:
+        prims = [stage.GetPrimAtPath(p) for p in paths]
+    for prim in prims:
         anim = UsdSkel.Animation(prim)
         n = len(anim.GetJointsAttr().Get() or [])
         attrs = [anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr()]

@@ -262,6 +262,7 @@ def test_cli_converts_onto_usd_and_to_usd(tmp_path):
     bad.write_text('#usda 1.0\ndef Xform "World" {}\n')
     result = runner.invoke(cli, ["inspect", str(bad)])
     assert result.exit_code == 3 and "has no UsdSkel Skeleton" in result.output
+    packaged = tmp_path / "x.usdz"
     result = runner.invoke(
         cli,
         [
@@ -270,7 +271,24 @@ def test_cli_converts_onto_usd_and_to_usd(tmp_path):
             "-c",
             str(FIXTURES / "characters" / "humanoid.glb"),
             "-o",
-            str(tmp_path / "x.usdz"),
+            str(packaged),
         ],
     )
-    assert result.exit_code == 4 and ".usdz" in result.output
+    assert result.exit_code == 0, result.output
+    assert validation_errors(packaged) == set()
+    result = runner.invoke(
+        cli,
+        [
+            "convert",
+            str(FIXTURES / "strokes" / "humanoid_keys.json"),
+            "-c",
+            str(FIXTURES / "characters" / "humanoid.glb"),
+            "-o",
+            str(tmp_path / "x.usda"),
+            "--format",
+            "usdz",
+        ],
+    )
+    assert result.exit_code == 4
+    assert "a USD file written as usdz needs the suffix .usdz" in result.output
+    assert not (tmp_path / "x.usda").exists()
