@@ -446,7 +446,10 @@ def build_stage(
         k = 2
         while stage.GetPrimAtPath(anim_path):  # a kept animation of an earlier run
             anim_path, k = skel_prim.GetPath().AppendChild(f"{ANIMATION_NAME}_{k}"), k + 1
-        files = localize_assets(stage, source.path, assets_folder, report.warnings)
+        try:
+            files = localize_assets(stage, source.path, assets_folder, report.warnings)
+        except InputError as err:
+            raise err.located(file=str(source.path)) from None
     else:
         stage = Usd.Stage.CreateInMemory()
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
@@ -462,6 +465,9 @@ def build_stage(
 
     layer = stage.GetRootLayer()
     layer.customLayerData = {**dict(layer.customLayerData), "creator": generator()}
+    # Also in place of Flatten's "Generated from Composed Stage of root layer <path>": an
+    # output names no file of the machine that wrote it.
+    layer.documentation = f"written by {generator()}"
     fps = float(clip.fps)
     stage.SetTimeCodesPerSecond(fps)
     stage.SetFramesPerSecond(fps)

@@ -381,11 +381,11 @@ class MaterialReader:
             return None, texcoord, self._scale(shader)
         key = str(asset.resolvedPath or asset.path)
         if key not in self._texture_of:
-            self._texture_of[key] = self._read_texture(asset, where)
+            self._texture_of[key] = self._read_texture(asset, where, str(file.GetAttr().GetPath()))
         return self._texture_of[key], texcoord, self._scale(shader)
 
-    def _read_texture(self, asset: Any, where: str) -> int | None:
-        data = read_asset(asset, self.source, where)
+    def _read_texture(self, asset: Any, where: str, attribute: str) -> int | None:
+        data = read_asset(asset, self.source, attribute)
         if data is None:
             self.dropped.append(f"{where}: its texture {asset.path!r}, which does not resolve")
             return None

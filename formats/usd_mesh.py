@@ -522,15 +522,18 @@ def _corner_values(
     return np.repeat(data[:1], len(corners), axis=0)
 
 
+def _flattened(primvar: Any) -> FloatArray:
+    value = primvar.ComputeFlattened() if primvar and primvar.HasValue() else None
+    return np.array(value if value is not None else [], dtype=np.float64).reshape(-1)
+
+
 def _influences(
     query: Any, n_points: int, index: dict[str, int], where: str
 ) -> tuple[IntArray, FloatArray]:
     """Skeleton joint indices and normalised weights ``(P, k)`` of a skinned mesh's points
     (constant influences given to every point; the mesh's ``skel:joints`` remapped)."""
-    result = query.ComputeJointInfluences()
-    if not result:
-        raise InputError(f"{where} has no readable jointIndices and jointWeights")
-    raw_j, raw_w = (np.array(a) for a in result)
+    raw_j = _flattened(query.GetJointIndicesPrimvar()).astype(np.int64)
+    raw_w = _flattened(query.GetJointWeightsPrimvar())
     k = int(query.GetNumInfluencesPerComponent())
     interpolation = str(query.GetInterpolation())
     rows = 1 if interpolation == "constant" else n_points
