@@ -406,14 +406,10 @@ def convert_sketch(
     )
 
 
-def overstretch_warnings(
-    skeleton: Skeleton, clip: Clip, lines: Sequence[PlannedLine]
-) -> list[str]:
+def overstretch_warnings(skeleton: Skeleton, clip: Clip, lines: Sequence[PlannedLine]) -> list[str]:
     """A warning for each body line whose 3D length (the sum of its bones) goes beyond
     :data:`STRETCH_WARNING` times its rest length at some frame."""
-    positions = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[
-        ..., :3, 3
-    ]
+    positions = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[..., :3, 3]
     rest = skeleton.rest_positions()
     out = []
     for planned in lines:
