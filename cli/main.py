@@ -24,11 +24,9 @@ from sketchanim.engine.errors import SketchanimError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-EXIT_OK = 0
+# Input and output errors carry their own statuses (InputError 3, OutputError 4) and click
+# exits 2 on usage errors; these are the statuses decided here.
 EXIT_INTERNAL = 1
-EXIT_USAGE = 2
-EXIT_INPUT = 3
-EXIT_OUTPUT = 4
 EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
 EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
 

@@ -50,13 +50,11 @@ from .gltf_document import (
     GLB_MAGIC,
     GltfDocument,
     index_in,
-    objects_of,
     parse_gltf,
 )
 
 FloatArray = NDArray[np.float64]
 
-GLTF_SUFFIXES = (".gltf", ".glb")
 #: A channel is written when its value leaves the rest pose by more than this.
 CHANNEL_TOLERANCE = 1e-7
 DATA_URI_HEADER = "data:application/octet-stream;base64,"
@@ -606,28 +604,3 @@ def _clear_matrices(document: dict[str, Any], animated: list[int]) -> None:
         node["translation"] = [float(v) for v in t]
         node["rotation"] = [float(v) for v in r]
         node["scale"] = [float(v) for v in s]
-
-
-def document_of(character: Character) -> GltfDocument:
-    """The parsed document of a character read from glTF (for the other writers)."""
-    source = character.source
-    if not isinstance(source, GltfSource):
-        raise ValueError("the character was not read from glTF")
-    return source.document
-
-
-__all__ = [
-    "GLTF_SUFFIXES",
-    "GltfSource",
-    "decode_character_gltf",
-    "depth_first",
-    "encode_clip_gltf",
-    "generator",
-    "inverse_bind_matrices",
-    "node_parents",
-    "node_world_matrices",
-    "objects_of",
-    "pack_gltf",
-    "read_character_gltf",
-    "write_clip_gltf",
-]
