@@ -10,27 +10,48 @@ from sketchanim.engine.errors import InputError
 from sketchanim.engine.pipeline import classify_strokes
 from sketchanim.formats.registry import read_character, read_sketch
 
+from .convert import body_line_option
+
 
 def describe_strokes(
-    strokes_path: Path, *, character: Path | None = None, view: str | None = None
+    strokes_path: Path,
+    *,
+    character: Path | None = None,
+    view: str | None = None,
+    body_line: str | None = None,
+    drawing: int | None = None,
 ) -> dict[str, Any]:
-    """A JSON-ready account of every stroke: kind, behaviour, hops and events."""
-    sketch = read_sketch(strokes_path)
+    """A JSON-ready account of every stroke — kind, behaviour, hops and events, the body
+    line it lands on, or why ``convert`` passes it over — and ``convert``'s warnings about
+    them (``--view``, ``--body-line`` and ``--drawing`` mean what they mean there)."""
+    sketch = read_sketch(strokes_path, drawing=drawing)
     skeleton = read_character(character).skeleton if character is not None else None
+    default_body_line = None
+    if skeleton is not None:
+        default_body_line = body_line_option(body_line, skeleton, sketch)
     try:
-        classified = classify_strokes(sketch, skeleton, default_view=view)
+        plans, warnings = classify_strokes(
+            sketch, skeleton, default_view=view, default_body_line=default_body_line
+        )
     except InputError as err:
         raise err.located(file=str(strokes_path)) from None
     out = []
-    for stroke, c in zip(sketch.strokes, classified, strict=True):
+    for plan in plans:
+        stroke = plan.stroke
         entry: dict[str, Any] = {"id": stroke.id, "where": stroke.where}
-        if c is None:
-            entry["kind"] = stroke.kind
-            entry["note"] = "not classified: this kind is not animated by this version"
+        if plan.classification is not None:
+            entry.update(_classification(plan.classification))
         else:
-            entry.update(_classification(c))
+            entry["kind"] = stroke.kind
+            if not plan.skipped:
+                entry["note"] = "not classified: this kind is not animated by this version"
+        if plan.line is not None:
+            entry["body_line"] = plan.line.label
+        if plan.skipped:
+            entry["skipped"] = plan.skipped
         out.append(entry)
-    return {"file": str(strokes_path), "strokes": out}
+    every_warning = dict.fromkeys((*sketch.warnings, *warnings))
+    return {"file": str(strokes_path), "strokes": out, "warnings": list(every_warning)}
 
 
 def _r(x: float, digits: int = 4) -> float:
@@ -99,9 +120,14 @@ def format_strokes(d: dict[str, Any]) -> str:
         if "note" in s:
             lines.append(f"  {s['where']}: {s['kind']} ({s['note']})")
             continue
+        if "behaviour" not in s:  # passed over before it was classified (a tap)
+            lines.append(f"  {s['where']}: {s['skipped']}")
+            continue
         reason = f" ({s['reason']})" if s.get("reason") else ""
         if s["kind"] == "key":
             lines.append(f"  {s['where']}: key line{reason}")
+            if "skipped" in s:
+                lines.append(f"    {s['skipped']}")
             continue
         hops = s["hops"]
         count = f", {len(hops)} hops" if len(hops) > 1 else ""
@@ -136,4 +162,6 @@ def format_strokes(d: dict[str, Any]) -> str:
             )
         for w in s["warnings"]:
             lines.append(f"    warning: {w}")
+        if "skipped" in s:
+            lines.append(f"    {s['skipped']}")
     return "\n".join(lines)

@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from sketchanim.engine.body_line import is_automatic, resolve_path
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
-from sketchanim.engine.sketch import BodyLineRef
+from sketchanim.engine.skeleton import Skeleton
+from sketchanim.engine.sketch import BodyLineRef, Sketch
 from sketchanim.formats.registry import output_format as pick_output_format
 from sketchanim.formats.registry import read_character, read_sketch, write_clip
 
@@ -23,16 +25,19 @@ class ConvertSummary:
     notes: tuple[str, ...] = ()
 
 
-def parse_body_line(text: str) -> BodyLineRef:
-    """``From:To`` names a tree path, ``A,B,C`` an explicit joint list, a single word a
-    named line (``auto``: the nearest chain). The last ``:`` splits, so ``From`` may keep
-    a namespace (``mixamorig:Head:mixamorig:LeftFoot`` is ambiguous; drop namespaces)."""
-    if "," in text:
-        return BodyLineRef(joints=tuple(part.strip() for part in text.split(",")))
-    if ":" in text:
-        start, _, end = text.rpartition(":")
-        return BodyLineRef(from_joint=start.strip(), to_joint=end.strip())
-    return BodyLineRef(name=text.strip())
+def body_line_option(text: str | None, skeleton: Skeleton, sketch: Sketch) -> BodyLineRef | None:
+    """``--body-line``: a reference the engine reads like any body line written in a file
+    (``FROM:TO``, ``A,B,C``, a name, ``auto``), checked against the character before any
+    work so a mistake is reported at the option."""
+    if text is None:
+        return None
+    ref = BodyLineRef(spec=text)
+    if not is_automatic(ref, sketch.body_lines):
+        try:
+            resolve_path(skeleton, ref, sketch.body_lines)
+        except InputError as err:
+            raise InputError(err.message, where="--body-line") from None
+    return ref
 
 
 def run_convert(
@@ -59,7 +64,7 @@ def run_convert(
         stretch=stretch,
         preserve_volume=preserve_volume,
         default_view=view,
-        default_body_line=parse_body_line(body_line) if body_line else None,
+        default_body_line=body_line_option(body_line, character.skeleton, sketch),
     )
     try:
         result = convert_sketch(sketch, character.skeleton, options)

@@ -32,6 +32,23 @@ ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 
 
+#: Options ``convert`` and ``classify`` share, with one meaning.
+body_line_option = click.option(
+    "--body-line",
+    "body_line",
+    default=None,
+    metavar="FROM:TO|A,B,C|NAME",
+    help="Body line of strokes that name none (default auto: the nearest chain); FROM:TO "
+    "as convert prints it, namespaces and all.",
+)
+drawing_option = click.option(
+    "--drawing",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
+)
+
+
 def reports_errors(command: F) -> F:
     """Turn sketchanim's typed errors into one line on stderr and their exit status; any
     other exception is a bug (exit 1), shown with a traceback only when SKETCHANIM_DEBUG
@@ -107,19 +124,8 @@ def cli() -> None:
     help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
 )
 @click.option("--view", default=None, help="View of strokes that name none (default front).")
-@click.option(
-    "--body-line",
-    "body_line",
-    default=None,
-    metavar="FROM:TO|NAME",
-    help="Body line of strokes that name none (default auto: the nearest chain).",
-)
-@click.option(
-    "--drawing",
-    type=click.IntRange(min=0),
-    default=None,
-    help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
-)
+@body_line_option
+@drawing_option
 @click.option(
     "--format",
     "output_format",
@@ -231,17 +237,33 @@ def inspect(character: Path, as_json: bool, canvas: tuple[float, float], view: s
     "--character",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Compare auto strokes with their body lines on this character.",
+    help="Plan the strokes on this character's body lines, as convert does.",
 )
 @click.option("--view", "view", default=None, help="View of strokes that name none.")
+@body_line_option
+@drawing_option
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document instead of text.")
 @reports_errors
-def classify(strokes: Path, character: Path | None, view: str | None, as_json: bool) -> None:
+def classify(
+    strokes: Path,
+    character: Path | None,
+    view: str | None,
+    body_line: str | None,
+    drawing: int | None,
+    as_json: bool,
+) -> None:
     """Show what each stroke of STROKES is: a key line or a space-time curve (path, bounce,
-    roll), its hops, and the cusps (with dwell) and loops found in it."""
+    roll), its hops, and the cusps (with dwell) and loops found in it; with --character,
+    what convert makes of it (the strokes it passes over, with its warnings)."""
     from .classify import describe_strokes, format_strokes
 
-    description = describe_strokes(strokes, character=character, view=view)
+    if body_line is not None and character is None:
+        raise click.UsageError("--body-line needs --character (body lines are its joints)")
+    description = describe_strokes(
+        strokes, character=character, view=view, body_line=body_line, drawing=drawing
+    )
+    for line in description["warnings"]:
+        click.echo(f"sketchanim: warning: {line}", err=True)
     if as_json:
         import json
 

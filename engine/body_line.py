@@ -30,6 +30,9 @@ from .view import View
 
 FloatArray = NDArray[np.float64]
 
+#: The text that asks for the nearest maximal chain (§3.4), unless the file defines a body
+#: line of that name.
+AUTO_LINE = "auto"
 COINCIDENT_FRACTION = 1e-4
 DEGENERATE_FRACTION = 1e-3
 
@@ -103,41 +106,148 @@ class BodyLine:
         return frozenset(self.joints)
 
 
+def is_automatic(ref: BodyLineRef, named: Mapping[str, BodyLineRef]) -> bool:
+    """The reference asks for the nearest chain: the text ``auto``, unless the file defines
+    a body line of that name."""
+    return ref.spec is not None and ref.spec.strip() == AUTO_LINE and AUTO_LINE not in named
+
+
 def resolve_path(
     skeleton: Skeleton, ref: BodyLineRef, named: Mapping[str, BodyLineRef]
 ) -> list[int]:
     """The joint path ``from … to`` a stroke's body-line reference names.
 
-    Raises :class:`InputError` for an unknown name or joint, a single joint, and an explicit
-    joint list that is not a connected path of parent/child links.
+    The text form is read here, for every stroke format and the command line alike: a
+    name from ``named`` wins; else ``A,B,C`` (a comma anywhere) is a joint list and
+    ``FROM:TO`` the tree path between two joints (:func:`split_joint_pair`).
+
+    Raises :class:`InputError` for an unknown name or joint, a single joint, a ``FROM:TO``
+    that splits into joints more than one way, and an explicit joint list that is not a
+    connected path of parent/child links.
     """
-    if ref.name is not None:
-        if ref.name not in named:
-            known = ", ".join(sorted(named)) or "none defined"
-            raise InputError(f"unknown body line {ref.name!r} (body_lines: {known})")
-        ref = named[ref.name]
-        if ref.name is not None:
-            raise InputError(f"body line {ref.name!r} must name joints, not another line")
+    if ref.spec is not None:
+        spec = ref.spec.strip()
+        if spec not in named:
+            return _text_path(skeleton, spec, named)
+        ref = named[spec]
+        if ref.spec is not None:
+            raise InputError(f"body line {spec!r} must name joints, not another line")
     if ref.joints is not None:
-        path = [resolve_joint(skeleton, name) for name in ref.joints]
-        if len(path) < 2:
-            raise InputError("a body line needs at least two joints")
-        for a, b in zip(path, path[1:], strict=False):
-            if skeleton.parents[a] != b and skeleton.parents[b] != a:
-                raise InputError(
-                    f"joints {skeleton.names[a]!r} and {skeleton.names[b]!r} are not parent "
-                    "and child; an explicit body line must follow the skeleton"
-                )
-        if len(set(path)) != len(path):
-            raise InputError("an explicit body line must not visit a joint twice")
-        # A connected walk without repeats in a tree is the tree path between its ends.
-        return path
+        return _explicit_path(skeleton, ref.joints)
     if ref.from_joint is None or ref.to_joint is None:
         raise InputError("a body line needs both 'from' and 'to'")
     start = resolve_joint(skeleton, ref.from_joint)
     end = resolve_joint(skeleton, ref.to_joint)
+    return _tree_path(skeleton, start, end)
+
+
+def split_joint_pair(skeleton: Skeleton, text: str) -> tuple[int, int]:
+    """The two joints ``FROM:TO`` names: split at the ``:`` where both sides name joints.
+
+    Joint names may hold ``:`` themselves (``mixamorig:Head:mixamorig:LeftFoot``), and a
+    side may drop its namespace as :func:`resolve_joint` allows. Where several splits name
+    joints, the one whose sides are both exact joint names wins, so the ``From:To`` label
+    ``convert`` prints always reads back as the same line.
+
+    Raises :class:`InputError` when several splits name different pairs of joints (listing
+    them) and when none does (the unknown joint of the split that came closest, with the
+    closest names).
+
+    Examples
+    --------
+    On a Mixamo rig, ``Head:LeftFoot``, ``mixamorig:Head:LeftFoot`` and
+    ``mixamorig:Head:mixamorig:LeftFoot`` all name ``mixamorig:Head`` and
+    ``mixamorig:LeftFoot``: only one split of each gives two joints.
+    """
+    splits = [
+        (text[:i].strip(), text[i + 1 :].strip()) for i, char in enumerate(text) if char == ":"
+    ]
+    splits = [(a, b) for a, b in splits if a and b]
+    if not splits:
+        raise InputError(f"body line {text!r}: FROM:TO needs a joint name on each side of a ':'")
+    pairs: dict[tuple[int, int], None] = {}  # in split order
+    exact: set[tuple[int, int]] = set()
+    closest: tuple[tuple[int, int], InputError] | None = None
+    for sides in splits:
+        ends: list[int] = []
+        n_exact = 0
+        failed: InputError | None = None
+        for name in sides:
+            try:
+                joint = resolve_joint(skeleton, name)
+            except InputError as err:
+                failed = failed or err
+                continue
+            ends.append(joint)
+            n_exact += skeleton.names[joint] == name
+        if failed is None:
+            pair = (ends[0], ends[1])
+            pairs[pair] = None
+            if n_exact == 2:
+                exact.add(pair)
+        elif closest is None or (len(ends), n_exact) > closest[0]:
+            # The split that came closest: most sides named, then most named exactly.
+            closest = ((len(ends), n_exact), failed)
+    if len(pairs) == 1:
+        return next(iter(pairs))
+    if len(exact) == 1:
+        return next(iter(exact))
+    if pairs:
+        readings = " or ".join(f"{skeleton.names[a]!r} to {skeleton.names[b]!r}" for a, b in pairs)
+        raise InputError(
+            f"body line {text!r} names more than one pair of joints: {readings}; give the "
+            "line as a joint list (A,B,C) or as separate from and to joints"
+        )
+    assert closest is not None
+    raise closest[1]
+
+
+def _text_path(skeleton: Skeleton, text: str, named: Mapping[str, BodyLineRef]) -> list[int]:
+    """The path of a body line written as text that is not one of the file's names."""
+    if not text:
+        raise InputError("a body line must not be empty")
+    if "," in text:
+        names = tuple(name.strip() for name in text.split(","))
+        if len(names) < 2 or not all(names):
+            raise InputError(f"body line {text!r}: a joint list needs at least two joint names")
+        return _explicit_path(skeleton, names)
+    if ":" in text:
+        return _tree_path(skeleton, *split_joint_pair(skeleton, text))
+    known = ", ".join(sorted(named)) or "none defined"
+    try:
+        joint = resolve_joint(skeleton, text)
+    except InputError:
+        pass
+    else:
+        raise InputError(
+            f"body line {text!r} is one joint ({skeleton.names[joint]}); a body line runs "
+            "between two: FROM:TO"
+        )
+    raise InputError(
+        f"unknown body line {text!r} (body_lines: {known}); a body line is a name, "
+        "auto, FROM:TO or a joint list A,B,C"
+    )
+
+
+def _explicit_path(skeleton: Skeleton, names: tuple[str, ...]) -> list[int]:
+    path = [resolve_joint(skeleton, name) for name in names]
+    if len(path) < 2:
+        raise InputError("a body line needs at least two joints")
+    for a, b in zip(path, path[1:], strict=False):
+        if skeleton.parents[a] != b and skeleton.parents[b] != a:
+            raise InputError(
+                f"joints {skeleton.names[a]!r} and {skeleton.names[b]!r} are not parent "
+                "and child; an explicit body line must follow the skeleton"
+            )
+    if len(set(path)) != len(path):
+        raise InputError("an explicit body line must not visit a joint twice")
+    # A connected walk without repeats in a tree is the tree path between its ends.
+    return path
+
+
+def _tree_path(skeleton: Skeleton, start: int, end: int) -> list[int]:
     if start == end:
-        raise InputError(f"body line from {ref.from_joint!r} to itself has no bones")
+        raise InputError(f"body line from {skeleton.names[start]!r} to itself has no bones")
     path, _ = tree_path(skeleton, start, end)
     return path
 

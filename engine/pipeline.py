@@ -1,5 +1,6 @@
-"""The conversion pipeline: ``clean_strokes → plan_lines → build_dynamic_lines →
-match_skeleton → pose_to_clip``, each step importable and tested alone."""
+"""The conversion pipeline: ``plan_lines → build_dynamic_lines → match_skeleton →
+pose_to_clip``, each step importable and tested alone (``plan_lines`` cleans and
+classifies the strokes as it groups them by body line)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .analysis import PATH
-from .body_line import BodyLine, nearest_chain, plan_body_line, resolve_path
+from .body_line import (
+    AUTO_LINE,
+    BodyLine,
+    is_automatic,
+    nearest_chain,
+    plan_body_line,
+    resolve_path,
+)
 from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
@@ -24,14 +32,11 @@ from .skeleton import Skeleton
 from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
-from .strokes import arc_length_parameter, clean_stroke, sample_polyline
+from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
 
-#: A body line named "auto" is the maximal linear chain nearest the stroke (§3.4), unless the
-#: file defines a body line of that name.
-AUTO_LINE = "auto"
 #: Kinds of stroke this version turns into motion.
 SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
 
@@ -86,11 +91,6 @@ def resolve_views(
     return views, name
 
 
-def clean_strokes(strokes: Sequence[Stroke]) -> list[Stroke]:
-    """Validate and clean every stroke (:func:`clean_stroke`)."""
-    return [clean_stroke(s) for s in strokes]
-
-
 def plan_lines(
     sketch: Sketch,
     strokes: Sequence[Stroke],
@@ -104,35 +104,120 @@ def plan_lines(
 
     ``strokes`` are as read (a space-time curve's pauses are timing, so cleaning depends on
     the use); a stroke naming no body line takes ``default_body_line`` (else ``"auto"``).
-    Returns the lines sorted root-side first (by the depth of their root, ties in stroke
-    order), and warnings.
+    A stroke that cannot join the line it landed on without naming it is passed over with
+    a warning (:func:`plan_strokes`). Returns the lines sorted root-side first (by the depth
+    of their root, ties in stroke order), and warnings.
     """
-    default_body_line = default_body_line or BodyLineRef(name=AUTO_LINE)
-    rest = skeleton.rest_positions()
+    _, planned, warnings = _plan(
+        sketch, strokes, skeleton, views, default_view, default_body_line, list_unsupported=False
+    )
+    return planned, warnings
+
+
+def classify_strokes(
+    sketch: Sketch,
+    skeleton: Skeleton | None = None,
+    *,
+    default_view: str | None = None,
+    default_body_line: BodyLineRef | None = None,
+) -> tuple[list[StrokePlan], list[str]]:
+    """What ``convert`` makes of every stroke of a sketch, and its warnings.
+
+    With a skeleton, each stroke is planned exactly as :func:`plan_lines` plans it (the
+    same body lines, classifications, strokes passed over, warnings and errors); kinds not
+    animated yet are listed (classification None) where ``convert`` refuses them. Without
+    one, no body line is resolved: an ``auto`` stroke without ``key_time`` is a curve.
+    """
+    views: dict[str, View] = dict(sketch.views)
+    view = default_view or "front"
+    if skeleton is not None:
+        views, view = resolve_views(sketch, skeleton, default_view)
+    plans, _, warnings = _plan(
+        sketch, sketch.strokes, skeleton, views, view, default_body_line, list_unsupported=True
+    )
+    return plans, warnings
+
+
+@dataclass(frozen=True)
+class StrokePlan:
+    """What the pipeline makes of one stroke.
+
+    Attributes
+    ----------
+    stroke : Stroke
+        As read.
+    classification : StrokeClassification or None
+        None for a kind not animated yet, and for a tap passed over.
+    line : BodyLine or None
+        The body line it landed on (None without a skeleton, or for a tap).
+    skipped : str
+        Why it is passed over (its warning names the stroke too); "" when it is used.
+    """
+
+    stroke: Stroke
+    classification: StrokeClassification | None = None
+    line: BodyLine | None = None
+    skipped: str = ""
+
+
+def _plan(
+    sketch: Sketch,
+    strokes: Sequence[Stroke],
+    skeleton: Skeleton | None,
+    views: dict[str, View],
+    default_view: str,
+    default_body_line: BodyLineRef | None,
+    *,
+    list_unsupported: bool,
+) -> tuple[list[StrokePlan], list[PlannedLine], list[str]]:
+    """The one walk over the strokes ``convert`` and ``classify`` share.
+
+    The rule for a stroke that cannot be used: when its body line is named in the file,
+    that is an error; when the line came by default — the nearest chain (``auto``) or
+    ``default_body_line`` — the stroke is passed over with a warning, as recordings
+    (Quick, Draw!, InkML), which name no lines, hold pen taps and more strokes than lines.
+    """
+    default_body_line = default_body_line or BodyLineRef(spec=AUTO_LINE)
+    rest = skeleton.rest_positions() if skeleton is not None else None
     by_key: dict[frozenset[int], _LineDraft] = {}
+    plans: list[StrokePlan] = []
     warnings: list[str] = []
+
     for order, raw in enumerate(strokes):
+        ref = raw.body_line or default_body_line
+        automatic = is_automatic(ref, sketch.body_lines)
+        by_default = raw.body_line is None or automatic
+
         try:
             stroke = clean_stroke(raw)  # validation for every kind
         except InputError as err:
-            automatic = raw.body_line is None and default_body_line.name == AUTO_LINE
-            if not (automatic and raw.n_samples >= 1 and _is_a_tap(err)):
+            if not is_a_tap(raw):
                 raise
-            warnings.append(f"{raw.where}: {err.message}; the stroke (a tap) is skipped")
+            _pass_over(
+                plans, warnings, raw, by_default, err.message, "the stroke (a tap) is skipped"
+            )
             continue
         if stroke.kind not in KINDS:
             raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
         if stroke.kind not in SUPPORTED_KINDS:
+            if list_unsupported:
+                plans.append(StrokePlan(raw))
+                continue
             raise InputError(
                 f"kind {stroke.kind!r} is not supported by this version of sketchanim "
                 f"(supported: {', '.join(SUPPORTED_KINDS)})",
                 where=stroke.where,
             )
-        body_line = stroke.body_line
-        if body_line is None:
-            body_line = default_body_line
-            stroke = dataclasses.replace(stroke, body_line=body_line)
-            raw = dataclasses.replace(raw, body_line=body_line)
+        stroke = dataclasses.replace(stroke, body_line=ref)
+        raw = dataclasses.replace(raw, body_line=ref)
+        used = raw if stroke.kind != KEY else stroke
+        if skeleton is None or rest is None:
+            classified = classify_stroke(used)
+            warnings.extend(classified.warnings)
+            _check_key_time(stroke, classified)
+            plans.append(StrokePlan(raw, classified))
+            continue
+
         view_name = stroke.view or default_view
         if view_name not in views:
             raise InputError(
@@ -140,10 +225,10 @@ def plan_lines(
                 where=stroke.where,
             )
         try:
-            if body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
+            if automatic:
                 path = nearest_chain(skeleton, stroke.points, views[view_name], rest)
             else:
-                path = resolve_path(skeleton, body_line, sketch.body_lines)
+                path = resolve_path(skeleton, ref, sketch.body_lines)
         except InputError as err:
             raise err.located(where=stroke.where) from None
         key = frozenset(path)
@@ -154,59 +239,63 @@ def plan_lines(
             except InputError as err:
                 raise err.located(where=stroke.where) from None
             draft = by_key[key] = _LineDraft(line=line, view=view_name, order=order)
-        # With its body line chosen automatically, a stroke that cannot join the line it
-        # landed on is passed over with a warning; with a line the file names, it is an error.
-        chosen = body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines
-        refuse = functools.partial(_refuse, stroke, draft.line.label, chosen, warnings)
+        line = draft.line
+        skip = functools.partial(_pass_over, plans, warnings, raw, by_default, line=line)
+        why = (
+            f"the stroke is skipped (its body line {line.label} was chosen as the nearest chain)"
+            if automatic
+            else f"the stroke is skipped (its body line {line.label} is the default for "
+            "strokes that name none)"
+        )
 
         if draft.view != view_name:
-            refuse(
-                f"its body line {body_line.describe()} is drawn in view "
-                f"{draft.view!r} by an earlier stroke and in view {view_name!r} here; "
-                "the strokes of one body line share one view"
+            skip(
+                f"its body line {ref.describe()} is drawn in view {draft.view!r} by an "
+                f"earlier stroke and in view {view_name!r} here; the strokes of one body "
+                "line share one view",
+                why,
             )
             continue
-        classified = classify_stroke(
-            raw if stroke.kind != KEY else stroke,
-            body_length_px=draft.line.projected_length or None,
-        )
+        classified = classify_stroke(used, body_length_px=line.projected_length or None)
         warnings.extend(classified.warnings)
         if classified.kind == SPACE_TIME:
             if draft.curve is not None or draft.keys:
                 other = draft.curve.stroke if draft.curve is not None else draft.keys[0]
-                refuse(
+                skip(
                     f"its body line is already driven by {other.where}; a body line takes "
                     "key strokes or one space-time curve (over-sketching keys onto a curve "
-                    "is not supported yet)"
+                    "is not supported yet)",
+                    why,
+                    classification=classified,
                 )
                 continue
             draft.curve = classified
+            plans.append(StrokePlan(raw, classified, line))
             continue
-        if stroke.key_time is None:
-            raise InputError(
-                "a key stroke needs 'key_time' (seconds)"
-                if stroke.kind == KEY
-                else f"this 'auto' stroke is a key line ({classified.reason}) and needs "
-                '\'key_time\' (seconds); or make it "kind": "space-time"',
-                where=stroke.where,
-            )
+        _check_key_time(stroke, classified)
+        assert stroke.key_time is not None
         if draft.curve is not None:
-            refuse(
+            skip(
                 f"its body line is already driven by the space-time curve "
                 f"{draft.curve.stroke.where}; over-sketching keys onto a curve is not "
-                "supported yet"
+                "supported yet",
+                why,
+                classification=classified,
             )
             continue
         clash = next((o for o in draft.keys if abs(_key_time(o) - stroke.key_time) <= 1e-9), None)
         if clash is not None:
-            refuse(
+            skip(
                 f"key_time {stroke.key_time:g} s is also the key time of {clash.where} "
-                "on the same body line"
+                "on the same body line",
+                why,
+                classification=classified,
             )
             continue
         draft.keys.append(stroke)
+        plans.append(StrokePlan(raw, classified, line))
 
-    depths = skeleton.depths()
+    depths = skeleton.depths() if skeleton is not None else None
     planned: list[PlannedLine] = []
     for draft in by_key.values():
         if not draft.keys and draft.curve is None:
@@ -221,18 +310,40 @@ def plan_lines(
             continue
         keys = tuple(sorted(draft.keys, key=_key_time))
         planned.append(PlannedLine(line, view, keys, draft.order, draft.curve))
-    planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
-    return planned, warnings
+    if depths is not None:
+        planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
+    return plans, planned, warnings
 
 
-def _refuse(stroke: Stroke, label: str, chosen: bool, warnings: list[str], problem: str) -> None:
-    """A stroke that cannot join its body line: an error when the file named the line, a
-    warning (the stroke passed over) when the line was chosen as the nearest chain."""
-    if not chosen:
+def _pass_over(
+    plans: list[StrokePlan],
+    warnings: list[str],
+    stroke: Stroke,
+    by_default: bool,
+    problem: str,
+    why: str,
+    *,
+    line: BodyLine | None = None,
+    classification: StrokeClassification | None = None,
+) -> None:
+    """A stroke that cannot be used: an error (``problem``) when the file named its body
+    line, else passed over with a warning saying ``why`` the stroke could be dropped."""
+    if not by_default:
         raise InputError(problem, where=stroke.where)
-    warnings.append(
-        f"{stroke.where}: {problem}; the stroke is skipped (its body line {label} was "
-        "chosen as the nearest chain)"
+    warnings.append(f"{stroke.where}: {problem}; {why}")
+    plans.append(StrokePlan(stroke, classification, line, skipped=f"{problem}; {why}"))
+
+
+def _check_key_time(stroke: Stroke, classified: StrokeClassification) -> None:
+    """A stroke used as a key line must sit somewhere on the timeline."""
+    if classified.kind == SPACE_TIME or stroke.key_time is not None:
+        return
+    raise InputError(
+        "a key stroke needs 'key_time' (seconds)"
+        if stroke.kind == KEY
+        else f"this 'auto' stroke is a key line ({classified.reason}) and needs "
+        '\'key_time\' (seconds); or make it "kind": "space-time"',
+        where=stroke.where,
     )
 
 
@@ -245,11 +356,6 @@ class _LineDraft:
     order: int
     keys: list[Stroke] = field(default_factory=list)
     curve: StrokeClassification | None = None
-
-
-def _is_a_tap(err: InputError) -> bool:
-    """A pen tap: a stroke of one sample or with no length (recordings hold many)."""
-    return "single sample" in err.message or "no length" in err.message
 
 
 def _key_time(stroke: Stroke) -> float:
@@ -397,46 +503,3 @@ def convert_sketch(
         report=report,
         warnings=tuple(warnings),
     )
-
-
-def classify_strokes(
-    sketch: Sketch, skeleton: Skeleton | None = None, *, default_view: str | None = None
-) -> list[StrokeClassification | None]:
-    """Classify every stroke of a sketch as ``convert`` would (None for kinds that are not
-    key lines or curves). With a skeleton, ``auto`` strokes are compared with their body
-    lines' projected rest lengths; without one, an ``auto`` stroke without ``key_time`` is
-    a curve."""
-    views: dict[str, View] = dict(sketch.views)
-    default = default_view or "front"
-    rest = None
-    if skeleton is not None:
-        views, default = resolve_views(sketch, skeleton, default_view)
-        rest = skeleton.rest_positions()
-    out: list[StrokeClassification | None] = []
-    for raw in sketch.strokes:
-        stroke = clean_stroke(raw)
-        if stroke.kind not in KINDS:
-            raise InputError(f"unknown kind {stroke.kind!r}", where=stroke.where)
-        if stroke.kind not in SUPPORTED_KINDS:
-            out.append(None)
-            continue
-        body_length = None
-        if stroke.body_line is None:
-            stroke = dataclasses.replace(stroke, body_line=BodyLineRef(name=AUTO_LINE))
-        if skeleton is not None and rest is not None and stroke.body_line is not None:
-            view_name = stroke.view or default
-            if view_name not in views:
-                raise InputError(f"unknown view {view_name!r}", where=stroke.where)
-            try:
-                if stroke.body_line.name == AUTO_LINE and AUTO_LINE not in sketch.body_lines:
-                    path = nearest_chain(skeleton, stroke.points, views[view_name], rest)
-                else:
-                    path = resolve_path(skeleton, stroke.body_line, sketch.body_lines)
-                line = plan_body_line(skeleton, path, views[view_name], rest)
-            except InputError as err:
-                raise err.located(where=stroke.where) from None
-            body_length = line.projected_length or None
-        out.append(
-            classify_stroke(raw if stroke.kind != KEY else stroke, body_length_px=body_length)
-        )
-    return out

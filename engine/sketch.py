@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import InputError
 from .view import View
 
 FloatArray = NDArray[np.float64]
@@ -25,19 +27,35 @@ ORIENT_AS_DRAWN = "as-drawn"
 
 @dataclass(frozen=True)
 class BodyLineRef:
-    """How a stroke names its body line: a name from the file's ``body_lines``, the two end
-    joints of a tree path, or an explicit joint list (exactly one of the three)."""
+    """How a stroke names its body line, as written (exactly one of the three forms).
 
-    name: str | None = None
+    The text form is kept as written because only the skeleton can say what it means:
+    :func:`sketchanim.engine.body_line.resolve_path` reads it, in one place for every
+    format and the command line.
+
+    Attributes
+    ----------
+    spec : str or None
+        Text: a name from the file's ``body_lines``, ``auto`` (the nearest chain),
+        ``FROM:TO`` (the tree path between two joints, split at the ``:`` where both sides
+        name joints, so namespaced names need no care: ``mixamorig:Head:mixamorig:LeftFoot``)
+        or ``A,B,C`` (an explicit joint list).
+    from_joint, to_joint : str or None
+        The two ends of a tree path, given apart (a JSON ``{"from", "to"}``).
+    joints : tuple of str or None
+        An explicit joint list, given as a list.
+    """
+
+    spec: str | None = None
     from_joint: str | None = None
     to_joint: str | None = None
     joints: tuple[str, ...] | None = None
 
     def describe(self) -> str:
-        if self.name is not None:
-            return self.name
+        if self.spec is not None:
+            return self.spec
         if self.joints is not None:
-            return " > ".join(self.joints)
+            return ",".join(self.joints)
         return f"{self.from_joint}:{self.to_joint}"
 
 
@@ -71,6 +89,15 @@ class Stroke:
         A space-time curve plays over its drawing duration times this.
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
+    sample_where : callable (int -> str) or None
+        Where sample ``i`` is in its file, for messages about one sample
+        (``stroke 'k1' (strokes[0].points[3])``); None: ``where`` and the sample's index.
+
+    Raises
+    ------
+    InputError
+        When the times decrease, located at the first sample earlier than the one before
+        it: every reader's strokes pass through here, so this is the one check of it.
     """
 
     id: str
@@ -87,6 +114,7 @@ class Stroke:
     start: float = 0.0
     time_scale: float = 1.0
     where: str = ""
+    sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         points = np.array(self.points, dtype=np.float64).reshape(-1, 2)
@@ -101,6 +129,23 @@ class Stroke:
             object.__setattr__(self, "pressure", pressure)
         if not self.where:
             object.__setattr__(self, "where", f"stroke {self.id!r}")
+        earlier = np.flatnonzero(np.diff(times) < 0.0)  # NaN compares False: not a decrease
+        if earlier.size:
+            i = int(earlier[0]) + 1
+            # A place in the file may time several samples (an SVG segment sampled between
+            # its two nodes): report the time it gives, that of its last sample.
+            place, last = self.where_of(i), i
+            while last + 1 < times.shape[0] and self.where_of(last + 1) == place:
+                last += 1
+            raise InputError(
+                f"times decrease ({times[i - 1]:.6g} s then {times[last]:.6g} s)", where=place
+            )
+
+    def where_of(self, i: int) -> str:
+        """Where sample ``i`` of the stroke (as read) is in its file, for messages."""
+        if self.sample_where is not None:
+            return self.sample_where(i)
+        return f"{self.where}, sample {i}"
 
     @property
     def n_samples(self) -> int:

@@ -19,10 +19,11 @@ DUPLICATE_TOLERANCE_PX = 1e-9
 def clean_stroke(stroke: Stroke) -> Stroke:
     """Reject what no stroke can hold and drop repeated samples.
 
-    Raises :class:`InputError` (located at the stroke) for an empty or one-sample stroke,
-    a non-finite coordinate or time, times that decrease, and a stroke with fewer than two
-    distinct points. A sample at the same position as the sample kept before it is dropped
-    (the first of a run is kept, with its time). Cleaning is idempotent.
+    Raises :class:`InputError` (located at the stroke, or at the sample) for an empty or
+    one-sample stroke, a non-finite coordinate or time, and a stroke with fewer than two
+    distinct points (times that decrease cannot reach here: :class:`Stroke` refuses them).
+    A sample at the same position as the sample kept before it is dropped (the first of a
+    run is kept, with its time). Cleaning is idempotent.
     """
     points, times = stroke.points, stroke.times
     n = stroke.n_samples
@@ -37,17 +38,10 @@ def clean_stroke(stroke: Stroke) -> Stroke:
         bad |= ~np.isfinite(stroke.pressure)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InputError(f"sample {i} is not a finite number (NaN or infinity)", where=stroke.where)
+        raise InputError("not a finite number (NaN or infinity)", where=stroke.where_of(i))
     if n == 1:
         raise InputError(
             "the stroke has a single sample; a line needs at least two points", where=stroke.where
-        )
-    steps = np.diff(times)
-    if np.any(steps < 0.0):
-        i = int(np.flatnonzero(steps < 0.0)[0]) + 1
-        raise InputError(
-            f"times decrease at sample {i} ({times[i - 1]:.6g} s then {times[i]:.6g} s)",
-            where=stroke.where,
         )
     keep = np.ones(n, dtype=bool)
     last = points[0]
@@ -63,13 +57,31 @@ def clean_stroke(stroke: Stroke) -> Stroke:
         raise InputError(
             "the stroke has no length (all its samples are at one point)", where=stroke.where
         )
+    return _kept(stroke, keep)
+
+
+def is_a_tap(stroke: Stroke) -> bool:
+    """A pen tap: finite samples, all at one point (:func:`clean_stroke` refuses it as a
+    single sample or a stroke with no length; recordings hold many)."""
+    points, n = stroke.points, stroke.n_samples
+    samples = [points, stroke.times] + ([] if stroke.pressure is None else [stroke.pressure])
+    if n == 0 or stroke.times.shape[0] != n or not all(np.isfinite(a).all() for a in samples):
+        return False
+    return bool(np.all(np.linalg.norm(points - points[0], axis=1) <= DUPLICATE_TOLERANCE_PX))
+
+
+def _kept(stroke: Stroke, keep: NDArray[np.bool_]) -> Stroke:
+    """The stroke with the samples ``keep`` marks, still located by their index as read."""
     if keep.all():
         return stroke
+    where_of = stroke.where_of
+    index = np.flatnonzero(keep)
     return dataclasses.replace(
         stroke,
-        points=points[keep],
-        times=times[keep],
+        points=stroke.points[keep],
+        times=stroke.times[keep],
         pressure=None if stroke.pressure is None else stroke.pressure[keep],
+        sample_where=lambda i: where_of(int(index[i])),
     )
 
 
@@ -90,14 +102,7 @@ def clean_timed_stroke(stroke: Stroke) -> Stroke:
             "its times do not increase (a space-time curve needs its drawing timing)",
             where=stroke.where,
         )
-    if keep.all():
-        return stroke
-    return dataclasses.replace(
-        stroke,
-        points=stroke.points[keep],
-        times=times[keep],
-        pressure=None if stroke.pressure is None else stroke.pressure[keep],
-    )
+    return _kept(stroke, keep)
 
 
 def arc_length_parameter(points: FloatArray) -> FloatArray:

@@ -21,9 +21,9 @@ Conventions (``STROKE_FORMATS.md`` has the details):
   them to CSS pixels (96 per inch), which also squares up devices whose X and Y
   resolutions differ; otherwise one device unit is one pixel. The canvas is then the
   traces' bounding box padded by 10 % on each side, shifted to start at (0, 0).
-- Times are seconds from the document's first T value, so a device clock counting from
-  1970 still starts the sketch at 0. A trace without T is drawn at constant speed over
-  :data:`TRACE_DURATION_S`, starting when the trace before it ends (a trace's
+- Times are seconds from the document's first T value (its earliest), so a device clock
+  counting from 1970 still starts the sketch at 0. A trace without T is drawn at constant
+  speed over :data:`TRACE_DURATION_S`, starting when the trace before it ends (a trace's
   ``timeOffset`` is not used).
 - Each stroke is ``kind="auto"`` with no body line and ``key_time`` its first time.
 """
@@ -82,6 +82,11 @@ def _where(stroke_id: str, index: int, sub: str = "") -> str:
 Where = Callable[..., str]
 
 
+def _where_point(where: Where, i: int) -> str:
+    """Where point ``i`` of a trace is (the stroke's samples are its points)."""
+    return where(f", point {i}")
+
+
 def read_sketch_inkml(path: str | Path) -> Sketch:
     """Read an InkML file (InputError naming the file and the trace in it)."""
     path = Path(path)
@@ -130,8 +135,10 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
     if not decoded:
         raise InputError("has no <trace> to read as a stroke")
 
+    # The earliest T, not merely the first: times that decrease (refused, located at the
+    # point) are then still reported on a clock that starts at 0.
     timed = [
-        values[0, trace_format.channels.index("T")] * trace_format.seconds_per_unit
+        values[:, trace_format.channels.index("T")].min() * trace_format.seconds_per_unit
         for _, _, trace_format, values in decoded
         if trace_format.seconds_per_unit is not None
     ]
@@ -150,7 +157,7 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
     clock = 0.0
     for stroke_id, where, trace_format, values in decoded:
         points, times, pressure = _samples(values, trace_format, origin, clock, where)
-        samples.append((stroke_id, where(), points, times, pressure))
+        samples.append((stroke_id, where, points, times, pressure))
         clock = float(times[-1])
     canvas, shift = padded_canvas([points for _, _, points, _, _ in samples])
     strokes = tuple(
@@ -161,7 +168,8 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
             times=times,
             pressure=pressure,
             key_time=float(times[0]),
-            where=where,
+            where=where(),
+            sample_where=partial(_where_point, where),
         )
         for stroke_id, where, points, times, pressure in samples
     )
@@ -190,13 +198,6 @@ def _samples(
     else:
         t = column["T"]
         recorded = t * trace_format.seconds_per_unit
-        steps = np.diff(recorded)
-        if np.any(steps < 0):
-            i = int(np.flatnonzero(steps < 0)[0]) + 1
-            raise InputError(
-                f"times decrease ({recorded[i - 1]:.6g} s then {recorded[i]:.6g} s)",
-                where=where(f", point {i}"),
-            )
         # Differences within the trace first, so a large device clock loses no precision.
         times = (t - t[0]) * trace_format.seconds_per_unit + (recorded[0] - origin)
     pressure = None

@@ -16,20 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from sketchanim.engine.analysis import BEHAVIOURS
 from sketchanim.engine.errors import InputError
-from sketchanim.engine.sketch import (
-    AUTO,
-    KINDS,
-    ORIENT_AS_DRAWN,
-    ORIENT_AUTO,
-    BodyLineRef,
-    Sketch,
-    Stroke,
-)
+from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
 from sketchanim.engine.view import ORTHOGRAPHIC, PERSPECTIVE, View
 
 from .files import read_input
+from .stroke_fields import finite_number, is_number, joint_path, positive, stroke_fields
 
 FORMAT = "sketchanim.strokes"
 VERSION = 1
@@ -88,10 +80,10 @@ def _sketch(doc: Any) -> Sketch:
         if not isinstance(canvas, dict):
             raise InputError("'canvas' must be an object {width, height}", where="canvas")
         _no_unknown_keys(canvas, {"width", "height"}, "canvas")
-        width = _positive(canvas.get("width"), "canvas.width")
-        height = _positive(canvas.get("height"), "canvas.height")
+        width = positive(canvas.get("width"), "canvas.width")
+        height = positive(canvas.get("height"), "canvas.height")
 
-    fps = _positive(doc["fps"], "fps") if "fps" in doc else None
+    fps = positive(doc["fps"], "fps") if "fps" in doc else None
 
     views: dict[str, View] = {}
     raw_views = doc.get("views", {})
@@ -105,7 +97,7 @@ def _sketch(doc: Any) -> Sketch:
     if not isinstance(raw_lines, dict):
         raise InputError("'body_lines' must be an object of named body lines", where="body_lines")
     for name, spec in raw_lines.items():
-        ref = _joint_path(spec, f"body_lines.{name}")
+        ref = joint_path(spec, f"body_lines.{name}")
         if ref is None:
             raise InputError(
                 "a named body line is {from, to} or a joint list", where=f"body_lines.{name}"
@@ -169,13 +161,13 @@ def _view(name: str, spec: Any, width: float, height: float) -> View:
             raise InputError("an orthographic view needs 'ortho_height'", where=where)
         if has_fov:
             raise InputError("an orthographic view takes no 'fov_y_deg'", where=where)
-        ortho_height = _positive(spec["ortho_height"], f"{where}.ortho_height")
+        ortho_height = positive(spec["ortho_height"], f"{where}.ortho_height")
     else:
         if not has_fov:
             raise InputError("a perspective view needs 'fov_y_deg'", where=where)
         if has_ortho:
             raise InputError("a perspective view takes no 'ortho_height'", where=where)
-        fov = _number(spec["fov_y_deg"], f"{where}.fov_y_deg")
+        fov = finite_number(spec["fov_y_deg"], f"{where}.fov_y_deg")
         if not 0.0 < fov < 180.0:
             raise InputError("fov_y_deg must be in (0, 180)", where=f"{where}.fov_y_deg")
         fov_y = math.radians(fov)
@@ -199,9 +191,7 @@ def _stroke(raw: Any, index: int) -> Stroke:
     unknown = sorted(set(raw) - STROKE_KEYS)
     if unknown:
         raise InputError(f"unknown field {unknown[0]!r}", where=where())
-    kind = raw.get("kind", AUTO)
-    if kind not in KINDS:
-        raise InputError(f"unknown kind {kind!r}; kinds: {', '.join(KINDS)}", where=where(".kind"))
+    fields = stroke_fields(raw, lambda key: where(f".{key}"))
 
     if "points" not in raw:
         raise InputError("the stroke has no 'points'", where=where())
@@ -212,11 +202,7 @@ def _stroke(raw: Any, index: int) -> Stroke:
         raise InputError("the stroke has no samples", where=where(".points"))
     widths = set()
     for i, row in enumerate(rows):
-        if (
-            not isinstance(row, list)
-            or len(row) not in (3, 4)
-            or not all(_is_number(v) for v in row)
-        ):
+        if not isinstance(row, list) or len(row) not in (3, 4) or not all(map(is_number, row)):
             raise InputError(
                 "a point is [x, y, t] or [x, y, t, pressure] (numbers)",
                 where=where(f".points[{i}]"),
@@ -231,95 +217,15 @@ def _stroke(raw: Any, index: int) -> Stroke:
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise InputError("not a finite number (NaN or infinity)", where=where(f".points[{i}]"))
-    times = table[:, 2]
-    steps = np.diff(times)
-    if np.any(steps < 0):
-        i = int(np.flatnonzero(steps < 0)[0]) + 1
-        raise InputError(
-            f"times decrease ({times[i - 1]:.6g} s then {times[i]:.6g} s)",
-            where=where(f".points[{i}]"),
-        )
-
-    body_line = None
-    if "body_line" in raw:
-        spec = raw["body_line"]
-        if isinstance(spec, str):
-            if not spec:
-                raise InputError("'body_line' must not be empty", where=where(".body_line"))
-            body_line = BodyLineRef(name=spec)
-        else:
-            body_line = _joint_path(spec, f"{path}.body_line", where(".body_line"))
-            if body_line is None:
-                raise InputError(
-                    "'body_line' is a name, {from, to} or a joint list", where=where(".body_line")
-                )
-
-    view = raw.get("view")
-    if view is not None and (not isinstance(view, str) or not view):
-        raise InputError("'view' must be a view name", where=where(".view"))
-    key_time = None
-    if "key_time" in raw:
-        key_time = _number(raw["key_time"], where(".key_time"))
-        if key_time < 0:
-            raise InputError("key_time must not be negative", where=where(".key_time"))
-    orient = raw.get("orient", ORIENT_AUTO)
-    if orient not in (ORIENT_AUTO, ORIENT_AS_DRAWN):
-        raise InputError("orient must be 'auto' or 'as-drawn'", where=where(".orient"))
-    smooth_raw = raw.get("smooth", False)
-    if isinstance(smooth_raw, bool):
-        smooth = 1 if smooth_raw else 0
-    elif isinstance(smooth_raw, int) and smooth_raw >= 1:
-        smooth = smooth_raw
-    else:
-        raise InputError(
-            "smooth is true, false or a number of Hermite segments (≥ 1)", where=where(".smooth")
-        )
-    for key in ("influence", "time_scale", "period"):
-        if key in raw:
-            _positive(raw[key], where(f".{key}"))
-    start = 0.0
-    if "start" in raw:
-        start = _number(raw["start"], where(".start"))
-        if start < 0:
-            raise InputError("start must not be negative", where=where(".start"))
-    time_scale = _positive(raw["time_scale"], where(".time_scale")) if "time_scale" in raw else 1.0
-    behaviour = raw.get("behaviour")
-    if behaviour is not None and behaviour not in BEHAVIOURS:
-        raise InputError(
-            f"behaviour must be one of {', '.join(BEHAVIOURS)} (got {behaviour!r})",
-            where=where(".behaviour"),
-        )
     return Stroke(
         id=stroke_id,
-        kind=kind,
         points=table[:, :2],
-        times=times,
+        times=table[:, 2],
         pressure=table[:, 3] if table.shape[1] == 4 else None,
-        view=view,
-        body_line=body_line,
-        key_time=key_time,
-        orient=orient,
-        smooth=smooth,
-        behaviour=behaviour,
-        start=start,
-        time_scale=time_scale,
         where=where(),
+        sample_where=lambda i: where(f".points[{i}]"),
+        **fields,
     )
-
-
-def _joint_path(spec: Any, path: str, where: str | None = None) -> BodyLineRef | None:
-    where = where or path
-    if isinstance(spec, dict):
-        _no_unknown_keys(spec, {"from", "to"}, where)
-        for key in ("from", "to"):
-            if not isinstance(spec.get(key), str) or not spec.get(key):
-                raise InputError(f"{key!r} must be a joint name", where=where)
-        return BodyLineRef(from_joint=spec["from"], to_joint=spec["to"])
-    if isinstance(spec, list):
-        if len(spec) < 2 or not all(isinstance(n, str) and n for n in spec):
-            raise InputError("a joint list needs at least two joint names", where=where)
-        return BodyLineRef(joints=tuple(spec))
-    return None
 
 
 def _no_unknown_keys(obj: dict[str, Any], allowed: set[str], where: str) -> None:
@@ -328,25 +234,8 @@ def _no_unknown_keys(obj: dict[str, Any], allowed: set[str], where: str) -> None
         raise InputError(f"unknown field {unknown[0]!r}", where=where)
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _number(value: Any, where: str) -> float:
-    if not _is_number(value) or not math.isfinite(value):
-        raise InputError("must be a finite number", where=where)
-    return float(value)
-
-
-def _positive(value: Any, where: str) -> float:
-    number = _number(value, where)
-    if not number > 0:
-        raise InputError("must be positive", where=where)
-    return number
-
-
 def _vec3(value: Any, where: str) -> tuple[float, float, float]:
     if not isinstance(value, list) or len(value) != 3:
         raise InputError("must be three numbers [x, y, z]", where=where)
-    x, y, z = (_number(v, where) for v in value)
+    x, y, z = (finite_number(v, where) for v in value)
     return (x, y, z)

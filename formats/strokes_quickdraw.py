@@ -17,6 +17,7 @@ Conventions (``STROKE_FORMATS.md`` has the details):
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Sequence
@@ -79,6 +80,7 @@ def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
             times=times,
             key_time=float(times[0]),
             where=_where(drawing, k),
+            sample_where=functools.partial(_where_point, drawing, k),
         )
         for k, (points, times) in enumerate(samples)
     )
@@ -177,6 +179,10 @@ def _where(drawing: int, k: int, sub: str = "") -> str:
     return f"stroke {_stroke_id(drawing, k)!r} (drawing {drawing}, stroke {k}{sub})"
 
 
+def _where_point(drawing: int, k: int, i: int) -> str:
+    return _where(drawing, k, f", point {i}")
+
+
 def _samples(row: Any, drawing: int, k: int) -> tuple[FloatArray, FloatArray]:
     """A raw stroke's points ``(N, 2)`` (pixels) and times ``(N,)`` (seconds)."""
     where = _where(drawing, k)
@@ -205,11 +211,4 @@ def _samples(row: Any, drawing: int, k: int) -> tuple[FloatArray, FloatArray]:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise InputError(f"{name}[{i}] is not a finite number (got {v!r})", where=where)
     times = np.asarray(ts, dtype=np.float64) / 1000.0
-    steps = np.diff(times)
-    if np.any(steps < 0):
-        i = int(np.flatnonzero(steps < 0)[0]) + 1
-        raise InputError(
-            f"times decrease ({times[i - 1]:.6g} s then {times[i]:.6g} s)",
-            where=_where(drawing, k, f", point {i}"),
-        )
     return np.column_stack([xs, ys]).astype(np.float64), times

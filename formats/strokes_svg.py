@@ -39,20 +39,11 @@ from typing import Any
 import numpy as np
 import svgelements as se
 
-from sketchanim.engine.analysis import BEHAVIOURS
 from sketchanim.engine.errors import InputError
-from sketchanim.engine.sketch import (
-    AUTO,
-    KINDS,
-    ORIENT_AS_DRAWN,
-    ORIENT_AUTO,
-    BodyLineRef,
-    FloatArray,
-    Sketch,
-    Stroke,
-)
+from sketchanim.engine.sketch import FloatArray, Sketch, Stroke
 
 from .files import read_input
+from .stroke_fields import FIELDS, positive, stroke_fields
 
 #: Elements read as strokes.
 STROKE_TAGS = ("path", "polyline", "polygon", "line")
@@ -232,22 +223,22 @@ def _stroke(
             )
         return values
 
+    sample_where: Callable[[int], str] | None = None
     if "data-times" in attributes:
         if "data-duration" in attributes:
             raise InputError("give data-times or data-duration, not both", where=where())
         node_times = per_node("data-times", "times")
-        steps = np.diff(node_times)
-        if np.any(steps < 0):
-            i = int(np.flatnonzero(steps < 0)[0]) + 1
-            raise InputError(
-                f"times decrease ({node_times[i - 1]:.6g} s then {node_times[i]:.6g} s)",
-                where=where(f" data-times[{i}]"),
-            )
         times = np.interp(node_at, np.arange(n_nodes), node_times)
+        # A sample inside a segment is timed by the node that ends it (and the one before).
+        node_of = np.ceil(node_at).astype(int)
+
+        def sample_where(i: int) -> str:
+            return where(f" data-times[{node_of[i]}]")
+
     else:
         duration = DEFAULT_DURATION_S
         if "data-duration" in attributes:
-            duration = _positive(attributes["data-duration"], where(" data-duration"))
+            duration = positive(attributes["data-duration"], where(" data-duration"), text=True)
         progress = arc / arc[-1] if arc[-1] > 0 else np.linspace(0.0, 1.0, arc.shape[0])
         times = clock + duration * progress
 
@@ -263,58 +254,26 @@ def _stroke(
             )
         pressure = np.interp(node_at, np.arange(n_nodes), node_pressure)
 
-    options = _stroke_options(attributes, where)
+    present = set(attributes) & set(ATTRIBUTES)
+    fields = stroke_fields(
+        {key: attributes[name] for key in FIELDS if (name := _attribute(key)) in present},
+        lambda key: where(f" {_attribute(key)}"),
+        text=True,
+    )
     return Stroke(
         id=stroke_id,
         points=points,
         times=times,
         pressure=pressure,
         where=where(),
-        **options,
+        sample_where=sample_where,
+        **fields,
     ), notes
 
 
-def _stroke_options(attributes: dict[str, Any], where: Callable[[str], str]) -> dict[str, Any]:
-    """The :class:`Stroke` fields the ``data-*`` attributes other than timing give."""
-    kind = attributes.get("data-kind", AUTO)
-    if kind not in KINDS:
-        raise InputError(
-            f"unknown kind {kind!r}; kinds: {', '.join(KINDS)}", where=where(" data-kind")
-        )
-    options: dict[str, Any] = {"kind": kind}
-    if "data-body-line" in attributes:
-        options["body_line"] = _body_line(attributes["data-body-line"], where(" data-body-line"))
-    if "data-view" in attributes:
-        view = attributes["data-view"].strip()
-        if not view:
-            raise InputError("'view' must be a view name", where=where(" data-view"))
-        options["view"] = view
-    if "data-key-time" in attributes:
-        key_time = _number(attributes["data-key-time"], where(" data-key-time"))
-        if key_time < 0:
-            raise InputError("key_time must not be negative", where=where(" data-key-time"))
-        options["key_time"] = key_time
-    orient = attributes.get("data-orient", ORIENT_AUTO)
-    if orient not in (ORIENT_AUTO, ORIENT_AS_DRAWN):
-        raise InputError("orient must be 'auto' or 'as-drawn'", where=where(" data-orient"))
-    options["orient"] = orient
-    if "data-smooth" in attributes:
-        options["smooth"] = _smooth(attributes["data-smooth"], where(" data-smooth"))
-    behaviour = attributes.get("data-behaviour")
-    if behaviour is not None and behaviour not in BEHAVIOURS:
-        raise InputError(
-            f"behaviour must be one of {', '.join(BEHAVIOURS)} (got {behaviour!r})",
-            where=where(" data-behaviour"),
-        )
-    options["behaviour"] = behaviour
-    if "data-start" in attributes:
-        start = _number(attributes["data-start"], where(" data-start"))
-        if start < 0:
-            raise InputError("start must not be negative", where=where(" data-start"))
-        options["start"] = start
-    if "data-time-scale" in attributes:
-        options["time_scale"] = _positive(attributes["data-time-scale"], where(" data-time-scale"))
-    return options
+def _attribute(field: str) -> str:
+    """The ``data-*`` attribute of a stroke field (``key_time`` -> ``data-key-time``)."""
+    return "data-" + field.replace("_", "-")
 
 
 def _sample(segments: list[Any]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -386,54 +345,6 @@ def _numbers(text: str, where: Callable[[str], str], name: str) -> FloatArray:
         i = int(np.flatnonzero(bad)[0])
         raise InputError("not a finite number (NaN or infinity)", where=where(f" {name}[{i}]"))
     return values
-
-
-def _number(text: str, where: str) -> float:
-    try:
-        number = float(text)
-    except ValueError:
-        raise InputError("must be a finite number", where=where) from None
-    if not math.isfinite(number):
-        raise InputError("must be a finite number", where=where)
-    return number
-
-
-def _positive(text: str, where: str) -> float:
-    number = _number(text, where)
-    if not number > 0:
-        raise InputError("must be positive", where=where)
-    return number
-
-
-def _smooth(text: str, where: str) -> int:
-    value = text.strip().lower()
-    if value in ("true", "false"):
-        return 1 if value == "true" else 0
-    if value.isdigit() and int(value) >= 1:
-        return int(value)
-    raise InputError("smooth is true, false or a number of Hermite segments (≥ 1)", where=where)
-
-
-def _body_line(text: str, where: str) -> BodyLineRef:
-    """``A,B,C`` (a joint list), ``From:To`` (a tree path) or a single name (``auto``)."""
-    spec = text.strip()
-    if not spec:
-        raise InputError("'body_line' must not be empty", where=where)
-    if "," in spec:
-        joints = tuple(name.strip() for name in spec.split(","))
-        if len(joints) < 2 or not all(joints):
-            raise InputError("a joint list needs at least two joint names", where=where)
-        return BodyLineRef(joints=joints)
-    if ":" in spec:
-        ends = [name.strip() for name in spec.split(":")]
-        if len(ends) != 2 or not all(ends):
-            raise InputError(
-                "a joint pair is From:To, one ':' between two joint names (drop a namespace: "
-                "Hips for mixamorig:Hips)",
-                where=where,
-            )
-        return BodyLineRef(from_joint=ends[0], to_joint=ends[1])
-    return BodyLineRef(name=spec)
 
 
 def _unreadable_path(data: bytes | str) -> tuple[str, str | None]:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import FIXTURES, ROOT, SHARED, SHARED_GLTF
+from conftest import FIXTURES, ROOT, SHARED, SHARED_GLTF, shared_or_skip
 from gltf_eval import GltfFile
 
 from sketchanim.cli.main import cli
@@ -624,3 +624,194 @@ def test_usd_is_imported_only_for_usd_files(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False False"
+
+
+# classify matches convert; one body-line syntax (issue 7, items 9 and 10) ---------------
+
+QUICKDRAW = SHARED / "strokes" / "quickdraw"
+HEAD_TO_FOOT = "mixamorig:Head:mixamorig:LeftFoot"
+#: Drawings with pen taps (airplane 40 and 46, bee 0, 9, 11, 13), a first stroke that is a
+#: curve (airplane 0, bee 0), and many strokes landing on one line.
+QUICKDRAW_RUNS = [
+    (name, drawing, extra)
+    for name, drawings in (
+        ("small_raw_airplane.json", (0, 1, 11, 40, 46)),
+        ("small_raw_bee.json", (0, 3, 9, 11, 13)),
+    )
+    for drawing in drawings
+    for extra in ((), ("--body-line", HEAD_TO_FOOT))
+]
+#: A body line of each fixture character, for the strokes that name none.
+FIXTURE_LINES = {
+    "humanoid": HEAD_TO_FOOT,
+    "dragon": "HeadTip:Tail7",
+    "lamp": "Base:HeadTip",
+    "worm": "Worm0:Worm9",
+}
+FIXTURE_PARITY = [
+    (strokes, character, extra)
+    for strokes, character in [
+        *FIXTURE_RUNS,
+        *((p, HUMANOID) for p in OTHER_STROKES),
+    ]
+    for extra in ((), ("--body-line", FIXTURE_LINES[character.stem]))
+]
+
+
+def warnings_of(result):
+    return [line for line in result.stderr.splitlines() if line.startswith("sketchanim: warning")]
+
+
+def assert_classify_matches_convert(strokes, character, extra, tmp_path):
+    """classify and convert agree on the exit status, the error, and every warning about
+    the strokes (convert's others come after them: matching and writing)."""
+    converted = run("convert", strokes, "-c", character, "-o", tmp_path / "o.glb", *extra)
+    classified = run("classify", strokes, "-c", character, "--json", *extra)
+    assert classified.exit_code == converted.exit_code, (converted.output, classified.output)
+    if converted.exit_code:
+        assert classified.stderr == converted.stderr
+        return None
+    said, told = warnings_of(classified), warnings_of(converted)
+    assert told[: len(said)] == said
+    assert not any("is skipped" in w for w in told[len(said) :])
+    description = json.loads(classified.stdout)
+    assert description["warnings"] == [w.removeprefix("sketchanim: warning: ") for w in said]
+    return description, converted
+
+
+@pytest.mark.parametrize(
+    "name, drawing, extra",
+    QUICKDRAW_RUNS,
+    ids=[f"{n[10:-5]}-{d}{'-body-line' if e else ''}" for n, d, e in QUICKDRAW_RUNS],
+)
+def test_classify_matches_convert_on_quickdraw_recordings(name, drawing, extra, tmp_path):
+    path = shared_or_skip() / "strokes" / "quickdraw" / name
+    got = assert_classify_matches_convert(
+        path, HUMANOID, ("--drawing", str(drawing), *extra), tmp_path
+    )
+    assert got is not None  # a recording names no line: what cannot join is passed over
+    description, converted = got
+    entries = description["strokes"]
+    assert all(e["id"].startswith(f"d{drawing}.") for e in entries)
+    skipped = [e for e in entries if "skipped" in e]
+    assert len(skipped) == sum("is skipped" in w for w in description["warnings"])
+    if extra:
+        # Every stroke lands on the one line --body-line gives; the first decides its use.
+        assert {e["body_line"] for e in entries if "body_line" in e} == {HEAD_TO_FOOT}
+        assert all(
+            "is the default for strokes that name none" in e["skipped"] or "(a tap)" in e["skipped"]
+            for e in skipped
+        )
+        assert f"primary line {HEAD_TO_FOOT} in view 'front'" in converted.stderr
+        assert "secondary line" not in converted.stderr
+
+
+def test_a_first_stroke_that_is_a_curve_no_longer_fails_with_a_body_line(tmp_path):
+    path = shared_or_skip() / "strokes" / "quickdraw" / "small_raw_airplane.json"
+    entries = json.loads(
+        run("classify", path, "-c", HUMANOID, "--json", "--body-line", HEAD_TO_FOOT).stdout
+    )["strokes"]
+    assert entries[0]["kind"] == "space-time" and "skipped" not in entries[0]
+    assert entries[1]["skipped"] == (
+        "its body line is already driven by the space-time curve stroke 'd0.s0' (drawing 0, "
+        "stroke 0); over-sketching keys onto a curve is not supported yet; the stroke is "
+        f"skipped (its body line {HEAD_TO_FOOT} is the default for strokes that name none)"
+    )
+
+
+@pytest.mark.parametrize(
+    "strokes, character, extra",
+    FIXTURE_PARITY,
+    ids=[f"{s.name}{'-body-line' if e else ''}" for s, _, e in FIXTURE_PARITY],
+)
+def test_classify_matches_convert_on_the_fixtures(strokes, character, extra, tmp_path):
+    assert assert_classify_matches_convert(strokes, character, extra, tmp_path) is not None
+
+
+def test_a_tap_is_listed_with_its_warning_not_an_abort(tmp_path):
+    path = shared_or_skip() / "strokes" / "quickdraw" / "small_raw_bee.json"
+    for extra in ((), ("--body-line", HEAD_TO_FOOT)):
+        result = run("classify", path, "-c", HUMANOID, "--drawing", "9", *extra)
+        assert result.exit_code == 0, result.output
+        tap = (
+            "stroke 'd9.s0' (drawing 9, stroke 0): the stroke has no length (all its samples "
+            "are at one point); the stroke (a tap) is skipped"
+        )
+        assert f"  {tap}" in result.stdout.splitlines()
+        assert f"sketchanim: warning: {tap}" in result.stderr.splitlines()
+    # Without a character there is no line to join, but a tap is still no reason to stop.
+    result = run("classify", path, "--drawing", "9", "--json")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["strokes"][0]["skipped"].endswith("(a tap) is skipped")
+
+
+def two_curves_doc(body_line):
+    curve = [[100 + 8 * i, 500 + 30 * np.sin(i / 9), i / 60] for i in range(100)]
+    doc = curve_doc(curve, body_line=body_line)
+    doc["strokes"].append({**doc["strokes"][0], "id": "c2"})
+    return doc
+
+
+@pytest.mark.parametrize(
+    "body_line, status",
+    [({"from": "Head", "to": "LeftFoot"}, 3), ("Head:LeftFoot", 3), ("auto", 0)],
+)
+def test_a_line_named_in_the_file_stays_an_error_in_both_commands(body_line, status, tmp_path):
+    # Two curves on one line: an error where the file names the line, a warning where the
+    # engine chose it ("auto").
+    path = write(tmp_path, "s.json", two_curves_doc(body_line))
+    for command in (
+        ["convert", path, "-c", HUMANOID, "-o", tmp_path / "o.glb"],
+        ["classify", path, "-c", HUMANOID],
+    ):
+        result = run(*command)
+        assert result.exit_code == status, result.output
+        if status:
+            assert_error(result, 3, "stroke 'c2' (strokes[1]): its body line is already driven")
+        else:
+            assert "stroke 'c2' (strokes[1]): its body line is already driven" in result.stderr
+
+
+def test_a_printed_label_pastes_back_as_body_line_and_data_body_line(tmp_path):
+    drawn = tmp_path / "auto.svg"
+    drawn.write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 1000">'
+        '<path d="M 500 200 C 560 400 560 600 540 840" data-kind="key" data-key-time="0"/>'
+        "</svg>"
+    )
+
+    def line_reports(*args):
+        result = run("convert", *args, "-c", HUMANOID, "-o", tmp_path / "o.glb")
+        assert result.exit_code == 0, result.output
+        return [line for line in result.stderr.splitlines() if " line " in line]
+
+    (auto,) = line_reports(drawn)
+    label = auto.split(" line ", 1)[1].split(" in view ", 1)[0]
+    assert label.count(":") == 3  # both ends keep the mixamorig: namespace
+    assert line_reports(drawn, "--body-line", label) == [auto]
+    named = tmp_path / "named.svg"
+    named.write_text(drawn.read_text().replace("<path ", f'<path data-body-line="{label}" '))
+    assert line_reports(named) == [auto]
+    for args in ((drawn, "--body-line", label), (named,)):
+        (entry,) = json.loads(run("classify", *args, "-c", HUMANOID, "--json").stdout)["strokes"]
+        assert entry["body_line"] == label
+
+
+@pytest.mark.parametrize("command", ["convert", "classify"])
+def test_a_bad_body_line_option_is_reported_at_the_option(command, tmp_path):
+    args = [command, STROKES / "inkscape_walk.svg", "-c", HUMANOID, "--body-line", "Hed:LeftFoot"]
+    result = run(*args, *(["-o", tmp_path / "o.glb"] if command == "convert" else []))
+    assert_error(result, 3, "")
+    assert result.stderr.splitlines() == [
+        "sketchanim: error: --body-line: unknown joint 'Hed'; closest: mixamorig:Head"
+    ]
+
+
+def test_classify_options_need_what_they_act_on(tmp_path):
+    result = run("classify", STROKES / "humanoid_keys.json", "--body-line", HEAD_TO_FOOT)
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == (
+        "Error: --body-line needs --character (body lines are its joints)"
+    )
+    result = run("classify", STROKES / "humanoid_keys.json", "--drawing", "1")
+    assert_error(result, 3, "--drawing picks a drawing of a Quick, Draw! file")

@@ -402,6 +402,6 @@ def test_auto_body_line_picks_the_nearest_maximal_chain(humanoid, ends):
     stroke = key_stroke("k", drawn, 0.0, start="x", end="y")
     from sketchanim.engine.sketch import BodyLineRef
 
-    stroke = dataclasses.replace(stroke, body_line=BodyLineRef(name="auto"))
+    stroke = dataclasses.replace(stroke, body_line=BodyLineRef(spec="auto"))
     result = convert_sketch(sketch_of(stroke), skeleton)
     assert set(result.lines[0].line.joints) == set(path)

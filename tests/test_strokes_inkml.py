@@ -160,7 +160,12 @@ def test_without_a_trace_format_traces_are_x_y():
         ("<svg><trace>0 0</trace></svg>", "is not an InkML document (the root element is <svg>)"),
         (
             ink("<trace>0 0 5, 1 1 4</trace>"),
-            "stroke 'trace0' (<trace> 0, point 1): times decrease (0.005 s then 0.004 s)",
+            "stroke 'trace0' (<trace> 0, point 1): times decrease (0.001 s then 0 s)",
+        ),
+        (
+            # A device clock from 1970 (ms): the times are on the sketch's clock, from 0.
+            ink("<trace>0 0 1700000000000, 1 1 1700000000250, 2 2 1700000000240</trace>"),
+            "stroke 'trace0' (<trace> 0, point 2): times decrease (0.25 s then 0.24 s)",
         ),
         (
             ink("<trace>'0 0 5, 1 1 4</trace>"),

@@ -80,7 +80,7 @@ def test_a_good_file_reads_into_the_data_model():
     assert cam.width == 800 and cam.height == 600
     assert sketch.body_lines["leg"].joints == ("Hips", "LUpLeg", "LLeg")
     k1, k2 = sketch.strokes
-    assert k1.body_line.name == "spine" and k1.view == "side" and k1.smooth == 0
+    assert k1.body_line.spec == "spine" and k1.view == "side" and k1.smooth == 0
     assert k2.body_line.from_joint == "Hips" and k2.smooth == 2 and k2.orient == "as-drawn"
     assert np.allclose(k2.pressure, [0.7, 0.8]) and k1.pressure is None
     assert np.allclose(k1.times, [0.0, 0.016, 0.033])
@@ -154,6 +154,15 @@ def test_bad_files_are_rejected_by_reader_and_schema_alike(path, value, message)
     reader_only = {"times decrease", "also the id of", "same point"}
     if not any(r in message for r in reader_only):
         assert not validator().is_valid(doc), message
+
+
+def test_times_that_decrease_name_the_stroke_and_the_point():
+    doc = edited(("strokes", 1, "points"), [[0, 0, 0.0], [1, 0, 0.01], [2, 0, 0.05], [3, 0, 0.04]])
+    with pytest.raises(InputError) as info:
+        decode_sketch_json(json.dumps(doc))
+    assert str(info.value) == (
+        "stroke 'k2' (strokes[1].points[3]): times decrease (0.05 s then 0.04 s)"
+    )
 
 
 def test_nan_coordinates_are_rejected_with_their_place():

@@ -64,11 +64,12 @@ def test_an_inkscape_file_reads_into_the_data_model(walk):
     assert spine.where == "stroke 'spine' (<path id='spine'>)"
     assert leg.where == "stroke 'leg-key' (<line id='leg'>)"
     assert (spine.kind, spine.key_time, spine.view, spine.smooth) == ("key", 0.0, "left", 1)
-    assert spine.body_line == BodyLineRef(from_joint="Hips", to_joint="Head")
+    # Body lines stay as written: the engine reads them against the skeleton.
+    assert spine.body_line == BodyLineRef(spec="Hips:Head")
     assert swing.kind == "space-time" and swing.behaviour == "bounce"
     assert (swing.start, swing.time_scale, swing.orient) == (0.5, 2.0, "as-drawn")
-    assert swing.body_line == BodyLineRef(joints=("RightShoulder", "RightArm", "RightForeArm"))
-    assert arm.body_line == BodyLineRef(from_joint="LeftArm", to_joint="LeftHand")
+    assert swing.body_line == BodyLineRef(spec="RightShoulder, RightArm, RightForeArm")
+    assert arm.body_line == BodyLineRef(spec="LeftArm:LeftHand")
     assert arm.key_time == 1.2
     assert leg.kind == "auto" and leg.body_line.describe() == "LeftUpLeg:LeftFoot"
     assert spine.pressure is None and arm.pressure is None
@@ -219,22 +220,20 @@ def test_each_use_of_an_element_is_a_stroke_of_its_own():
 
 
 @pytest.mark.parametrize(
-    "spec, expected",
+    "spec, kept",
     [
-        ("Hips:Head", BodyLineRef(from_joint="Hips", to_joint="Head")),
-        (" Hips : Head ", BodyLineRef(from_joint="Hips", to_joint="Head")),
-        ("Hips,Spine,Neck", BodyLineRef(joints=("Hips", "Spine", "Neck"))),
-        (
-            "mixamorig:Hips, mixamorig:Spine",
-            BodyLineRef(joints=("mixamorig:Hips", "mixamorig:Spine")),
-        ),
-        ("auto", BodyLineRef(name="auto")),
-        ("tail", BodyLineRef(name="tail")),
+        ("Hips:Head", "Hips:Head"),
+        (" Hips : Head ", "Hips : Head"),
+        ("Hips,Spine,Neck", "Hips,Spine,Neck"),
+        ("mixamorig:Hips, mixamorig:Spine", "mixamorig:Hips, mixamorig:Spine"),
+        ("mixamorig:Head:mixamorig:LeftFoot", "mixamorig:Head:mixamorig:LeftFoot"),
+        ("auto", "auto"),
+        ("tail", "tail"),
     ],
 )
-def test_data_body_line_forms(spec, expected):
+def test_data_body_line_is_kept_as_written_for_the_engine(spec, kept):
     sketch = decode_sketch_svg(svg(f'<line x2="5" data-body-line="{spec}"/>'))
-    assert sketch.strokes[0].body_line == expected
+    assert sketch.strokes[0].body_line == BodyLineRef(spec=kept)
 
 
 def test_misspelt_attributes_get_a_note_and_foreign_ones_are_ignored():
@@ -320,16 +319,6 @@ BAD = [
         "stroke 'p' (<polyline id='p'> data-pressure): data-pressure has 2 values for 3 vertices",
     ),
     (
-        'data-body-line="a:b:c"',
-        "stroke 'p' (<polyline id='p'> data-body-line): a joint pair is From:To, one ':' between "
-        "two joint names (drop a namespace: Hips for mixamorig:Hips)",
-    ),
-    (
-        'data-body-line="Hips,"',
-        "stroke 'p' (<polyline id='p'> data-body-line): a joint list needs at least two joint "
-        "names",
-    ),
-    (
         'data-body-line=" "',
         "stroke 'p' (<polyline id='p'> data-body-line): 'body_line' must not be empty",
     ),
@@ -343,6 +332,19 @@ def test_bad_attributes_are_rejected_where_they_are(attributes, message):
     with pytest.raises(InputError) as err:
         decode_sketch_svg(svg(POLYLINE.format(attributes)))
     assert str(err.value) == message
+
+
+def test_times_that_decrease_into_a_curve_name_the_node_and_its_time():
+    # The curve from node 1 to node 2 is sampled between them; the message gives the
+    # times data-times holds, not those of the samples in between.
+    with pytest.raises(InputError) as err:
+        decode_sketch_svg(
+            svg('<path id="c" d="M0 0 L10 0 C 20 0 20 10 10 10" data-times="0 1 0.5"/>')
+        )
+    assert (
+        str(err.value)
+        == "stroke 'c' (<path id='c'> data-times[2]): times decrease (1 s then 0.5 s)"
+    )
 
 
 def test_a_data_times_count_that_disagrees_names_the_element_and_both_counts():
