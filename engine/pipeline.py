@@ -65,6 +65,28 @@ class PlannedLine:
 
 
 @dataclass(frozen=True)
+class StrokePlan:
+    """What the pipeline makes of one stroke.
+
+    Attributes
+    ----------
+    stroke : Stroke
+        As read, with the body line it takes (the default when it names none).
+    classification : StrokeClassification or None
+        None for a kind not animated yet, and for a tap passed over.
+    line : BodyLine or None
+        The body line it landed on (None without a skeleton, or for a tap).
+    skipped : str
+        Why it is passed over (its warning names the stroke too); "" when it is used.
+    """
+
+    stroke: Stroke
+    classification: StrokeClassification | None = None
+    line: BodyLine | None = None
+    skipped: str = ""
+
+
+@dataclass(frozen=True)
 class ConvertResult:
     """A clip and what the user should hear about how it was made."""
 
@@ -105,8 +127,8 @@ def plan_lines(
     ``strokes`` are as read (a space-time curve's pauses are timing, so cleaning depends on
     the use); a stroke naming no body line takes ``default_body_line`` (else ``"auto"``).
     A stroke that cannot join the line it landed on without naming it is passed over with
-    a warning (:func:`plan_strokes`). Returns the lines sorted root-side first (by the depth
-    of their root, ties in stroke order), and warnings.
+    a warning (the rule :func:`classify_strokes` shares). Returns the lines sorted
+    root-side first (by the depth of their root, ties in stroke order), and warnings.
     """
     _, planned, warnings = _plan(
         sketch, strokes, skeleton, views, default_view, default_body_line, list_unsupported=False
@@ -136,28 +158,6 @@ def classify_strokes(
         sketch, sketch.strokes, skeleton, views, view, default_body_line, list_unsupported=True
     )
     return plans, warnings
-
-
-@dataclass(frozen=True)
-class StrokePlan:
-    """What the pipeline makes of one stroke.
-
-    Attributes
-    ----------
-    stroke : Stroke
-        As read.
-    classification : StrokeClassification or None
-        None for a kind not animated yet, and for a tap passed over.
-    line : BodyLine or None
-        The body line it landed on (None without a skeleton, or for a tap).
-    skipped : str
-        Why it is passed over (its warning names the stroke too); "" when it is used.
-    """
-
-    stroke: Stroke
-    classification: StrokeClassification | None = None
-    line: BodyLine | None = None
-    skipped: str = ""
 
 
 def _plan(
