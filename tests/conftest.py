@@ -60,3 +60,36 @@ def gltf_validator() -> GltfValidator:
             pytest.fail(reason)
         pytest.skip(reason)
     return GltfValidator(node, VALIDATORS / "validate_gltf.cjs")
+
+
+class ThreeClient:
+    """three.js (npm `three`): its GLTFLoader, AnimationMixer and skinning, run through node on
+    a written file by ``tests/validators/three_eval.mjs`` (its header says what it reports)."""
+
+    def __init__(self, node: str, script: Path):
+        self.node = node
+        self.script = script
+
+    def evaluate(self, path: Path, times) -> dict:
+        """What three.js shows of ``path`` at each of ``times`` (seconds)."""
+        out = subprocess.run(
+            [self.node, str(self.script), str(path), *(repr(float(t)) for t in times)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        if out.returncode != 0:
+            pytest.fail(f"three_eval.mjs failed on {path}: {out.stderr.strip()}")
+        return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="session")
+def three_client() -> ThreeClient:
+    node = shutil.which("node")
+    module = VALIDATORS / "node_modules" / "three"
+    if node is None or not module.is_dir():
+        reason = "three.js is not installed (run `npm ci --prefix tests/validators`)"
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return ThreeClient(node, VALIDATORS / "three_eval.mjs")
