@@ -24,11 +24,9 @@ from sketchanim.engine.errors import SketchanimError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-EXIT_OK = 0
+# Input and output errors carry their own statuses (InputError 3, OutputError 4) and click
+# exits 2 on usage errors; these are the statuses decided here.
 EXIT_INTERNAL = 1
-EXIT_USAGE = 2
-EXIT_INPUT = 3
-EXIT_OUTPUT = 4
 EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
 EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
 
@@ -47,6 +45,23 @@ class Terminated(BaseException):
 def _raise_terminated(signum: int, frame: object) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM kills at once
     raise Terminated
+
+
+#: Options ``convert`` and ``classify`` share, with one meaning.
+body_line_option = click.option(
+    "--body-line",
+    "body_line",
+    default=None,
+    metavar="FROM:TO|A,B,C|NAME",
+    help="Body line of strokes that name none (default auto: the nearest chain); FROM:TO "
+    "as convert prints it, namespaces and all.",
+)
+drawing_option = click.option(
+    "--drawing",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
+)
 
 
 def reports_errors(command: F) -> F:
@@ -133,19 +148,8 @@ def cli() -> None:
     help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
 )
 @click.option("--view", default=None, help="View of strokes that name none (default front).")
-@click.option(
-    "--body-line",
-    "body_line",
-    default=None,
-    metavar="FROM:TO|NAME",
-    help="Body line of strokes that name none (default auto: the nearest chain).",
-)
-@click.option(
-    "--drawing",
-    type=click.IntRange(min=0),
-    default=None,
-    help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
-)
+@body_line_option
+@drawing_option
 @click.option(
     "--format",
     "output_format",
@@ -259,17 +263,33 @@ def inspect(character: Path, as_json: bool, canvas: tuple[float, float], view: s
     "--character",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="Compare auto strokes with their body lines on this character.",
+    help="Plan the strokes on this character's body lines, as convert does.",
 )
 @click.option("--view", "view", default=None, help="View of strokes that name none.")
+@body_line_option
+@drawing_option
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document instead of text.")
 @reports_errors
-def classify(strokes: Path, character: Path | None, view: str | None, as_json: bool) -> None:
+def classify(
+    strokes: Path,
+    character: Path | None,
+    view: str | None,
+    body_line: str | None,
+    drawing: int | None,
+    as_json: bool,
+) -> None:
     """Show what each stroke of STROKES is: a key line or a space-time curve (path, bounce,
-    roll), its hops, and the cusps (with dwell) and loops found in it."""
+    roll), its hops, and the cusps (with dwell) and loops found in it; with --character,
+    what convert makes of it (the strokes it passes over, with its warnings)."""
     from .classify import describe_strokes, format_strokes
 
-    description = describe_strokes(strokes, character=character, view=view)
+    if body_line is not None and character is None:
+        raise click.UsageError("--body-line needs --character (body lines are its joints)")
+    description = describe_strokes(
+        strokes, character=character, view=view, body_line=body_line, drawing=drawing
+    )
+    for line in description["warnings"]:
+        click.echo(f"sketchanim: warning: {line}", err=True)
     if as_json:
         import json
 
