@@ -6,18 +6,30 @@ rest pose (derived from ``bindTransforms`` when unauthored). A joint is named by
 element of its joint path where that is unique, else by its full path. The stage's
 ``upAxis`` and ``metersPerUnit`` and the Skeleton prim's own world transform are folded into
 the root joints, so the engine sees +Y up, metres, as for glTF; the writer takes them out
-again.
+again. The meshes bound to the skeleton, their materials and textures are read only when
+another format's writer asks for them (:mod:`.usd_mesh`, :mod:`.usd_material`).
 
 Writing (DESIGN.md "Writers"): a ``SkelRoot`` holding the ``Skeleton`` (``joints`` as path
 tokens, ``bindTransforms`` world, ``restTransforms`` local) bound by
 ``skel:animationSource`` (``SkelBindingAPI`` applied) to a ``SkelAnimation`` whose
 ``translations``, ``rotations`` (``quatf``, real part first) and ``scales`` are authored at
-every time sample with equal counts, each array as long as the joint list — checked here,
-because usd-core's validators do not catch a mismatch. A character read from USD is
-re-emitted from its flattened stage with the new animation bound in place of its own; a
-character from glTF gets its skinned meshes (points, faces, normals, UVs, joint influences,
-``geomBindTransform``) written beside the skeleton. ``timeCodesPerSecond`` and
-``framesPerSecond`` are the clip's fps; ``startTimeCode``/``endTimeCode`` span the clip.
+every time sample with equal counts, each array as long as the joint list — checked here for
+the animation sketchanim writes, because usd-core's validators do not catch a mismatch.
+
+- A character read from USD is re-emitted from its flattened stage with the new animation
+  bound in place of its own. Its own animation is dropped (every ``SkelAnimation``, and the
+  time samples of the transforms above the skeleton, frozen where the reader folded them)
+  unless ``keep_animations``; its asset files (textures) are copied out of the source (its
+  folder or ``.usdz``) and referenced relative to the output.
+- A character from another format gets its meshes (:mod:`.usd_mesh`: points, faces,
+  normals, UVs, joint influences, ``geomBindTransform``; a second Skeleton where two meshes
+  bind one joint differently) and UsdPreviewSurface materials (:mod:`.usd_material`).
+- Asset files go to ``<stem>_textures/`` beside a ``.usda``/``.usdc``/``.usd`` (left out,
+  with a warning, when nothing can go beside it: standard output, a device), or into the
+  package of a ``.usdz`` (``UsdUtils.CreateNewUsdzPackage``).
+- ``timeCodesPerSecond`` and ``framesPerSecond`` are the clip's fps;
+  ``startTimeCode``/``endTimeCode`` span the clip; the root layer's ``customLayerData``
+  ``creator`` and its doc name ``sketchanim <version>``.
 
 pxr is imported only when a USD file is read or written.
 """

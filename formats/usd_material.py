@@ -153,8 +153,10 @@ def write_materials(
 
 
 def texture_file_names(textures: tuple[Texture, ...]) -> list[str]:
-    """A file name per texture (its unique name and the suffix of its type)."""
-    return [f"{_UNSAFE_FILE.sub('_', t.name) or 'texture'}{t.suffix}" for t in textures]
+    """A distinct file name per texture: its name made file-safe, and the suffix of its
+    type (``skin.png``)."""
+    used: set[str] = set()
+    return [f"{unique_prim_name(t.name, used, 'texture')}{t.suffix}" for t in textures]
 
 
 # reading ------------------------------------------------------------------------------------
@@ -428,9 +430,9 @@ def localize_assets(
     from pxr import Sdf, UsdShade
 
     files: list[AssetFile] = []
-    relative_of: dict[str, str] = {}
+    relative_of: dict[str, str | None] = {}  # None: left out (nothing beside the output)
     names: set[str] = set()
-    left_out: list[str] = []
+    left_out: list[str] = []  # the attributes that lost a file
 
     def localized(asset: Any, where: str) -> Any:
         if not asset.path:
@@ -442,8 +444,7 @@ def localize_assets(
                 warnings.append(f"{where}: asset {asset.path!r} does not resolve; it is left out")
                 relative_of[key] = ""
             elif folder is None:
-                left_out.append(where)
-                relative_of[key] = ""
+                relative_of[key] = None
             else:
                 leaf = str(asset.path).rstrip("]").split("[")[-1].replace("\\", "/")
                 stem, dot, ext = leaf.rsplit("/", 1)[-1].rpartition(".")
@@ -452,20 +453,26 @@ def localize_assets(
                     f"{folder}/{base}{dot}{_UNSAFE_FILE.sub('_', ext) if dot else ''}"
                 )
                 files.append(AssetFile(relative_of[key], data))
-        return Sdf.AssetPath(f"./{relative_of[key]}") if relative_of[key] else Sdf.AssetPath()
+        relative = relative_of[key]
+        if relative is None:
+            left_out.append(where)
+        return Sdf.AssetPath(f"./{relative}") if relative else Sdf.AssetPath()
 
+    layer = stage.GetRootLayer()  # flattened: every opinion is in this one layer
+    asset_types = (Sdf.ValueTypeNames.Asset, Sdf.ValueTypeNames.AssetArray)
     for prim in stage.TraverseAll():
         for attr in prim.GetAttributes():
-            kind = attr.GetTypeName()
-            if kind not in (Sdf.ValueTypeNames.Asset, Sdf.ValueTypeNames.AssetArray):
+            spec = layer.GetAttributeAtPath(attr.GetPath())
+            if spec is None or attr.GetTypeName() not in asset_types:
                 continue
             where = f"{prim.GetPath()}.{attr.GetName()}"
-            times = [None, *attr.GetTimeSamples()]
+            lost = len(left_out)
+            times = ([None] if spec.HasDefaultValue() else []) + list(attr.GetTimeSamples())
             for time in times:
                 value = attr.Get() if time is None else attr.Get(time)
                 if value is None:
                     continue
-                if kind == Sdf.ValueTypeNames.Asset:
+                if isinstance(value, Sdf.AssetPath):
                     new = localized(value, where)
                 else:
                     new = Sdf.AssetPathArray([localized(v, where) for v in value])
@@ -473,10 +480,11 @@ def localize_assets(
                     attr.Set(new)
                 else:
                     attr.Set(new, time)
-            if left_out and left_out[-1] == where and prim.IsA(UsdShade.Shader):
+            if len(left_out) > lost and prim.IsA(UsdShade.Shader):
                 _disconnect_consumers(stage, prim)
-    if left_out:
-        warnings.append(NO_TEXTURES_WARNING.format(n=len(left_out)))
+    n_left_out = sum(v is None for v in relative_of.values())
+    if n_left_out:
+        warnings.append(NO_TEXTURES_WARNING.format(n=n_left_out))
     return files
 
 

@@ -770,3 +770,56 @@ def test_a_texture_outside_the_characters_folder_is_never_read(tmp_path, output)
             f"{named!r} lies outside the character's folder\n"
         )
         assert sorted(p.name for p in tmp_path.iterdir()) == ["canary.png", "in", "keys.json"]
+
+
+def _set_input(path, name, kind, value):
+    def edit(stage):
+        UsdShade.Shader(stage.GetPrimAtPath(path)).CreateInput(name, kind).Set(value)
+
+    return edit
+
+
+def _vertex_colours(stage):
+    hat = UsdGeom.Mesh(stage.GetPrimAtPath("/Char/Hat"))
+    hat.GetDisplayColorPrimvar().SetInterpolation(UsdGeom.Tokens.vertex)
+    hat.GetDisplayColorAttr().Set(Vt.Vec3fArray([(0.2, 0.3, 0.9)] * 8))
+
+
+@pytest.mark.parametrize(
+    "edit, dropped",
+    [
+        (
+            _set_input(
+                "/Char/Looks/Skin/Surface", "useSpecularWorkflow", Sdf.ValueTypeNames.Int, 1
+            ),
+            "material /Char/Looks/Skin: its specular workflow (read as metallic 0)",
+        ),
+        (
+            _set_input(
+                "/Char/Looks/Cap/Surface", "emissiveColor", Sdf.ValueTypeNames.Color3f, (1, 0, 0)
+            ),
+            "material /Char/Looks/Cap: its emissiveColor",
+        ),
+        (
+            _set_input(
+                "/Char/Looks/Skin/Texture", "file", Sdf.ValueTypeNames.Asset, "./tex/gone.png"
+            ),
+            "material /Char/Looks/Skin: its texture './tex/gone.png', which does not resolve",
+        ),
+        (_vertex_colours, "vertex colours (displayColor) of Mesh /Char/Hat"),
+        (
+            lambda s: (
+                UsdSkel.BindingAPI(s.GetPrimAtPath("/Char/Body"))
+                .CreateSkinningMethodAttr()
+                .Set(UsdSkel.Tokens.dualQuaternion)
+            ),
+            "dualQuaternion skinning of Mesh /Char/Body (read as linear blend)",
+        ),
+    ],
+)
+def test_what_the_usd_mesh_reader_leaves_out_is_said(tmp_path, edit, dropped):
+    rig = edit_feature_stage(tmp_path / "in", edit)
+    character = read_character_usd(rig)
+    assert character.meshes().dropped == (dropped,)
+    warnings = write_clip(tmp_path / "out.glb", character, clip_for(character).clip, output="glb")
+    assert warnings == (f"the character's {dropped} cannot be written to glTF from USD",)
