@@ -253,52 +253,17 @@ def test_cli_converts_onto_usd_and_to_usd(tmp_path):
 
     from sketchanim.cli.main import cli
 
-    runner = CliRunner()
-    out = tmp_path / "hk.usda"
-    result = runner.invoke(
-        cli,
-        [
-            "convert",
-            str(FIXTURES / "strokes" / "humanoid_keys.json"),
-            "-c",
-            str(FIXTURES / "characters" / "humanoid.glb"),
-            "-o",
-            str(out),
-        ],
-    )
-    assert result.exit_code == 0, result.output
-    assert validation_errors(out) == set()
+    keys = FIXTURES / "strokes" / "humanoid_keys.json"
+    humanoid = FIXTURES / "characters" / "humanoid.glb"
+    for out in (tmp_path / "hk.usda", tmp_path / "hk.usdz"):
+        result = convert_cli(keys, "-c", humanoid, "-o", out)
+        assert result.exit_code == 0, result.output
+        assert validation_errors(out) == set()
     bad = tmp_path / "none.usda"
     bad.write_text('#usda 1.0\ndef Xform "World" {}\n')
-    result = runner.invoke(cli, ["inspect", str(bad)])
+    result = CliRunner().invoke(cli, ["inspect", str(bad)])
     assert result.exit_code == 3 and "has no UsdSkel Skeleton" in result.output
-    packaged = tmp_path / "x.usdz"
-    result = runner.invoke(
-        cli,
-        [
-            "convert",
-            str(FIXTURES / "strokes" / "humanoid_keys.json"),
-            "-c",
-            str(FIXTURES / "characters" / "humanoid.glb"),
-            "-o",
-            str(packaged),
-        ],
-    )
-    assert result.exit_code == 0, result.output
-    assert validation_errors(packaged) == set()
-    result = runner.invoke(
-        cli,
-        [
-            "convert",
-            str(FIXTURES / "strokes" / "humanoid_keys.json"),
-            "-c",
-            str(FIXTURES / "characters" / "humanoid.glb"),
-            "-o",
-            str(tmp_path / "x.usda"),
-            "--format",
-            "usdz",
-        ],
-    )
+    result = convert_cli(keys, "-c", humanoid, "-o", tmp_path / "x.usda", "--format", "usdz")
     assert result.exit_code == 4
     assert "a USD file written as usdz needs the suffix .usdz" in result.output
     assert not (tmp_path / "x.usda").exists()
@@ -381,7 +346,7 @@ def test_gltf_materials_are_written_as_preview_surfaces(rig, tmp_path):
 def textured_character(alpha_modes):
     """The lamp with one copy of its mesh per alpha mode, each with a material of its own
     and the same 2 x 2 texture: every material feature the neutral form holds."""
-    lamp = read_character_gltf(FIXTURE_CHARACTERS[1])
+    lamp = read_character_gltf(FIXTURES / "characters" / "lamp.glb")
     (mesh,) = lamp.meshes().meshes
     uvs = np.random.default_rng(3).random((mesh.n_points, 2))
     materials, meshes = [], []
