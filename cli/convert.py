@@ -102,6 +102,7 @@ def run_convert(
             animation_name=strokes.stem,
             keep_animations=keep_animations,
             bvh_order=bvh_order,
+            assets_beside=output is not None,
         )
     clip = result.clip
     written_to = output if output is not None else STDOUT_NAME

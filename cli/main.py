@@ -125,7 +125,8 @@ def cli() -> None:
     "--output",
     required=True,
     type=click.Path(dir_okay=False, allow_dash=True),
-    help="Output file; its suffix (.glb, .gltf, .usda, .usdc, .usd, .bvh) picks the format. "
+    help="Output file; its suffix (.glb, .gltf, .usda, .usdc, .usd, .usdz, .bvh) picks the "
+    "format. "
     "'-' writes to standard output (with --format). Never one of the inputs.",
 )
 @click.option(

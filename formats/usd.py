@@ -372,7 +372,10 @@ def _write_usdz(path: Path, stage: Any, files: list[AssetFile]) -> None:
 
     staging = Path(tempfile.mkdtemp(prefix="sketchanim-usdz-"))
     try:
-        layer = staging / f"{path.stem}.usdc"
+        # Named after the stage's default prim, not the output: the same conversion packs the
+        # same bytes whether it goes to a file or to standard output.
+        default = stage.GetDefaultPrim()
+        layer = staging / f"{default.GetName() if default else 'scene'}.usdc"
         if not stage.GetRootLayer().Export(str(layer), args={"format": "usdc"}):
             raise OutputError("cannot write output: USD export failed", file=str(path))
         for asset in files:

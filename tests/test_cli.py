@@ -651,7 +651,7 @@ def test_usd_is_imported_only_for_usd_files(tmp_path):
 
 # Where outputs go, and never over an input (issue 7, items 1 and 2) ----------------------
 
-STDOUT_FORMATS = ("glb", "gltf", "usda", "usdc", "bvh")
+STDOUT_FORMATS = ("glb", "gltf", "usda", "usdc", "usdz", "bvh")
 
 
 @pytest.fixture
@@ -674,6 +674,22 @@ def test_dash_writes_the_same_bytes_as_a_file_to_stdout_and_nothing_else(
     assert result.exit_code == 0, result.stderr
     assert result.stdout_bytes == out.read_bytes()
     assert result.stderr.startswith("wrote <stdout>: 61 frames, 2.000 s at 30 fps\n")
+    assert list(private_tmp.iterdir()) == []
+
+
+def test_a_textured_usd_on_stdout_leaves_its_textures_out_and_says_so(private_tmp):
+    """Nothing can go beside standard output: a .usda there keeps the base colour factors,
+    references no texture file (none would exist), and says to use .usdz."""
+    rig = shared_or_skip() / "characters" / "CesiumMan.glb"
+    result = run("convert", STROKES / "tablet_xytf.inkml", "-c", rig, "-o", "-", "--format", "usda")
+    assert result.exit_code == 0, result.stderr
+    assert (
+        "sketchanim: warning: textures are not written: a USD text or crate file on standard "
+        "output or a device cannot have its 1 texture files beside it; use .usdz for a "
+        "self-contained file"
+    ) in result.stderr
+    text = result.stdout_bytes.decode()
+    assert "UsdPreviewSurface" in text and "@" not in text  # no asset path at all
     assert list(private_tmp.iterdir()) == []
 
 

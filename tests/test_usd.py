@@ -429,7 +429,10 @@ def test_usdz_output_is_one_self_contained_file(tmp_path):
         allowed = validation_errors(rig) if rig.suffix.startswith(".usd") else set()
         assert validation_errors(out) <= allowed
         names = Sdf.ZipFile.Open(str(out)).GetFileNames()
-        assert names[0] == f"out{k}.usdc"
+        # The root layer is named after the default prim, whatever the output is called.
+        packed = Usd.Stage.Open(str(out))
+        default = packed.GetRootLayer().defaultPrim
+        assert names[0] == f"{default}.usdc"
         moved = tmp_path / "elsewhere" / f"moved{k}.usdz"  # alone in another folder
         moved.parent.mkdir(exist_ok=True)
         shutil.copy(out, moved)

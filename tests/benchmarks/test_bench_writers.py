@@ -81,7 +81,7 @@ def character_and_clip():
 
 def test_write_glb_600_frames_65_joints(benchmark, character_and_clip):
     character, clip = character_and_clip
-    data = benchmark(encode_clip_gltf, character, clip, binary=True)
+    data, _ = benchmark(encode_clip_gltf, character, clip, binary=True)
     assert data[:4] == b"glTF"
 
 
