@@ -92,11 +92,12 @@ def bone_error(seen, character, worlds) -> float:
     )
 
 
-def mesh_errors(seen, character, worlds, *, every_mesh: bool) -> dict[str, float]:
+def mesh_errors(seen, character, worlds) -> dict[str, float]:
     """Per engine mesh, the largest distance between a vertex three.js shows and the engine's
     linear blend skinning of it (rest pose and each time). Each mesh three.js shows is paired
     with the engine mesh of as many vertices that lies where it does at the rest pose; one
-    without an engine mesh fails, and so (``every_mesh``) does an engine mesh three.js lacks."""
+    without an engine mesh fails, and so does an engine mesh three.js lacks (the glTF of a
+    USD character carries its meshes too)."""
     height = height_of(character)
     rest_world = character.skeleton.rest_world_matrices()[None]
     shown = [
@@ -113,12 +114,10 @@ def mesh_errors(seen, character, worlds, *, every_mesh: bool) -> dict[str, float
             if shown[i][0]["count"] == mesh.n_points
         ]
         best = min(candidates, default=(math.inf, None))
-        if best[0] >= TOLERANCE * height:
-            assert not every_mesh, (
-                f"three.js shows no mesh where the engine's {mesh.name!r} is at rest "
-                f"(closest of its size: {best[0] / height:.2e} of the height off)"
-            )
-            continue
+        assert best[0] < TOLERANCE * height, (
+            f"three.js shows no mesh where the engine's {mesh.name!r} is at rest "
+            f"(closest of its size: {best[0] / height:.2e} of the height off)"
+        )
         unpaired.remove(best[1])
         got = shown[best[1]][2]
         errors[mesh.name] = max(best[0], float(np.abs(got - skin_points(mesh, worlds)).max()))
@@ -150,7 +149,7 @@ def test_three_js_shows_the_engines_bones_and_skinned_meshes(rig, tmp_path, thre
         assert [b["node"] for b in bones] == character.source.joint_nodes.tolist()
 
     assert bone_error(seen, character, worlds) < TOLERANCE * height
-    errors = mesh_errors(seen, character, worlds, every_mesh=character.source_format == "gltf")
+    errors = mesh_errors(seen, character, worlds)
     assert all(e < TOLERANCE * height for e in errors.values()), {
         name: e / height for name, e in errors.items()
     }
