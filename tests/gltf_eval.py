@@ -24,22 +24,28 @@ COMPONENTS = {
 WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
+def glb_chunks(data: bytes) -> tuple[dict, bytes]:
+    """The JSON document and the binary chunk (``b""`` if none) of a GLB's bytes."""
+    document, blob = None, b""
+    offset = 12
+    while offset < len(data):
+        length, kind = struct.unpack_from("<I4s", data, offset)
+        chunk = data[offset + 8 : offset + 8 + length]
+        if kind == b"JSON":
+            document = json.loads(chunk)
+        elif kind == b"BIN\x00":
+            blob = chunk
+        offset += 8 + length
+    assert document is not None, "a GLB without a JSON chunk"
+    return document, blob
+
+
 class GltfFile:
     def __init__(self, path: Path):
         self.path = Path(path)
         data = self.path.read_bytes()
         if data[:4] == b"glTF":
-            offset = 12
-            self.json = None
-            self.bin = b""
-            while offset < len(data):
-                length, kind = struct.unpack_from("<I4s", data, offset)
-                chunk = data[offset + 8 : offset + 8 + length]
-                if kind == b"JSON":
-                    self.json = json.loads(chunk)
-                elif kind == b"BIN\x00":
-                    self.bin = chunk
-                offset += 8 + length
+            self.json, self.bin = glb_chunks(data)
         else:
             self.json = json.loads(data)
             self.bin = b""

@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import stat
-import struct
 import subprocess
 import sys
 import time
@@ -513,15 +512,9 @@ def test_usd_and_bvh_characters_are_inspected_and_animated(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert "warning" not in result.output  # a BVH has no mesh to lose
-    written = json.loads(_glb_json(tmp_path / "w.glb"))
+    written = GltfFile(tmp_path / "w.glb").json
     (skin,) = written["skins"]
     assert len(skin["joints"]) == len(written["nodes"])  # clients see every joint as a bone
-
-
-def _glb_json(path):
-    data = path.read_bytes()
-    (length,) = struct.unpack_from("<I", data, 12)
-    return data[20 : 20 + length]
 
 
 def recording_strokes(kind):

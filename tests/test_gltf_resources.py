@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 
 import pytest
 from click.testing import CliRunner
 from conftest import FIXTURES
+from gltf_eval import glb_chunks
 
 from sketchanim.cli.main import cli
 from sketchanim.formats import gltf_document
@@ -21,13 +21,8 @@ CANARY = b"CANARY-7f3a-do-not-copy"
 
 
 def glb_parts(path):
-    """The JSON document and BIN chunk of a GLB."""
-    data = path.read_bytes()
-    (json_length,) = struct.unpack_from("<I", data, 12)
-    document = json.loads(data[20 : 20 + json_length])
-    start = 20 + json_length
-    (bin_length,) = struct.unpack_from("<I", data, start)
-    return document, data[start + 8 : start + 8 + bin_length]
+    """The JSON document and BIN chunk of a GLB file."""
+    return glb_chunks(path.read_bytes())
 
 
 @pytest.fixture

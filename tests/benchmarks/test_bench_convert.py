@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from conftest import FIXTURES
+from gltf_eval import glb_chunks
 
 SKETCHANIM = [sys.executable, "-m", "sketchanim.cli.main"]
 
@@ -57,11 +58,8 @@ def mixamo_sized(tmp_path_factory):
     """The humanoid fixture carrying four baked animations the way Mixamo and Blender export
     them (every joint's translation, rotation and scale, an input accessor per sampler, 250
     frames): 656 accessors and about 1.7 MB, the size of a real Mixamo download."""
-    data = (FIXTURES / "characters" / "humanoid.glb").read_bytes()
-    (json_length,) = struct.unpack_from("<I", data, 12)
-    document = json.loads(data[20 : 20 + json_length])
-    (bin_length,) = struct.unpack_from("<I", data, 20 + json_length)
-    blob = bytearray(data[28 + json_length : 28 + json_length + bin_length])
+    document, blob = glb_chunks((FIXTURES / "characters" / "humanoid.glb").read_bytes())
+    blob = bytearray(blob)
     joints = document["skins"][0]["joints"]
     n_frames = 250
     accessors, views = document["accessors"], document["bufferViews"]
