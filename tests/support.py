@@ -67,6 +67,44 @@ def key_stroke(
     )
 
 
+def curve_stroke(points, times, first, last, *, kind="space-time", view=None, **extra) -> Stroke:
+    """A space-time stroke (id ``c``) on the body line ``first`` to ``last``."""
+    return Stroke(
+        id="c",
+        kind=kind,
+        points=points,
+        times=times,
+        view=view,
+        body_line=BodyLineRef(from_joint=first, to_joint=last),
+        **extra,
+    )
+
+
+def fit_box(points: np.ndarray, centre, width: float) -> np.ndarray:
+    """Points moved and scaled uniformly so their bounding box is ``width`` wide around
+    ``centre``."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    return (points - (low + high) / 2) * (width / (high[0] - low[0])) + np.asarray(centre)
+
+
+def winding(n: int = 400) -> np.ndarray:
+    """A winding path across the canvas: one sine period, 800 px wide, 360 px high."""
+    u = np.linspace(0, 1, n)
+    return np.stack([100 + 800 * u, 500 + 180 * np.sin(2 * np.pi * u)], axis=1)
+
+
+def timed(curve: np.ndarray, speed) -> tuple[np.ndarray, np.ndarray]:
+    """Samples at 120 Hz of a pen drawing `curve` at `speed(arc fraction)` px/s."""
+    seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+    arc = np.concatenate([[0], np.cumsum(seg)])
+    v = speed(arc / arc[-1])
+    clock = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
+    times = np.append(np.arange(0, clock[-1], 1 / 120), clock[-1])
+    return np.stack(
+        [np.interp(times, clock, curve[:, 0]), np.interp(times, clock, curve[:, 1])], 1
+    ), times
+
+
 def joint_positions(skeleton: Skeleton, clip: Clip) -> np.ndarray:
     """World joint positions ``(T, J, 3)`` of a clip."""
     return world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[..., :3, 3]

@@ -97,6 +97,23 @@ def chains_of(skeleton, limit=12):
 
 RIGS = FIXTURE_CHARACTERS + SHARED_GLTF
 
+#: What the orthographic matcher reaches on every rig: the fixtures and Fox, RiggedSimple and
+#: SimpleSkin to about 1e-12 degrees and 1e-13 of a segment's length. CesiumMan, RiggedFigure
+#: and RobotExpressive store float32 scales, so their rest world frames are up to 1.6e-5 off
+#: a uniform scale, and a joint turned about f in such a frame is turned a hair off the
+#: canvas: they reach 1.0e-5 degrees and 1.5e-7 (the matcher is exact for uniform scales
+#: only, see match_skeleton). The bounds keep a margin over that, no more.
+ANGLE_DEG = 1e-4
+LENGTH_REL = 1e-6
+ROOT_PX = 1e-6
+
+
+def assert_exact(err, where):
+    """A line matched as the exact matcher promises (within what float32 rigs allow)."""
+    assert err.angle_deg < ANGLE_DEG, (where, err)
+    assert err.length_rel < LENGTH_REL, (where, err)
+    assert err.root_px < ROOT_PX, (where, err)
+
 
 @pytest.mark.parametrize("rig", RIGS, ids=[p.name for p in RIGS])
 def test_every_rig_follows_its_strokes_exactly(rig):
@@ -132,7 +149,7 @@ def test_every_rig_follows_its_strokes_exactly(rig):
                 group_pixels(planned.line, view, positions[frame]),
                 stroke_targets(stroke, planned.line),
             )
-            assert err.angle_deg < 0.5 and err.length_rel < 0.01 and err.root_px < 1e-6, (a, b, err)
+            assert_exact(err, (rig.name, a, b, frame))
         # In between, the body follows the dynamic line itself.
         from sketchanim.engine.pipeline import build_dynamic_lines
 
@@ -142,7 +159,7 @@ def test_every_rig_follows_its_strokes_exactly(rig):
             err = matched_segment_errors(
                 planned.line, group_pixels(planned.line, view, positions[frame]), targets[frame]
             )
-            assert err.angle_deg < 0.5 and err.length_rel < 0.01 and err.root_px < 1e-6
+            assert_exact(err, (rig.name, a, b, frame))
         checked += 1
     assert checked > 0
 
@@ -210,6 +227,89 @@ def test_stretch_off_keeps_every_bone_length_and_matches_directions(humanoid):
     )
     assert err.angle_deg < 1e-6 and err.root_px < 1e-6
     assert err.length_rel > 0.1  # the stroke was drawn 1.6 times longer
+
+
+PERSPECTIVE_LINES = {
+    "worm": ("Worm0", "Worm9"),
+    "lamp": ("Base", "HeadTip"),
+    "dragon": ("HeadTip", "Tail7"),
+}
+
+
+def perspective_stretch_off(name, *, eye_offset=(0.8, 0.5, 2.5), fov=38.0, **bend):
+    """A fixture's line drawn bent and stretched in a perspective view, matched with
+    ``--stretch off``: the skeleton, view, line, stroke targets and the result."""
+    skeleton = read_character_gltf(FIXTURES / "characters" / f"{name}.glb").skeleton
+    view = perspective_view(skeleton, eye_offset, fov)
+    first, last = PERSPECTIVE_LINES[name]
+    path, _ = tree_path(skeleton, skeleton.index(first), skeleton.index(last))
+    line, rest_px = rest_line_pixels(skeleton, path, view)
+    stroke = key_stroke("k", bend_polyline(rest_px, **bend), 0.0, start=first, end=last, view="cam")
+    result = convert_sketch(
+        sketch_of(stroke, views={"cam": view}), skeleton, ConvertOptions(stretch="off")
+    )
+    return skeleton, view, line, stroke_targets(stroke, line), result
+
+
+def assert_rigid_turns_about_f(skeleton, view, positions):
+    """Every bone keeps its rest length and its depth along f: the pose is the rest pose
+    turned about the view direction only (and shifted in the action plane)."""
+    rest = skeleton.rest_positions()
+    bones = np.flatnonzero(skeleton.parents >= 0)
+    got = positions[bones] - positions[skeleton.parents[bones]]
+    want = rest[bones] - rest[skeleton.parents[bones]]
+    lengths = np.linalg.norm(want, axis=1)
+    assert np.abs(np.linalg.norm(got, axis=1) / lengths - 1.0).max() < 1e-13
+    assert np.abs((got - want) @ view.forward).max() < 1e-13 * lengths.max()
+
+
+def off_ray_pixels(line, view, positions, targets):
+    """Per matched segment, how far (pixels) the child's projection lies from the half-line
+    that leaves the parent's projection along the stroke's chord (negative along it: behind
+    the parent)."""
+    px = view.project(positions)
+    off = []
+    for seg in line.segments:
+        if seg.offset or seg.degenerate:
+            continue
+        chord = targets[seg.child_group] - targets[seg.parent_group]
+        unit = chord / np.linalg.norm(chord)
+        got = px[seg.child] - px[seg.joint]
+        along = got @ unit
+        off.append(abs(got[0] * unit[1] - got[1] * unit[0]) if along > 0 else np.inf)
+    return np.array(off)
+
+
+@pytest.mark.parametrize("name", sorted(PERSPECTIVE_LINES))
+def test_perspective_stretch_off_turns_rigid_bones_onto_the_strokes_directions(name):
+    """``--stretch off`` in perspective: bones keep their rest lengths (and turn about f
+    only), and each child projects onto the ray from its parent's projection along the
+    stroke's chord (the plane through the eye, the parent and the goal pixel)."""
+    skeleton, view, line, targets, result = perspective_stretch_off(name, curl=1.0, stretch=1.4)
+    assert result.pose.inexact_frames == 0 and result.warnings == ()
+    assert result.pose.stretched == ()
+    positions = joint_positions(skeleton, result.clip)[0]
+    assert_rigid_turns_about_f(skeleton, view, positions)
+    # Measured: 1.4e-13 px off the ray, 1.3e-13 degrees.
+    assert off_ray_pixels(line, view, positions, targets).max() < 1e-9
+    err = matched_segment_errors(line, group_pixels(line, view, positions), targets)
+    assert err.angle_deg < 1e-9 and err.root_px < 1e-9
+    assert err.length_rel > 0.2  # drawn 1.4 times longer: the rigid bones do not reach
+
+
+def test_perspective_stretch_off_where_no_turn_reaches_the_direction():
+    """Seen from close below, one bone can turn to no direction that projects along its
+    chord: that bone-frame is counted (and warned about) and falls back to the orthographic
+    direction; the bones stay rigid and every other segment is exact."""
+    skeleton, view, line, targets, result = perspective_stretch_off(
+        "worm", eye_offset=(0.26, -0.64, 0.34), fov=53.5, curl=3.1, stretch=0.9, tilt=0.74
+    )
+    assert result.pose.inexact_frames == 1
+    assert any("could not be matched exactly in perspective" in w for w in result.warnings)
+    positions = joint_positions(skeleton, result.clip)[0]
+    assert_rigid_turns_about_f(skeleton, view, positions)
+    off = off_ray_pixels(line, view, positions, targets)
+    assert np.count_nonzero(off > 1e-9) == 1 and off.max() > 1.0
 
 
 def test_translate_stretch_scales_bones_by_the_chord_ratio(humanoid):

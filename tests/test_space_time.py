@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import FIXTURES, SHARED, SHARED_GLTF
-from support import joint_positions
+from support import curve_stroke, fit_box, joint_positions, timed, winding
 
 from sketchanim.engine.analysis import analyse_stroke, split_hops
 from sketchanim.engine.classification import classify_stroke
@@ -26,23 +26,6 @@ sys.path.insert(0, str(FIXTURES))
 from synthetic_strokes import labelled_strokes, make_stroke  # noqa: E402
 
 CHARACTERS = FIXTURES / "characters"
-
-
-def fit_box(points, centre, width):
-    low, high = points.min(axis=0), points.max(axis=0)
-    return (points - (low + high) / 2) * (width / (high[0] - low[0])) + np.asarray(centre)
-
-
-def curve_stroke(points, times, first, last, *, kind="space-time", view=None, **extra):
-    return Stroke(
-        id="c",
-        kind=kind,
-        points=points,
-        times=times,
-        view=view,
-        body_line=BodyLineRef(from_joint=first, to_joint=last),
-        **extra,
-    )
 
 
 def distance_to_polyline(points, polyline):
@@ -184,23 +167,6 @@ def far_view(character, name="far", ortho=None):
     return View(
         name, v.eye, v.target, v.up, "orthographic", ortho or 4 * v.ortho_height, None, 1000, 1000
     )
-
-
-def winding(n=400):
-    u = np.linspace(0, 1, n)
-    return np.stack([100 + 800 * u, 500 + 180 * np.sin(2 * np.pi * u)], axis=1)
-
-
-def timed(curve, speed):
-    """Samples at 120 Hz of a pen drawing `curve` at `speed(arc fraction)` px/s."""
-    seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
-    arc = np.concatenate([[0], np.cumsum(seg)])
-    v = speed(arc / arc[-1])
-    clock = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
-    times = np.append(np.arange(0, clock[-1], 1 / 120), clock[-1])
-    return np.stack(
-        [np.interp(times, clock, curve[:, 0]), np.interp(times, clock, curve[:, 1])], 1
-    ), times
 
 
 PATH_CASES = [
