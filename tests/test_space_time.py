@@ -9,16 +9,17 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import FIXTURES, SHARED, SHARED_GLTF
+from conftest import FIXTURES, SHARED_GLTF, shared_or_skip
 from support import curve_stroke, fit_box, joint_positions, timed, winding
 
-from sketchanim.engine.analysis import analyse_stroke, split_hops
+from sketchanim.engine.analysis import AnalysisOptions, analyse_stroke, split_hops
 from sketchanim.engine.classification import classify_stroke
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
-from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
+from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch, line_curve
+from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
-from sketchanim.engine.space_time import _ballistic
+from sketchanim.engine.space_time import MIN_CONTACT, _ballistic, space_time_curve
 from sketchanim.engine.view import View, framing_view
 from sketchanim.formats.gltf import read_character_gltf
 
@@ -33,6 +34,15 @@ def distance_to_polyline(points, polyline):
     rel = points[:, None] - a
     t = np.clip(np.sum(rel * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-300), 0, 1)
     return np.min(np.linalg.norm(points[:, None] - (a + t[..., None] * d), axis=-1), axis=1)
+
+
+def winding_number(ring, point):
+    """How many times the closed polyline ``ring (K, 2)`` winds around ``point``, counted
+    positive the way canvas angles grow (clockwise on the y-down canvas)."""
+    d = ring - np.asarray(point)
+    angles = np.arctan2(d[:, 1], d[:, 0])
+    steps = (np.diff(angles) + np.pi) % (2 * np.pi) - np.pi
+    return int(round(steps.sum() / (2 * np.pi)))
 
 
 # classification --------------------------------------------------------------------------
@@ -60,11 +70,30 @@ def test_cusps_loops_and_dwell_are_where_they_were_drawn(seed):
     a = analyse_stroke(s.points, s.times)
     assert len(a.cusps) == 2 and len(a.loops) == 1
     for cusp, drawn in zip(a.cusps, s.cusps, strict=True):
-        assert np.linalg.norm(cusp.point - drawn) < 15.0
+        assert np.linalg.norm(cusp.point - drawn) < 15.0  # measured 11 px at most
         assert cusp.t_in <= cusp.time <= cusp.t_out and cusp.dwell >= 0.0
     loop = a.loops[0]
     assert a.cusps[0].u < loop.u1 < loop.u2 < a.cusps[1].u
-    assert np.linalg.norm(loop.point - s.loops[0]) < 1.6 * np.ptp(s.points[:, 1])
+    assert a.t_start < loop.t1 < loop.t2 < a.t_end
+    # The crossing point is where the stroke passes at both u1 and u2. It is found on the
+    # stroke smoothed at the pen's jitter scale, and the samples are 8-15 px apart (and more
+    # where the pen dropped one), so the drawn polyline passes up to 2.1 px from it (measured
+    # over 40 seeds, with and without jitter): within that smoothing scale, not one pixel.
+    curve = space_time_curve(s.points, s.times, a)
+    smoothing_px = AnalysisOptions().jitter_px
+    for u in (loop.u1, loop.u2):
+        assert np.linalg.norm(curve.at(u) - loop.point) < smoothing_px
+    # The ring of samples between the two passes is the loop: the same area (within 0.5 %,
+    # measured 0.33 %), the same turn (negative shoelace on the y-down canvas is
+    # counter-clockwise) and the drawn loop's centre inside it.
+    inside = (s.times > loop.t1) & (s.times < loop.t2)
+    ring = np.vstack([loop.point, s.points[inside], loop.point])
+    shoelace = 0.5 * np.sum(ring[:-1, 0] * ring[1:, 1] - ring[1:, 0] * ring[:-1, 1])
+    assert abs(shoelace) == pytest.approx(loop.area_px2, rel=5e-3)
+    assert loop.turn == (1 if shoelace < 0 else -1)
+    assert winding_number(ring, s.loops[0]) == -loop.turn
+    # No cusp falls inside the loop.
+    assert not any(loop.u1 <= c.u <= loop.u2 for c in a.cusps)
 
 
 def test_dwell_is_read_from_the_timestamps():
@@ -131,31 +160,171 @@ def test_auto_tells_key_lines_from_curves():
     assert classify_stroke(short).kind == "key"  # no character: key_time decides
 
 
-def test_analysis_handles_real_pen_recordings():
-    """Quick, Draw! strokes (ms timestamps) and a tablet log analyse without error."""
-    shared = SHARED / "strokes"
-    if not shared.is_dir():
-        pytest.skip(f"{shared} is absent")
-    drawings = json.loads((shared / "quickdraw" / "small_raw_bee.json").read_text())
+def quickdraw_strokes(name, drawing):
+    """The strokes of one Quick, Draw! drawing: canvas pixels and seconds (the file's times
+    are milliseconds), repeated timestamps dropped."""
+    drawings = json.loads((shared_or_skip() / "strokes" / "quickdraw" / name).read_text())
+    strokes = []
+    for xs, ys, ts in drawings[drawing]["drawing"]:
+        pts, t = np.stack([xs, ys], 1).astype(float), np.asarray(ts, float) / 1000.0
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        strokes.append((pts[keep], t[keep]))
+    return strokes
+
+
+def svc_strokes(name, seconds_per_unit):
+    """The pen-down runs of an SVC tablet log (``x y time pen ...``), y flipped onto the
+    y-down canvas (the tablet's y points up), repeated timestamps dropped."""
+    rows = np.loadtxt(shared_or_skip() / "strokes" / "tablet" / name, skiprows=1)
+    down = np.concatenate([[False], rows[:, 3] > 0, [False]])
+    starts, ends = np.flatnonzero(~down[:-1] & down[1:]), np.flatnonzero(down[:-1] & ~down[1:])
+    strokes = []
+    for a, b in zip(starts, ends, strict=True):
+        pts, t = rows[a:b, :2] * [1.0, -1.0], rows[a:b, 2] * seconds_per_unit
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        strokes.append((pts[keep], t[keep]))
+    return strokes
+
+
+def hop_sequence(points, times):
+    return tuple(h.behaviour for h in split_hops(analyse_stroke(points, times)))
+
+
+def assert_stable(points, times, hops, seed, *, noise=True):
+    """The classification does not depend on the clock's origin and speed or on where the
+    stroke is on the canvas, and (``noise``) survives half a pixel of noise."""
+    assert hop_sequence(points, 2.5 * times + 7.0) == hops
+    assert hop_sequence(points + [123.25, -40.5], times) == hops
+    rng = np.random.default_rng(seed)
+    for _ in range(3 if noise else 0):
+        assert hop_sequence(points + rng.uniform(-0.5, 0.5, points.shape), times) == hops
+
+
+def sharpest_corners(points, count):
+    """Sample indices of a polyline's ``count`` sharpest turns."""
+    v = np.diff(points, axis=0)
+    turn = np.abs(
+        np.arctan2(v[:-1, 0] * v[1:, 1] - v[:-1, 1] * v[1:, 0], np.sum(v[:-1] * v[1:], 1))
+    )
+    return sorted(int(i) + 1 for i in np.argsort(-turn)[:count])
+
+
+def test_a_quickdraw_airplane_outline_bounces_at_its_two_sharp_corners():
+    """Airplane 0, stroke 0, is the outline of fuselage and wing in one stroke: the pen
+    turns back sharply at the wing's tip (130 degrees between samples) and where the wing
+    meets the fuselage (101 degrees); the nose and the tail are rounded (74 degrees at the
+    most). Two cusps, exactly there, so three bounces; no loop."""
+    points, times = quickdraw_strokes("small_raw_airplane.json", 0)[0]
+    a = analyse_stroke(points, times)
+    assert len(a.cusps) == 2 and not a.loops
+    nearest = [int(np.argmin(np.linalg.norm(points - c.point, axis=1))) for c in a.cusps]
+    corners = sharpest_corners(points, 2)
+    assert np.abs(np.array(nearest) - corners).max() <= 1
+    # Found on the stroke smoothed and looked at over δ (at least 8 px), a cusp sits inside
+    # the drawn corner: 4.1 and 5.5 px from the corner samples here.
+    delta_px = AnalysisOptions().scale_min_px
+    for cusp, corner in zip(a.cusps, corners, strict=True):
+        assert np.linalg.norm(cusp.point - points[corner]) < delta_px
+    hops = hop_sequence(points, times)
+    assert hops == ("bounce",) * 3
+    assert_stable(points, times, hops, seed=0)
+
+
+def test_a_quickdraw_airplane_fuselage_closed_over_its_start_is_a_loop():
+    """Airplane 5: the fuselage is an ellipse whose end runs on over its start (a loop, so a
+    roll), and the two wings are smooth arches (paths)."""
+    (body, body_t), *wings = quickdraw_strokes("small_raw_airplane.json", 5)
+    a = analyse_stroke(body, body_t)
+    assert not a.cusps and len(a.loops) == 1
+    loop = a.loops[0]
+    assert loop.u1 < 0.1 and loop.u2 > 0.9  # the whole outline is the loop
+    assert np.linalg.norm(loop.point - body[0]) < 25.0  # it closes near where it began
+    assert hop_sequence(body, body_t) == ("roll",)
+    assert_stable(body, body_t, ("roll",), seed=1)
+    assert len(wings) == 2
+    for k, (points, times) in enumerate(wings):
+        assert hop_sequence(points, times) == ("path",)
+        assert_stable(points, times, ("path",), seed=2 + k)
+
+
+def test_a_quickdraw_bee_draws_both_wings_in_one_stroke_with_a_contact_between():
+    """Bee 4: stroke 1 goes up round one wing, back down to where the wings meet and round
+    the other: one cusp at the junction, halfway through, two bounces. The body (an oval
+    left open) and the four stripes are paths."""
+    strokes = quickdraw_strokes("small_raw_bee.json", 4)
+    wings, wings_t = strokes[1]
+    a = analyse_stroke(wings, wings_t)
+    assert len(a.cusps) == 1 and not a.loops
+    junction = int(np.argmin(np.linalg.norm(wings - a.cusps[0].point, axis=1)))
+    assert abs(junction - len(wings) // 2) <= 2
+    assert 0.4 < a.cusps[0].u < 0.6
+    assert hop_sequence(wings, wings_t) == ("bounce", "bounce")
+    assert_stable(wings, wings_t, ("bounce", "bounce"), seed=4, noise=False)
+    for k in (0, 2, 3, 4, 5):
+        assert hop_sequence(*strokes[k]) == ("path",)
+        assert_stable(*strokes[k], ("path",), seed=10 + k)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect, found by this test: half a pixel of noise makes the two passes "
+    "of a sharp hairpin cross, and the tiny crossing (46-71 px2, 33 of 200 noise seeds) is "
+    "taken for a loop, which hides the cusp: the bee's wings then roll",
+)
+def test_half_a_pixel_of_noise_keeps_a_hairpin_a_cusp():
+    wings, wings_t = quickdraw_strokes("small_raw_bee.json", 4)[1]
+    noisy = wings + np.random.default_rng(0).uniform(-0.5, 0.5, wings.shape)
+    assert hop_sequence(noisy, wings_t) == ("bounce", "bounce")
+
+
+def test_a_tablets_straight_strokes_are_paths():
+    """signal.svc (times in seconds): five straight pen-down strokes, an X drawn twice."""
+    strokes = svc_strokes("signal.svc", 1.0)
+    assert len(strokes) == 5
+    for k, (points, times) in enumerate(strokes):
+        a = analyse_stroke(points, times)
+        assert not a.cusps and not a.loops and not a.trimmed_start and not a.trimmed_end
+        assert_stable(points, times, ("path",), seed=20 + k)
+
+
+def test_cursive_ls_on_a_tablet_are_five_loops_in_writing_order():
+    """The first pen-down run of the jack SVC log (times in milliseconds) is "lllll" in
+    cursive: five loops, each written counter-clockwise, left to right, and no cusp. One
+    hop holding loops is a roll."""
+    points, times = svc_strokes("jack_18-07-2014_M_0006_Doe_12-10-2020.svc", 1e-3)[0]
+    a = analyse_stroke(points, times)
+    assert not a.cusps and len(a.loops) == 5
+    assert all(lp.turn == 1 for lp in a.loops)
+    assert np.all(np.diff([lp.point[0] for lp in a.loops]) > 0)
+    bounds = np.array([(lp.u1, lp.u2) for lp in a.loops]).ravel()
+    assert np.all(np.diff(bounds) > 0)  # one after the other, none inside another
+    curve = space_time_curve(points, times, a)
+    for lp in a.loops:
+        for u in (lp.u1, lp.u2):
+            assert np.linalg.norm(curve.at(u) - lp.point) < AnalysisOptions().jitter_px
+    assert hop_sequence(points, times) == ("roll",)
+    assert_stable(points, times, ("roll",), seed=30)
+
+
+def test_real_pen_recordings_analyse_within_their_bounds():
+    """Every stroke of 20 Quick, Draw! bees (sparse, ms timestamps) analyses to events
+    inside the stroke, and classifies the same whatever the clock or canvas offset."""
     count = 0
-    for drawing in drawings[:20]:
-        for xs, ys, ts in drawing["drawing"]:
-            pts, t = np.stack([xs, ys], 1).astype(float), np.asarray(ts, float) / 1000.0
-            keep = np.concatenate([[True], np.diff(t) > 0])
-            pts, t = pts[keep], t[keep]
+    for drawing in range(20):
+        for pts, t in quickdraw_strokes("small_raw_bee.json", drawing):
             if len(t) < 2 or np.ptp(pts, axis=0).max() == 0:
                 continue
             a = analyse_stroke(pts, t)
-            assert a.t_start < a.t_end and np.isfinite(a.length_px)
-            assert all(0 <= c.u <= 1 for c in a.cusps)
+            assert t[0] <= a.t_start < a.t_end <= t[-1] and 0 < a.length_px
+            assert all(0 <= c.u <= 1 and a.t_start <= c.time <= a.t_end for c in a.cusps)
             assert all(0 <= lp.u1 < lp.u2 <= 1 for lp in a.loops)
+            hops = tuple(h.behaviour for h in split_hops(a))
+            assert len(hops) == len(a.cusps) + 1
+            assert (hops == ("path",)) == (not a.cusps and not a.loops)
+            assert hop_sequence(pts, 2.5 * t + 7.0) == hops
+            assert hop_sequence(pts + [123.25, -40.5], t) == hops
             count += 1
-    rows = np.loadtxt(shared / "tablet" / "signal.svc", skiprows=1)
-    down = rows[:, 3] > 0
-    pts, t = rows[down][:, :2], rows[down][:, 2]
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    a = analyse_stroke(pts[keep], t[keep])
-    assert a.length_px > 0 and count > 20
+    assert count > 150
 
 
 # path following --------------------------------------------------------------------------
@@ -308,17 +477,27 @@ def test_ballistic_trajectories_pass_their_points_and_never_go_back():
 # roll ------------------------------------------------------------------------------------
 
 
-def roll_case(seed=7):
+def roll_case(seed=7, label=("roll",), *, ortho_height=3.6, width=800):
     character = read_character_gltf(CHARACTERS / "worm.glb")
-    wide = View("wide", (0, 0.5, 5), (0, 0.5, 0), (0, 1, 0), "orthographic", 3.6, None, 1000, 1000)
-    s = make_stroke(np.random.default_rng(seed), ("roll",), rate_hz=144.0, jitter_px=0.8)
-    pts = fit_box(s.points, (500, 550), 800)
+    wide = View(
+        "wide", (0, 0.5, 5), (0, 0.5, 0), (0, 1, 0), "orthographic", ortho_height, None, 1000, 1000
+    )
+    s = make_stroke(np.random.default_rng(seed), label, rate_hz=144.0, jitter_px=0.8)
+    pts = fit_box(s.points, (500, 550), width)
     stroke = curve_stroke(pts, s.times, "Worm0", "Worm9", view="wide")
     sketch = Sketch(strokes=(stroke,), views={"wide": wide}, fps=240)
     return character, wide, sketch
 
 
-@pytest.mark.parametrize("seed", [7, 8, 9])
+def turns(heading_rad):
+    """Whole revolutions in an unwrapped heading's change, once the change of pose between
+    its ends (less than half a turn either way) is taken off."""
+    change = heading_rad[-1] - heading_rad[0]
+    pose = (change + np.pi) % (2 * np.pi) - np.pi
+    return int(round((change - pose) / (2 * np.pi)))
+
+
+@pytest.mark.parametrize("seed", [7, 8, 9, 13, 15])
 def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed):
     character, view, sketch = roll_case(seed)
     result = convert_sketch(sketch, character.skeleton)
@@ -327,18 +506,21 @@ def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed)
     loop = planned.curve.hops[0].loop
     times = result.clip.times
     dyn = build_dynamic_lines(result.lines, times, line_samples=129)[0]
-    # The line's orientation (its overall direction, tip to top) from take-off to landing:
-    # one full revolution, the way the loop was drawn, on top of the small turn from the
-    # take-off pose to the landing pose. (A loop drawn counter-clockwise on the y-down
-    # canvas turns the canvas angle negatively.)
+    # The line's overall direction (its chord, tip to top; never shorter than 14 px here)
+    # from take-off to landing: one revolution the way the loop was drawn (counter-clockwise
+    # on the y-down canvas turns canvas angles negatively), plus the turn from the take-off
+    # pose, rising along the stroke, to the landing pose, coming down: measured 22.5 to 65.1
+    # degrees over 16 seeds.
     d = dyn.points[:, -1] - dyn.points[:, 0]
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    turned = heading[-1] - heading[0]
-    assert np.sign(turned) == -loop.turn
-    assert 1.8 * np.pi < abs(turned) < 2.6 * np.pi, turned
-    # Through the loop itself the body follows it, turning most of a revolution.
+    assert np.abs(np.diff(heading)).max() < np.radians(15)  # 240 fps: a continuous turn
+    assert turns(heading) == -loop.turn
+    turned_deg = np.degrees(heading[-1] - heading[0]) * -loop.turn
+    assert 360.0 + 15.0 < turned_deg < 360.0 + 75.0
+    # Through the loop itself the body follows it, turning most of a revolution (measured
+    # 153 to 256 degrees).
     inside = (times >= loop.t1) & (times <= loop.t2)
-    assert abs(heading[inside][-1] - heading[inside][0]) > 0.7 * np.pi
+    assert np.degrees(heading[inside][-1] - heading[inside][0]) * -loop.turn > 140.0
     # The centre of mass moves monotonically from take-off to landing.
     mid = 0.5 * (dyn.points[:, 1:] + dyn.points[:, :-1])
     w = np.linalg.norm(np.diff(dyn.points, axis=1), axis=-1)
@@ -348,6 +530,63 @@ def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed)
     assert np.all(np.diff(along) >= -1e-6)
     positions = joint_positions(character.skeleton, result.clip)
     assert np.all(np.isfinite(positions))
+
+
+LONG_BODY = (
+    "known defect, found by this test: when the body's window is longer than the loop "
+    "(b over the loop's span 1.10 and 1.24 here) the path through the loop does not turn, so "
+    "hop_line takes no spin from it (it falls back to +1, not the loop's turn) and the body "
+    "lands without a revolution"
+)
+
+
+@pytest.mark.parametrize(
+    "label, seed, ortho_height",
+    [
+        (("roll", "roll"), 0, 8.0),
+        (("roll", "roll"), 1, 8.0),
+        (("bounce", "roll", "bounce"), 2, 8.0),
+        (("bounce", "roll", "roll", "bounce"), 3, 8.0),
+        (("bounce", "roll", "roll", "bounce"), 4, 8.0),
+        pytest.param(
+            ("bounce", "roll", "bounce"),
+            8,
+            3.6,
+            marks=pytest.mark.xfail(strict=True, reason=LONG_BODY),
+        ),
+        pytest.param(
+            ("roll", "roll"), 4, 3.6, marks=pytest.mark.xfail(strict=True, reason=LONG_BODY)
+        ),
+    ],
+)
+def test_every_loop_of_a_stroke_turns_the_body_once(label, seed, ortho_height):
+    """Per loop, from its hop's take-off key to its landing key, one revolution the way the
+    loop was drawn. The heading here is the line's mean direction (the mean of its segment
+    angles), which stays defined when the line curls round a loop; in this far view (the
+    worm 112 px long) every one of 80 loops over 16 seeds turns once."""
+    character, view, sketch = roll_case(seed, label, ortho_height=ortho_height, width=900)
+    result = convert_sketch(sketch, character.skeleton)
+    planned = result.lines[0]
+    assert planned.curve.behaviours == label
+    analysis = planned.curve.analysis
+    curve = line_curve(planned)
+    span = analysis.t_end - analysis.t_start
+    take_offs = [0.0] + [float(analysis.u_of_time(c.t_out)) for c in analysis.cusps]
+    landings = [float(analysis.u_of_time(c.t_in)) for c in analysis.cusps] + [1.0]
+    take_offs[1:] = [
+        max(u, d + MIN_CONTACT / span) for u, d in zip(take_offs[1:], landings[:-1], strict=True)
+    ]
+    rolls = 0
+    for hop, u_up, u_down in zip(planned.curve.hops, take_offs, landings, strict=True):
+        if hop.behaviour != "roll":
+            continue
+        rolls += 1
+        times = np.linspace(float(curve.clip_time(u_up)), float(curve.clip_time(u_down)), 2000)
+        (dyn,) = build_dynamic_lines(result.lines, times, line_samples=129)
+        heading = np.unwrap(decompose_polar(dyn.points)[0].mean(axis=-1))
+        assert np.abs(np.diff(heading)).max() < np.radians(5)
+        assert turns(heading) == -hop.loop.turn
+    assert rolls == label.count("roll")
 
 
 def test_a_degenerate_loop_falls_back_to_a_bounce_never_nan():
