@@ -16,12 +16,68 @@ SHARED = Path(os.environ.get("SKETCHANIM_SHARED", ROOT.parent / "shared"))
 VALIDATORS = ROOT / "tests" / "validators"
 
 FIXTURE_CHARACTERS = sorted((FIXTURES / "characters").glob("*.glb"))
-SHARED_GLTF = sorted(SHARED.glob("characters/*.gl[tb]*")) if SHARED.is_dir() else []
+
+#: The third-party rigs and pen recordings the tests read from the shared folder (see its
+#: PROVENANCE.md). A test that needs them skips, with the reason, where they are absent, and
+#: fails when the environment variable ``CI`` is set: CI must never pass by running less.
+SHARED_FILES = (
+    "characters/CesiumMan.glb",
+    "characters/CesiumMan.usdz",
+    "characters/Fox.glb",
+    "characters/RiggedFigure.glb",
+    "characters/RiggedFigure.usdz",
+    "characters/RiggedSimple.glb",
+    "characters/RiggedSimple.usdz",
+    "characters/RobotExpressive.glb",
+    "characters/SimpleSkin.gltf",
+    "characters/cmu_walk_cgspeed.bvh",
+    "characters/openusd_bakeSkinning_lbs.usda",
+    "characters/openusd_skinnedArm.usda",
+    "characters/openusd_skinning_test_lbs.usda",
+    "characters/openusd_twoBends.usda",
+    "strokes/inkml/wacom_reference.inkml",
+    "strokes/quickdraw/small_raw_airplane.json",
+    "strokes/quickdraw/small_raw_bee.json",
+    "strokes/svg/delfem2_shape0.svg",
+    "strokes/svg/delfem2_shape2.svg",
+    "strokes/tablet/html_pointer_signal.json",
+    "strokes/tablet/jack_18-07-2014_M_0006_Doe_12-10-2020.svc",
+    "strokes/tablet/signal.svc",
+)
+
+
+def shared_missing() -> list[str]:
+    """The shared files the tests read that are not where ``SHARED`` points."""
+    return [name for name in SHARED_FILES if not (SHARED / name).is_file()]
+
+
+#: Whether every shared file is there; module-level parameter lists over shared files are
+#: empty otherwise (and test_shared_data.py fails under CI, so an empty list cannot pass).
+SHARED_PRESENT = not shared_missing()
+SHARED_GLTF = sorted(SHARED.glob("characters/*.gl[tb]*")) if SHARED_PRESENT else []
+
+
+def shared_absence() -> str:
+    """Why the shared data cannot be used ("" when it can)."""
+    missing = shared_missing()
+    if not missing:
+        return ""
+    if not SHARED.is_dir():
+        return f"the shared test data folder {SHARED} is absent (set SKETCHANIM_SHARED)"
+    listed = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+    return (
+        f"the shared test data folder {SHARED} lacks {len(missing)} of its "
+        f"{len(SHARED_FILES)} files: {listed} (set SKETCHANIM_SHARED)"
+    )
 
 
 def shared_or_skip() -> Path:
-    if not SHARED.is_dir():
-        pytest.skip(f"the shared test data folder {SHARED} is absent (set SKETCHANIM_SHARED)")
+    """The shared folder; skip the test (fail it under ``CI``) when its files are absent."""
+    reason = shared_absence()
+    if reason:
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
     return SHARED
 
 
