@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .tolerances import ARC_NUDGE_FRACTION, FAR_FROM_CUSP_S, NEIGHBOUR_SLACK_PX, PARALLEL_FRACTION
+
 FloatArray = NDArray[np.float64]
 
 PATH = "path"
@@ -313,7 +315,7 @@ def _gaussian_smooth(points: FloatArray, sigma: float) -> FloatArray:
 def _time_at_arc(arc: FloatArray, raw_arc: FloatArray, times: FloatArray) -> FloatArray:
     """Drawing time at arc positions; a pause (samples at one place) counts at its end."""
     # np.interp needs increasing x: nudge repeated arc values apart by a hair.
-    x = raw_arc + np.arange(len(raw_arc)) * 1e-9 * max(raw_arc[-1], 1.0)
+    x = raw_arc + np.arange(len(raw_arc)) * ARC_NUDGE_FRACTION * max(raw_arc[-1], 1.0)
     return np.interp(arc, x, times)
 
 
@@ -345,7 +347,7 @@ def _contact_interval(
     """When the pen comes within ``radius`` of the cusp and when it leaves, around
     ``cusp_time``."""
     near = np.linalg.norm(points - cusp, axis=1) <= radius
-    centre = int(np.argmin(np.abs(times - cusp_time) + np.where(near, 0.0, 1e9)))
+    centre = int(np.argmin(np.abs(times - cusp_time) + np.where(near, 0.0, FAR_FROM_CUSP_S)))
     if not near[centre]:
         return cusp_time, cusp_time
     lo = centre
@@ -387,7 +389,7 @@ def _loops(
     a, b = p[:-1], p[1:]
     mid = 0.5 * (a + b)
     half = 0.5 * float(np.max(np.linalg.norm(b - a, axis=1)))
-    pairs = cKDTree(mid).query_pairs(2.0 * half + 1e-9, output_type="ndarray")
+    pairs = cKDTree(mid).query_pairs(2.0 * half + NEIGHBOUR_SLACK_PX, output_type="ndarray")
     if len(pairs) == 0:
         return []
     i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
@@ -399,7 +401,7 @@ def _loops(
     with np.errstate(divide="ignore", invalid="ignore"):
         ti = (q[:, 0] * d[:, 1] - q[:, 1] * d[:, 0]) / denom
         tj = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / denom
-    hit = (np.abs(denom) > 1e-12) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
+    hit = (np.abs(denom) > PARALLEL_FRACTION) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
     i, j, ti, tj = i[hit], j[hit], ti[hit], tj[hit]
     found: list[tuple[float, float, FloatArray, float]] = []
     for k in np.argsort(j + tj - i - ti, kind="stable"):  # smallest loops first

@@ -26,9 +26,7 @@ from .analysis import (
 )
 from .sketch import AUTO, KEY, SPACE_TIME, Stroke
 from .strokes import clean_timed_stroke, polyline_length
-
-#: An ``auto`` stroke this many times longer than its body line is a space-time curve.
-LONG_STROKE_RATIO = 2.0
+from .tolerances import LONG_STROKE_RATIO
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .matcher import MatchedPose
-from .skeleton import Skeleton, world_matrices
+from .skeleton import Skeleton, translations_for_positions, world_matrices
+from .tolerances import GRID_ROUNDING, MIN_SCALE, TIME_TOLERANCE, TINY
 from .transforms import make_hemisphere_continuous, quaternions_to_matrices
 
 FloatArray = NDArray[np.float64]
@@ -29,12 +30,6 @@ STRETCH_TRANSLATE = "translate"
 STRETCH_SCALE = "scale"
 STRETCH_OFF = "off"
 STRETCH_MODES = (STRETCH_TRANSLATE, STRETCH_SCALE, STRETCH_OFF)
-
-#: Times closer than this (seconds) to a frame of the grid are on the grid.
-TIME_TOLERANCE = 1e-4
-#: The smallest scale factor `--stretch scale` writes (a bone squashed to nothing would make
-#: its frame singular).
-MIN_SCALE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -93,7 +88,7 @@ def sample_times(end: float, fps: float, extra: FloatArray | None = None) -> Flo
     >>> sample_times(0.1, 30, np.array([0.05])).round(4).tolist()
     [0.0, 0.0333, 0.05, 0.0667, 0.1]
     """
-    n = int(np.floor(end * fps + 1e-9))
+    n = int(np.floor(end * fps + GRID_ROUNDING))
     grid = np.arange(n + 1) / fps
     times = grid
     if extra is not None and len(extra):
@@ -181,23 +176,10 @@ def _stretch_by_scale(
         inverse_in_child = np.einsum("tki,tk->ti", r * r, 1.0 / factor[:, p])
         scales[:, j] *= inverse_in_child
 
-    world = np.zeros((n_frames, n_joints, 4, 4))
-    world[..., 3, 3] = 1.0
-    translations = np.empty((n_frames, n_joints, 3))
-    for j, p in enumerate(skeleton.parents):
-        lin = local_rotations[:, j] * scales[:, j, None, :]
-        if p < 0:
-            translations[:, j] = goal[:, j]
-            world[:, j, :3, :3] = lin
-        else:
-            parent_lin = world[:, p, :3, :3]
-            delta = goal[:, j] - goal[:, p]
-            translations[:, j] = np.linalg.solve(parent_lin, delta[..., None])[..., 0]
-            world[:, j, :3, :3] = parent_lin @ lin
-        world[:, j, :3, 3] = goal[:, j]
-
-    axes = world[:, :, :3, :3]
-    unit = axes / np.maximum(np.linalg.norm(axes, axis=-2, keepdims=True), 1e-300)
+    translations, axes = translations_for_positions(
+        skeleton.parents, local_rotations * scales[..., None, :], goal
+    )
+    unit = axes / np.maximum(np.linalg.norm(axes, axis=-2, keepdims=True), TINY)
     gram = np.abs(np.einsum("tjki,tjkl->tjil", unit, unit))
     gram[..., [0, 1, 2], [0, 1, 2]] = 0.0
     worst = gram.max(axis=(-1, -2))  # (T, J): |cos| of the least square pair of axes

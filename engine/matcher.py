@@ -27,6 +27,15 @@ from numpy.typing import NDArray
 
 from .body_line import BodyLine, Segment
 from .skeleton import Skeleton
+from .tolerances import (
+    CONE_BEHIND_FRACTION,
+    CONE_DISCRIMINANT_FRACTION,
+    CONE_LINEAR_FRACTION,
+    END_ON_FRACTION,
+    MIN_DEPTH_FRACTION,
+    TINY,
+    ZERO_LENGTH_PX,
+)
 from .transforms import axis_angle_quaternions, axis_rotation_matrices, multiply_quaternions
 from .view import ORTHOGRAPHIC, View
 
@@ -139,29 +148,21 @@ class _Turn:
         assert self.axis is not None and self.angle is not None
         return axis_rotation_matrices(self.axis, self.angle)
 
-    def apply(self, vectors: FloatArray, n_frames: int) -> FloatArray:
-        """Turn vectors ``(3,)`` or ``(T, 3)`` (Rodrigues); returns ``(T, 3)``."""
-        v = np.asarray(vectors, dtype=np.float64)
+    def apply(self, vector: FloatArray, n_frames: int) -> FloatArray:
+        """Turn one rest vector ``(3,)`` (Rodrigues) in every frame; returns ``(T, 3)``."""
+        v = np.asarray(vector, dtype=np.float64)
         if self.identity:
             return np.broadcast_to(v, (n_frames, 3))
         if self.matrix is not None:
-            if v.ndim == 1:
-                return self.matrix @ v
-            return np.einsum("tij,tj->ti", self.matrix, v)
+            return self.matrix @ v
         k = self.axis
         assert k is not None
-        if v.ndim == 1:
-            cross = self._skew @ v
-            along = (v @ k) * k
-            return (v - along) * self._cos + cross * self._sin + along
-        cross = v @ self._skew.T
-        along = (v @ k)[:, None] * k
+        cross = self._skew @ v
+        along = (v @ k) * k
         return (v - along) * self._cos + cross * self._sin + along
 
-    def inverse_apply(self, vectors: FloatArray, n_frames: int) -> FloatArray:
-        """Undo the turn on vectors ``(T, 3)``."""
-        if self.identity:
-            return np.broadcast_to(np.asarray(vectors, dtype=np.float64), (n_frames, 3))
+    def inverse_apply(self, vectors: FloatArray) -> FloatArray:
+        """Undo the turn (never the identity: a claimed joint has turned) on ``(T, 3)``."""
         if self.matrix is not None:
             return np.einsum("tji,tj->ti", self.matrix, vectors)
         k = self.axis
@@ -175,7 +176,7 @@ class _Turn:
         this turn is about the same axis (it then leaves the axis alone), else ``(T, 3)``."""
         if self.identity or (self.matrix is None and self.axis is axis):
             return parent_rest.T @ axis
-        return self.inverse_apply(np.broadcast_to(axis, (n_frames, 3)), n_frames) @ parent_rest
+        return self.inverse_apply(np.broadcast_to(axis, (n_frames, 3))) @ parent_rest
 
 
 def match_skeleton(
@@ -281,7 +282,7 @@ def match_skeleton(
                     translations[:, child] = translations[:, child] * k[:, None]
                 else:
                     mid_pos = pos + turn.apply(rest_pos[mid] - rest_pos[j], n_frames)
-                    local = turn.inverse_apply(child_pos - mid_pos, n_frames)
+                    local = turn.inverse_apply(child_pos - mid_pos)
                     translations[:, child] = local @ rest_inverse[mid].T
                 solved[child] = child_pos
                 stretched.append((mid, child))
@@ -349,20 +350,15 @@ def solve_bone(
     goal_y = pivot_img_y - chord_px[:, 1] * scale
     # A bone seen end-on has no direction on the canvas, a chord of zero length none to
     # follow: such frames keep the bone as it is.
-    end_on = a <= 1e-9 * np.sqrt(bx * bx + by * by + bz * bz)
-    flat = np.hypot(chord_px[:, 0], chord_px[:, 1]) <= 1e-12
+    end_on = a <= END_ON_FRACTION * np.sqrt(bx * bx + by * by + bz * bz)
+    flat = np.hypot(chord_px[:, 0], chord_px[:, 1]) <= ZERO_LENGTH_PX
     a = np.where(end_on, 1.0, a)
     missed = 0
     if stretch:
-        if orthographic:
-            wx, wy = goal_x - pc[:, 0], goal_y - pc[:, 1]
-            k = np.sqrt(wx * wx + wy * wy) / a  # eq 5.10: a(t) / a(0)
-            child = np.stack([goal_x, goal_y, pc[:, 2] + k * bz], axis=1)
-        else:
-            child, missed = _meet_cone(pc, a, bz, goal_x, goal_y)
-            wx, wy = child[:, 0] - pc[:, 0], child[:, 1] - pc[:, 1]
-            k = np.sqrt(wx * wx + wy * wy) / a
-        k = np.where(end_on, 1.0, k)
+        # Perspective (orthographic views with stretch were solved above).
+        child, missed = _meet_cone(pc, a, bz, goal_x, goal_y)
+        wx, wy = child[:, 0] - pc[:, 0], child[:, 1] - pc[:, 1]
+        k = np.where(end_on, 1.0, np.sqrt(wx * wx + wy * wy) / a)
     else:
         wx, wy, missed = _direction_only(pc, bx, by, bz, goal_x, goal_y, orthographic)
         child = None
@@ -397,7 +393,7 @@ def _solve_orthographic(
     w = (chord_px[:, 0] - 1j * chord_px[:, 1]) * scale
     a = np.abs(b)
     # A bone seen end-on has no direction on the canvas: it stays as it is.
-    end_on = a <= 1e-9 * np.abs(bc[:, 2])
+    end_on = a <= END_ON_FRACTION * np.abs(bc[:, 2])
     if np.any(end_on):
         a = np.where(end_on, 1.0, a)
         w = np.where(end_on, b, w)
@@ -427,11 +423,13 @@ def _meet_cone(
     qa = a2 - bf2 * (dx * dx + dy * dy)
     qb = 2.0 * (a2 * v_f - bf2 * (vx * dx + vy * dy))
     qc = a2 * v_f * v_f - bf2 * (vx * vx + vy * vy)
-    size = np.maximum(qb * qb, np.abs(qa * qc)) + 1e-300
+    size = np.maximum(qb * qb, np.abs(qa * qc)) + TINY
     disc = qb * qb - 4.0 * qa * qc
-    disc = np.where(disc < 0.0, np.where(disc > -1e-9 * size, 0.0, np.nan), disc)
+    disc = np.where(
+        disc < 0.0, np.where(disc > -CONE_DISCRIMINANT_FRACTION * size, 0.0, np.nan), disc
+    )
     root_disc = np.sqrt(disc)
-    linear = np.abs(qa) <= 1e-12 * np.sqrt(size)
+    linear = np.abs(qa) <= CONE_LINEAR_FRACTION * np.sqrt(size)
     with np.errstate(divide="ignore", invalid="ignore"):
         # The numerically stable pair of roots.
         q = -0.5 * (qb + np.copysign(root_disc, qb))
@@ -445,16 +443,16 @@ def _meet_cone(
         valid = (
             np.isfinite(candidates)
             & (candidates > 0.0)
-            & (w_f * np.sign(b_f) >= -1e-9 * (np.abs(v_f) + 1.0))
+            & (w_f * np.sign(b_f) >= -CONE_BEHIND_FRACTION * (np.abs(v_f) + 1.0))
             & np.isfinite(k)
         )
-        cost = np.where(valid, np.abs(np.log(np.maximum(k, 1e-300))), np.inf)
+        cost = np.where(valid, np.abs(np.log(np.maximum(k, TINY))), np.inf)
     best = np.argmin(cost, axis=0)
     lam = np.take_along_axis(candidates, best[None], axis=0)[0]
     ok = np.isfinite(np.min(cost, axis=0))
     if not np.all(ok):
         # The ray at the pivot's depth plus the bone's, kept in front of the eye.
-        lam = np.where(ok, lam, np.maximum(b_f - v_f, 1e-6 * (np.abs(v_f) + 1e-300)))
+        lam = np.where(ok, lam, np.maximum(b_f - v_f, MIN_DEPTH_FRACTION * (np.abs(v_f) + TINY)))
     return np.stack([lam * dx, lam * dy, lam], axis=1), int(np.count_nonzero(~ok))
 
 

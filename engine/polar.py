@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .tolerances import DEGENERATE_SEGMENT_FRACTION, TINY
+
 FloatArray = NDArray[np.float64]
 
 
@@ -30,7 +32,9 @@ def decompose_polar(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatAr
     d = np.diff(p, axis=-2)
     lengths = np.linalg.norm(d, axis=-1)
     angles = np.arctan2(d[..., 1], d[..., 0])
-    degenerate = lengths <= 1e-12 * np.maximum(np.max(lengths, axis=-1, keepdims=True), 1e-300)
+    degenerate = lengths <= DEGENERATE_SEGMENT_FRACTION * np.maximum(
+        np.max(lengths, axis=-1, keepdims=True), TINY
+    )
     if np.any(degenerate):
         angles = _fill_degenerate(angles, degenerate)
     return np.unwrap(angles, axis=-1), lengths, p[..., 0, :].copy()

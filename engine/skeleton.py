@@ -113,6 +113,10 @@ class Skeleton:
         if cached is None:
             local = self.rest_local_matrices()
             world = np.empty_like(local)
+            # The rest pose is composed as 4x4 products, not through forward_kinematics: the
+            # two round differently in the last bit (up to 7e-15 m on Fox), and every rest
+            # frame, view and body line derives from this one, so moving it would change the
+            # bytes of outputs for nothing.
             for j, p in enumerate(self.parents):
                 world[j] = local[j] if p < 0 else world[p] @ local[j]
             world.setflags(write=False)
@@ -128,13 +132,79 @@ class Skeleton:
         return quaternions_to_matrices(self.rotations)
 
 
+def forward_kinematics(
+    parents: IntArray, local_linear: FloatArray, local_translations: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """World linear parts and positions of a joint tree over frames: the engine's one
+    forward kinematics (a joint's world transform is its parent's times its local one).
+
+    Parameters
+    ----------
+    parents : (J,) int, parents before children, −1 for roots
+    local_linear : (T, J, 3, 3)
+        Each joint's local rotation times its scale, ``R_j · diag(s_j)``.
+    local_translations : (T, J, 3)
+
+    Returns
+    -------
+    world_linear : (T, J, 3, 3)
+    world_positions : (T, J, 3)
+    """
+    n_frames, n_joints = local_translations.shape[:2]
+    linear = np.empty((n_frames, n_joints, 3, 3))
+    positions = np.empty((n_frames, n_joints, 3))
+    for j, p in enumerate(parents):
+        if p < 0:
+            linear[:, j] = local_linear[:, j]
+            positions[:, j] = local_translations[:, j]
+        else:
+            linear[:, j] = linear[:, p] @ local_linear[:, j]
+            positions[:, j] = positions[:, p] + np.einsum(
+                "tij,tj->ti", linear[:, p], local_translations[:, j]
+            )
+    return linear, positions
+
+
+def translations_for_positions(
+    parents: IntArray, local_linear: FloatArray, world_positions: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The local translations that put every joint at ``world_positions`` under new local
+    linear parts: forward kinematics solved for the translations (a root's translation is
+    its position). Used where scales change but joint positions must stay exact.
+
+    Parameters
+    ----------
+    parents : (J,) int
+    local_linear : (T, J, 3, 3)
+        The new local ``R_j · diag(s_j)``; each parent's world linear part must be invertible.
+    world_positions : (T, J, 3)
+
+    Returns
+    -------
+    local_translations : (T, J, 3)
+    world_linear : (T, J, 3, 3) under the new linear parts
+    """
+    n_frames, n_joints = world_positions.shape[:2]
+    linear = np.empty((n_frames, n_joints, 3, 3))
+    translations = np.empty((n_frames, n_joints, 3))
+    for j, p in enumerate(parents):
+        if p < 0:
+            linear[:, j] = local_linear[:, j]
+            translations[:, j] = world_positions[:, j]
+        else:
+            delta = world_positions[:, j] - world_positions[:, p]
+            translations[:, j] = np.linalg.solve(linear[:, p], delta[..., None])[..., 0]
+            linear[:, j] = linear[:, p] @ local_linear[:, j]
+    return translations, linear
+
+
 def world_matrices(
     skeleton: Skeleton,
     rotations: FloatArray,
     translations: FloatArray,
     scales: FloatArray,
 ) -> FloatArray:
-    """Forward kinematics over frames.
+    """Forward kinematics over frames, as 4x4 matrices (see :func:`forward_kinematics`).
 
     Parameters
     ----------
@@ -150,20 +220,11 @@ def world_matrices(
         rot = quaternions_to_matrices(rot)
     t = np.asarray(translations, dtype=np.float64)
     s = np.asarray(scales, dtype=np.float64)
-    n_frames = t.shape[0]
-    world = np.zeros((n_frames, skeleton.n_joints, 4, 4))
+    linear, positions = forward_kinematics(skeleton.parents, rot * s[..., None, :], t)
+    world = np.zeros((*t.shape[:2], 4, 4))
+    world[..., :3, :3] = linear
+    world[..., :3, 3] = positions
     world[..., 3, 3] = 1.0
-    for j, p in enumerate(skeleton.parents):
-        linear = rot[:, j] * s[:, j, None, :]
-        if p < 0:
-            world[:, j, :3, :3] = linear
-            world[:, j, :3, 3] = t[:, j]
-        else:
-            parent = world[:, p]
-            world[:, j, :3, :3] = parent[:, :3, :3] @ linear
-            world[:, j, :3, 3] = parent[:, :3, 3] + np.einsum(
-                "tij,tj->ti", parent[:, :3, :3], t[:, j]
-            )
     return world
 
 

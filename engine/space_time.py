@@ -36,14 +36,19 @@ from .body_line import BodyLine
 from .errors import InputError
 from .keyframes import hermite_basis, interpolate_hermite
 from .polar import decompose_polar, reconstruct_polar
+from .tolerances import (
+    FLAT_PARABOLA,
+    KEY_TIME_NUDGE,
+    MIN_CONTACT,
+    MIN_DURATION,
+    SHALLOW_TAKEOFF_DEG,
+    TIE_RAD,
+    TINY,
+    ZERO_LENGTH_PX,
+    ZERO_TRAVEL_PX,
+)
 
 FloatArray = NDArray[np.float64]
-
-#: Take-off angles (degrees above the canvas horizontal) below this move the tip; steeper
-#: take-offs move a point up to the middle of the line (§5.2.2, bounce).
-SHALLOW_TAKEOFF_DEG = 30.0
-#: The least time (seconds, drawing clock) between a landing and the take-off after it.
-MIN_CONTACT = 1e-3
 
 
 @dataclass(frozen=True)
@@ -112,9 +117,9 @@ def space_time_curve(
     return SpaceTimeCurve(pp, (tt - t0) / (t1 - t0), t0, t1, start, time_scale)
 
 
-def window_scale(line: BodyLine, curve: SpaceTimeCurve, *, where: str = "") -> float:
+def window_scale(line: BodyLine, curve: SpaceTimeCurve) -> float:
     """``b`` of eq 5.6: the body's projected rest length over the curve's length."""
-    b = line.projected_length / max(curve.length, 1e-300)
+    b = line.projected_length / max(curve.length, TINY)
     return float(b)
 
 
@@ -263,8 +268,8 @@ def hop_line(
             target = _ballistic(t_sel, up.time, t_air, down.time, p1, curve.at(u_air), p2)
             correction[sel] = target - centre
         else:
-            s1 = _flight_point(curve, up.tip_u, u_air, taking_off=True)
-            s2 = _flight_point(curve, down.tip_u, u_air, taking_off=False)
+            s1 = _flight_point(curve, up.tip_u, u_air)
+            s2 = _flight_point(curve, down.tip_u, u_air)
             tau = (t_sel - up.time) / (down.time - up.time)
             s_star = (1.0 - tau) * s1 + tau * s2  # along the line from the tip
             on_line = _sample_along(points[sel], s_tip, s_star)
@@ -317,7 +322,7 @@ def _turns_through_up(
         mid = 0.5 * (phi_a + phi_b_k)
         off_up = abs((mid - upright + np.pi) % (2 * np.pi) - np.pi)
         cost = sweep + off_up
-        if cost < best_cost - 1e-9:
+        if cost < best_cost - TIE_RAD:
             best, best_cost = int(k), cost
     return best
 
@@ -328,7 +333,7 @@ def _interpolate_keys(key_times: FloatArray, values: FloatArray, times: FloatArr
     t = np.array(key_times, dtype=np.float64)
     for i in range(1, len(t)):
         if t[i] <= t[i - 1]:
-            t[i] = t[i - 1] + 1e-6
+            t[i] = t[i - 1] + KEY_TIME_NUDGE
     return interpolate_hermite(t, values, times)
 
 
@@ -355,7 +360,7 @@ def _roll_path_polar(
     t1, t2 = float(curve.clip_time(loop.u1)), float(curve.clip_time(loop.u2))
     if len(times) == 0:
         times = np.array([t1, t2])
-    tau = np.clip((times - t1) / max(t2 - t1, 1e-12), 0.0, 1.0)
+    tau = np.clip((times - t1) / max(t2 - t1, MIN_DURATION), 0.0, 1.0)
     # A dense time grid keeps the winding continuous however few output frames fall in.
     grid = np.linspace(0.0, 1.0, 721)
     w = loop.u1 + span * ((1.0 - b_loop) * grid[:, None] + b_loop * s_tip[None, :])
@@ -393,21 +398,20 @@ def _roll_key_weight(
     w = np.zeros_like(times)
     before = times < t1
     after = times > t2
-    w[before] = 1.0 - h01((times[before] - t_up) / max(t1 - t_up, 1e-12))
-    w[after] = h01((times[after] - t2) / max(t_down - t2, 1e-12))
+    w[before] = 1.0 - h01((times[before] - t_up) / max(t1 - t_up, MIN_DURATION))
+    w[after] = h01((times[after] - t2) / max(t_down - t2, MIN_DURATION))
     return w
 
 
-def _flight_point(
-    curve: SpaceTimeCurve, u_contact: float, u_air: float, *, taking_off: bool
-) -> float:
+def _flight_point(curve: SpaceTimeCurve, u_contact: float, u_air: float) -> float:
     """``s*`` at a take-off or landing: 0 (the lower tip) for shallow angles, rising to 0.5
-    (the middle) for a vertical one (§5.2.2)."""
+    (the middle) for a vertical one (§5.2.2). The angle is read towards the apex ``u_air``,
+    so a landing (``u_air`` before the contact) looks back along the curve."""
     du = 0.25 * (u_air - u_contact)
     a = curve.at(u_contact)
     b = curve.at(u_contact + du)
     d = b - a
-    angle = np.degrees(np.arctan2(-d[1], abs(d[0]) + 1e-300))  # above the canvas horizontal
+    angle = np.degrees(np.arctan2(-d[1], abs(d[0]) + TINY))  # above the canvas horizontal
     angle = float(np.clip(angle, 0.0, 90.0))
     if angle <= SHALLOW_TAKEOFF_DEG:
         return 0.0
@@ -432,7 +436,7 @@ def _centroid(points: FloatArray) -> FloatArray:
     mid = 0.5 * (points[:, 1:] + points[:, :-1])
     w = np.linalg.norm(np.diff(points, axis=1), axis=-1)
     total = w.sum(axis=1, keepdims=True)
-    flat = total[:, 0] <= 1e-12
+    flat = total[:, 0] <= ZERO_LENGTH_PX
     w = np.where(flat[:, None], 1.0, w)
     return np.sum(mid * w[..., None], axis=1) / np.sum(w, axis=1, keepdims=True)
 
@@ -455,7 +459,7 @@ def _ballistic(
     """
     travel = p2 - p1
     n = float(np.linalg.norm(travel))
-    along = travel / n if n > 1e-9 else np.array([1.0, 0.0])
+    along = travel / n if n > ZERO_TRAVEL_PX else np.array([1.0, 0.0])
     across = np.array([-along[1], along[0]])
     ts = np.array([t1, t_air, t2])
     if not (t1 < t_air < t2):
@@ -466,7 +470,7 @@ def _ballistic(
     coeffs = np.polyfit(ts, a_vals, 2)
     # The parabola's turning point, if inside the hop, would make it go back.
     monotone = True
-    if abs(coeffs[0]) > 1e-12:
+    if abs(coeffs[0]) > FLAT_PARABOLA:
         vertex = -coeffs[1] / (2 * coeffs[0])
         monotone = not (t1 < vertex < t2)
     a = (

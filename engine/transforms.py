@@ -11,6 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from .tolerances import TINY
+
 FloatArray = NDArray[np.float64]
 
 
@@ -80,7 +82,7 @@ def decompose_matrices(
     scales = np.linalg.norm(linear, axis=-2)
     det = np.linalg.det(linear)
     scales[..., 0] = np.where(det < 0.0, -scales[..., 0], scales[..., 0])
-    safe = np.where(np.abs(scales) > 1e-300, scales, 1.0)
+    safe = np.where(np.abs(scales) > TINY, scales, 1.0)
     rotations = matrices_to_quaternions(linear / safe[..., None, :])
     return translations, rotations, scales
 

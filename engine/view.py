@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .tolerances import MIN_FRAMING_HEIGHT, PARALLEL_UP_FRACTION, SAME_POINT_M, TINY
 
 FloatArray = NDArray[np.float64]
 
@@ -74,13 +75,13 @@ class View:
                 raise InputError(f"view {self.name!r}: {attr} must be three finite numbers")
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
-        if np.linalg.norm(self.target - self.eye) < 1e-12:
+        if np.linalg.norm(self.target - self.eye) < SAME_POINT_M:
             raise InputError(f"view {self.name!r}: eye and target are the same point")
         f = self.target - self.eye
-        up_length = max(float(np.linalg.norm(self.up)), 1e-300)
+        up_length = max(float(np.linalg.norm(self.up)), TINY)
         if (
             float(np.linalg.norm(np.cross(f, self.up)))
-            < 1e-9 * float(np.linalg.norm(f)) * up_length
+            < PARALLEL_UP_FRACTION * float(np.linalg.norm(f)) * up_length
         ):
             raise InputError(f"view {self.name!r}: up is parallel to the viewing direction")
         if not (self.width > 0 and self.height > 0):
@@ -206,7 +207,7 @@ def framing_view(
     extent_y = np.ptp(points @ cam_up) if len(points) else 0.0
     extent_z = np.ptp(points @ direction) if len(points) else 0.0
     ortho_height = 1.5 * max(float(extent_y), float(extent_x) * height / width)
-    if not ortho_height > 1e-9:
+    if not ortho_height > MIN_FRAMING_HEIGHT:
         ortho_height = 1.0
     distance = ortho_height + extent_z
     return View(

@@ -19,7 +19,8 @@ from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch, line_curve
 from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
-from sketchanim.engine.space_time import MIN_CONTACT, _ballistic, space_time_curve
+from sketchanim.engine.space_time import _ballistic, space_time_curve
+from sketchanim.engine.tolerances import MIN_CONTACT
 from sketchanim.engine.view import View, framing_view
 from sketchanim.formats.gltf import read_character_gltf
 

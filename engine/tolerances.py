@@ -1,0 +1,136 @@
+"""The engine's numeric tolerances and thresholds, in one place.
+
+Each constant says what it decides and in what unit. Changing one changes outputs: the
+golden-output and exactness tests are the place to see by how much. Three kinds:
+
+- *thresholds* decide what a stroke or a motion is (a contact, a long stroke, a shallow
+  take-off); they are part of the method and are documented for users;
+- *tolerances* say when two numbers are the same (two times on one frame, a bone seen
+  end-on, a chord of no length);
+- *guards* keep a division or a logarithm defined where its operand may be exactly zero
+  (:data:`TINY`); they never change a result that is defined without them.
+
+Tolerances kept in modules this one does not own yet (body lines, strokes) are listed in
+``NOTES-README.md`` until they move here.
+"""
+
+from __future__ import annotations
+
+# Guards -----------------------------------------------------------------------------------
+
+TINY = 1e-300
+"""A positive number below any length, time, area or weight the engine divides by:
+``max(x, TINY)`` keeps a quotient defined where ``x`` is exactly zero (and the numerator
+then is too, or the result is masked)."""
+
+# Time (seconds) ---------------------------------------------------------------------------
+
+TIME_TOLERANCE = 1e-4
+"""Seconds: a key time this close to a frame of the output grid is on the grid, and two
+output times this close are one."""
+
+GRID_ROUNDING = 1e-9
+"""Frames: a clip end within this fraction of a frame below a grid frame still includes
+that frame (``2.0 s × 30 fps`` computed as ``59.99999999`` keeps frame 60)."""
+
+KEY_TIME_NUDGE = 1e-6
+"""Seconds: keys that share a time (a contact of no duration) are moved this far apart so
+the Hermite spline through them is defined."""
+
+MIN_DURATION = 1e-12
+"""Seconds: the shortest span a roll's phases (take-off to loop, the loop, loop to
+landing) are divided by."""
+
+MIN_CONTACT = 1e-3
+"""Seconds of drawing: the least time between a landing and the take-off after it (a cusp
+the pen did not rest on still gets a contact this long)."""
+
+# Canvas geometry (pixels) -----------------------------------------------------------------
+
+ZERO_LENGTH_PX = 1e-12
+"""Pixels: a stroke chord or a polyline shorter than this has no direction to follow and no
+centre of mass of its own."""
+
+ZERO_TRAVEL_PX = 1e-9
+"""Pixels: a ballistic hop whose landing is this close to its take-off has no travel
+direction (it goes straight up and down)."""
+
+DEGENERATE_SEGMENT_FRACTION = 1e-12
+"""Of the longest segment of a polyline: a shorter segment has no angle of its own (the
+polar form gives it its neighbour's)."""
+
+PARALLEL_FRACTION = 1e-12
+"""Squared pixels: two stroke segments whose cross product is this small are parallel
+(they do not cross)."""
+
+ARC_NUDGE_FRACTION = 1e-9
+"""Of a stroke's length (at least 1 px): repeated arc-length values are moved apart by this
+much per sample so time can be interpolated along the arc."""
+
+NEIGHBOUR_SLACK_PX = 1e-9
+"""Pixels added to the k-d tree's search radius so segments that exactly touch are still
+compared."""
+
+FAR_FROM_CUSP_S = 1e9
+"""Seconds: the penalty that keeps a sample outside a contact's radius from being taken as
+the contact's centre."""
+
+# Flight (canvas, seconds) ------------------------------------------------------------------
+
+FLAT_PARABOLA = 1e-12
+"""Pixels per second squared: a ballistic fit whose quadratic term is this small is a
+straight, uniform motion (it has no turning point to check)."""
+
+TIE_RAD = 1e-9
+"""Radians: two windings of a bounce key whose costs differ by less are a tie (the first,
+the nearest, wins)."""
+
+# Matching (the matcher's closed forms) ----------------------------------------------------
+
+END_ON_FRACTION = 1e-9
+"""Of a bone's length: a bone whose projection on the canvas is shorter is seen end-on and
+keeps its direction."""
+
+CONE_DISCRIMINANT_FRACTION = 1e-9
+"""Of the perspective quadratic's size: a discriminant this far below zero is rounding, and
+the ray touches the bone's cone."""
+
+CONE_LINEAR_FRACTION = 1e-12
+"""Of the perspective quadratic's size: a leading coefficient this small makes the
+equation linear (the ray runs along the cone)."""
+
+CONE_BEHIND_FRACTION = 1e-9
+"""Of the pivot's depth (plus 1 m): how far a perspective solution may lie on the wrong
+nappe of the cone and still count (rounding)."""
+
+MIN_DEPTH_FRACTION = 1e-6
+"""Of the pivot's depth: the least depth a child placed on its target ray (where the ray
+misses the cone) keeps in front of the eye."""
+
+# Views (metres) ---------------------------------------------------------------------------
+
+SAME_POINT_M = 1e-12
+"""Metres: a view whose eye and target are closer is an input error."""
+
+PARALLEL_UP_FRACTION = 1e-9
+"""Of ``|target − eye| · |up|``: a view whose up vector is this close to its viewing
+direction is an input error."""
+
+MIN_FRAMING_HEIGHT = 1e-9
+"""Metres: a built-in framing of a rest pose smaller than this (a single point) spans 1 m
+instead."""
+
+# Thresholds of the method -----------------------------------------------------------------
+
+LONG_STROKE_RATIO = 2.0
+"""An ``auto`` stroke this many times longer than its body line's projected rest length is
+a space-time curve."""
+
+SHALLOW_TAKEOFF_DEG = 30.0
+"""Degrees above the canvas horizontal: a take-off or landing below this moves the body's
+lower tip along the trajectory; steeper ones move a point up to the middle of the line
+(§5.2.2, bounce)."""
+
+MIN_SCALE = 1e-3
+"""The smallest scale factor ``--stretch scale`` writes (a bone squashed to nothing would
+make its frame singular)."""
