@@ -41,7 +41,6 @@ from .files import read_input, write_atomically
 
 FloatArray = NDArray[np.float64]
 
-BVH_SUFFIXES = (".bvh",)
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
