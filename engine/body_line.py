@@ -26,6 +26,13 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .skeleton import Skeleton, resolve_joint, tree_path
 from .sketch import BodyLineRef
+from .tolerances import (
+    COINCIDENT_FRACTION,
+    DEGENERATE_FRACTION,
+    TIE_PX,
+    TINY,
+    UNSEEN_CHAIN_PX,
+)
 from .view import View
 
 FloatArray = NDArray[np.float64]
@@ -33,8 +40,6 @@ FloatArray = NDArray[np.float64]
 #: The text that asks for the nearest maximal chain (§3.4), unless the file defines a body
 #: line of that name.
 AUTO_LINE = "auto"
-COINCIDENT_FRACTION = 1e-4
-DEGENERATE_FRACTION = 1e-3
 
 
 @dataclass(frozen=True)
@@ -317,12 +322,12 @@ def plan_body_line(
         root_children.append(root_group + 1)
     segments: list[Segment] = []
     if len(root_children) == 2:
-        chord = rest_chord / max(np.linalg.norm(rest_chord), 1e-300)
+        chord = rest_chord / max(np.linalg.norm(rest_chord), TINY)
 
         def parallelism(child_g: int) -> float:
             d = projected[child_g] - projected[root_group]
             n = np.linalg.norm(d)
-            if n < DEGENERATE_FRACTION * max(total, 1e-300):
+            if n < DEGENERATE_FRACTION * max(total, TINY):
                 return -1.0
             return abs(float(d @ chord)) / float(n)
 
@@ -373,7 +378,7 @@ def nearest_chain(
         px = view.project(rest_positions[chain])
         if (
             not np.all(np.isfinite(px))
-            or np.sum(np.linalg.norm(np.diff(px, axis=0), axis=1)) <= 1e-6
+            or np.sum(np.linalg.norm(np.diff(px, axis=0), axis=1)) <= UNSEEN_CHAIN_PX
         ):
             continue
         rest_line = sample_polyline(px, arc_length_parameter(px), u)
@@ -381,7 +386,7 @@ def nearest_chain(
             _mean_distance_to_polyline(drawn, rest_line)
             + _mean_distance_to_polyline(rest_line, drawn)
         )
-        if best is None or score < best[0] - 1e-9:
+        if best is None or score < best[0] - TIE_PX:
             best = (score, chain)
     if best is None:
         raise InputError("body_line 'auto': the skeleton has no chain visible in this view")
@@ -392,7 +397,7 @@ def _mean_distance_to_polyline(points: FloatArray, polyline: FloatArray) -> floa
     a = polyline[:-1][None]  # (1, S, 2)
     d = np.diff(polyline, axis=0)[None]
     rel = points[:, None] - a  # (P, S, 2)
-    length2 = np.maximum(np.sum(d * d, axis=-1), 1e-300)
+    length2 = np.maximum(np.sum(d * d, axis=-1), TINY)
     t = np.clip(np.sum(rel * d, axis=-1) / length2, 0.0, 1.0)
     nearest = a + t[..., None] * d
     return float(np.mean(np.min(np.linalg.norm(points[:, None] - nearest, axis=-1), axis=1)))

@@ -33,15 +33,13 @@ from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, 
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
+from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
 
 #: Kinds of stroke this version turns into motion.
 SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
-#: A body line stretched beyond this many times its rest length is warned about: the stroke
-#: is probably not a line of action (an outline, several strokes joined).
-STRETCH_WARNING = 3.0
 
 
 @dataclass(frozen=True)
@@ -286,7 +284,9 @@ def _plan(
                 classification=classified,
             )
             continue
-        clash = next((o for o in draft.keys if abs(_key_time(o) - stroke.key_time) <= 1e-9), None)
+        clash = next(
+            (o for o in draft.keys if abs(_key_time(o) - stroke.key_time) <= SAME_KEY_TIME), None
+        )
         if clash is not None:
             skip(
                 f"key_time {stroke.key_time:g} s is also the key time of {clash.where} "
@@ -381,7 +381,7 @@ def line_parameters(line: BodyLine, n_uniform: int) -> FloatArray:
     the parameters of the line's joint groups, so the joints' targets are exact stroke
     points."""
     s = np.unique(np.concatenate([np.linspace(0.0, 1.0, n_uniform), line.s]))
-    keep = np.concatenate([[True], np.diff(s) > 1e-12])
+    keep = np.concatenate([[True], np.diff(s) > DISTINCT_PARAMETER])
     return s[keep]
 
 

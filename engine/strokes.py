@@ -9,11 +9,11 @@ from numpy.typing import NDArray
 
 from .errors import InputError
 from .sketch import Stroke
+from .tolerances import DUPLICATE_TOLERANCE_PX
 
 FloatArray = NDArray[np.float64]
 
 #: Two consecutive samples closer than this (pixels) are one sample.
-DUPLICATE_TOLERANCE_PX = 1e-9
 
 
 def clean_stroke(stroke: Stroke) -> Stroke:

@@ -10,8 +10,8 @@ golden-output and exactness tests are the place to see by how much. Three kinds:
 - *guards* keep a division or a logarithm defined where its operand may be exactly zero
   (:data:`TINY`); they never change a result that is defined without them.
 
-Tolerances kept in modules this one does not own yet (body lines, strokes) are listed in
-``NOTES-README.md`` until they move here.
+The writers' tolerances (formats/) are here too, at the end: one place to look for every
+"close enough" of sketchanim.
 """
 
 from __future__ import annotations
@@ -120,6 +120,34 @@ MIN_FRAMING_HEIGHT = 1e-9
 """Metres: a built-in framing of a rest pose smaller than this (a single point) spans 1 m
 instead."""
 
+TIE_PX = 1e-9
+"""Pixels: two candidate chains this close in distance to a stroke are a tie, and the first
+(in the skeleton's order) wins."""
+
+SAME_KEY_TIME = 1e-9
+"""Seconds: two keys of one body line this close in time are at the same time (an error)."""
+
+DISTINCT_PARAMETER = 1e-12
+"""Line parameter ``s``: two sample parameters this close are one."""
+
+DUPLICATE_TOLERANCE_PX = 1e-9
+"""Pixels: a stroke sample this close to the one before repeats it and is dropped; a stroke
+whose samples all lie this close to its first is a tap."""
+
+# Body lines (fractions of the line's own length) ------------------------------------------
+
+COINCIDENT_FRACTION = 1e-4
+"""Of the body line's 3D rest length: a path joint this close to its path parent is merged
+with it (CMU's ``LHipJoint`` on ``Hips``)."""
+
+DEGENERATE_FRACTION = 1e-3
+"""Of the line's projected rest length: a segment shorter than this on the canvas points at
+the camera; it keeps its rest rotation and takes no stretch."""
+
+UNSEEN_CHAIN_PX = 1e-6
+"""Pixels: a chain whose projected rest length is this short is seen end-on and is no
+candidate for ``"body_line": "auto"``."""
+
 # Thresholds of the method -----------------------------------------------------------------
 
 LONG_STROKE_RATIO = 2.0
@@ -134,3 +162,28 @@ lower tip along the trajectory; steeper ones move a point up to the middle of th
 MIN_SCALE = 1e-3
 """The smallest scale factor ``--stretch scale`` writes (a bone squashed to nothing would
 make its frame singular)."""
+
+STRETCH_WARNING = 3.0
+"""A body line whose 3D length goes beyond this many times its rest length at some frame is
+warned about: the stroke is likely not a line of action (an outline, several strokes drawn
+as one)."""
+
+# Writers (formats/) -----------------------------------------------------------------------
+
+CHANNEL_TOLERANCE = 1e-7
+"""glTF: a joint's translation, rotation or scale channel is written only when its value
+leaves the rest pose by more than this (metres, quaternion components or scale)."""
+
+BIND_TOLERANCE = 1e-6
+"""USD: the geomBindTransforms a mesh's joints imply agree within this (relative to the
+mesh's size), else the mesh gets a Skeleton of its own bind pose."""
+
+BVH_STRETCH_TOLERANCE = 1e-6
+"""BVH: of the rig's rest size; a joint whose local offset moves away from its OFFSET by
+more than this in some frame (a stretched bone) gets position channels."""
+
+BVH_SCALE_TOLERANCE = 1e-6
+"""BVH: a joint scale further than this from 1 cannot be written (a warning says so)."""
+
+BVH_GRID_TOLERANCE = 1e-6
+"""BVH: seconds; a clip time this close to ``k / fps`` is on the frame grid."""

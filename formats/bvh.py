@@ -35,6 +35,11 @@ from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.skeleton import Skeleton, world_matrices
+from sketchanim.engine.tolerances import (
+    BVH_GRID_TOLERANCE,
+    BVH_SCALE_TOLERANCE,
+    BVH_STRETCH_TOLERANCE,
+)
 from sketchanim.engine.transforms import make_hemisphere_continuous
 
 from .files import read_input, write_atomically
@@ -47,13 +52,6 @@ CHANNEL_NAMES = POSITION_CHANNELS + ROTATION_CHANNELS
 #: The rotation orders the writer takes (``"ZXY"``: ``Zrotation Xrotation Yrotation``).
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 DEFAULT_ROTATION_ORDER = "ZXY"
-#: A non-root joint gets position channels when its local offset leaves its OFFSET by more
-#: than this times the rest size (the largest side of the rest joints' bounding box).
-STRETCH_TOLERANCE = 1e-6
-#: Scales this close to 1 are no scale.
-SCALE_TOLERANCE = 1e-6
-#: A clip time within this many seconds of ``k / fps`` is frame ``k``.
-GRID_TOLERANCE = 1e-6
 #: The name of the ROOT added over a skeleton with several roots.
 SYNTHETIC_ROOT = "Root"
 SCALE_WARNING = (
@@ -532,8 +530,8 @@ def encode_clip_bvh(
         )
     if (
         stretch_scale_warning
-        or np.any(np.abs(clip.scales[selected] - 1.0) > SCALE_TOLERANCE)
-        or np.any(np.abs(skeleton.scales - 1.0) > SCALE_TOLERANCE)
+        or np.any(np.abs(clip.scales[selected] - 1.0) > BVH_SCALE_TOLERANCE)
+        or np.any(np.abs(skeleton.scales - 1.0) > BVH_SCALE_TOLERANCE)
     ):
         notes.append(SCALE_WARNING)
 
@@ -574,7 +572,7 @@ def encode_clip_bvh(
 
     n_roots = int(np.count_nonzero(is_root))
     forest = n_roots > 1
-    stretched = np.abs(moves - offsets).max(axis=(0, 2)) > STRETCH_TOLERANCE * size
+    stretched = np.abs(moves - offsets).max(axis=(0, 2)) > BVH_STRETCH_TOLERANCE * size
     with_position = stretched | (is_root & (not forest))
 
     with warnings.catch_warnings():
@@ -625,7 +623,7 @@ def _grid_frames(clip: Clip) -> NDArray[np.int64]:
     if clip.n_frames == 0:
         raise OutputError("cannot write BVH for a clip without frames")
     k = np.rint(clip.times * clip.fps)
-    on_grid = np.abs(clip.times - k / clip.fps) <= GRID_TOLERANCE
+    on_grid = np.abs(clip.times - k / clip.fps) <= BVH_GRID_TOLERANCE
     selected = np.flatnonzero(on_grid)
     if not np.array_equal(k[selected], np.arange(len(selected))):
         raise OutputError(

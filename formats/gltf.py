@@ -36,6 +36,7 @@ from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.skeleton import Skeleton
+from sketchanim.engine.tolerances import CHANNEL_TOLERANCE
 from sketchanim.engine.transforms import (
     decompose_matrices,
     make_hemisphere_continuous,
@@ -55,8 +56,6 @@ from .gltf_document import (
 
 FloatArray = NDArray[np.float64]
 
-#: A channel is written when its value leaves the rest pose by more than this.
-CHANNEL_TOLERANCE = 1e-7
 DATA_URI_HEADER = "data:application/octet-stream;base64,"
 #: Extensions whose data sketchanim cannot move when it re-packs the buffers.
 UNPACKABLE_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")

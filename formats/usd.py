@@ -621,28 +621,12 @@ def _half_scales(
     half = scales.astype(np.float16).astype(np.float64)
     if np.array_equal(half, scales):
         return translations, scales
+    from sketchanim.engine.skeleton import forward_kinematics, translations_for_positions
     from sketchanim.engine.transforms import quaternions_to_matrices
 
     rot = quaternions_to_matrices(rotations)
-    n_frames, n_joints = translations.shape[:2]
-    exact_lin = np.empty((n_frames, n_joints, 3, 3))
-    exact_pos = np.empty((n_frames, n_joints, 3))
-    half_lin = np.empty((n_frames, n_joints, 3, 3))
-    out = translations.copy()
-    for j, p in enumerate(parents):
-        lin_exact = rot[:, j] * scales[:, j, None, :]
-        lin_half = rot[:, j] * half[:, j, None, :]
-        if p < 0:
-            exact_lin[:, j], half_lin[:, j] = lin_exact, lin_half
-            exact_pos[:, j] = translations[:, j]
-            continue
-        exact_pos[:, j] = exact_pos[:, p] + np.einsum(
-            "tik,tk->ti", exact_lin[:, p], translations[:, j]
-        )
-        exact_lin[:, j] = exact_lin[:, p] @ lin_exact
-        half_lin[:, j] = half_lin[:, p] @ lin_half
-        delta = exact_pos[:, j] - exact_pos[:, p]
-        out[:, j] = np.linalg.solve(half_lin[:, p], delta[..., None])[..., 0]
+    _, positions = forward_kinematics(parents, rot * scales[..., None, :], translations)
+    out, _ = translations_for_positions(parents, rot * half[..., None, :], positions)
     return out, half
 
 

@@ -51,13 +51,12 @@ from numpy.typing import NDArray
 
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.mesh import MeshSet, SkinnedMesh
+from sketchanim.engine.tolerances import BIND_TOLERANCE
 
 from .usd_material import MaterialReader, unique_prim_name
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-#: Geom bind transforms of one mesh's joints agree within this, relative to the mesh's size.
-BIND_TOLERANCE = 1e-6
 #: Interpolations whose values are one per point.
 _PER_POINT = ("vertex", "varying")
 
@@ -565,7 +564,6 @@ def _influences(
 
 
 __all__ = [
-    "BIND_TOLERANCE",
     "BindPlan",
     "plan_bindings",
     "read_usd_meshes",

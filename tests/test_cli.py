@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import FIXTURES, ROOT, SHARED, SHARED_GLTF, shared_or_skip
+from conftest import FIXTURES, ROOT, SHARED, SHARED_GLTF, SHARED_PRESENT, shared_or_skip
 from gltf_eval import GltfFile
 
 from sketchanim.cli.main import cli
@@ -416,7 +416,7 @@ RECORDINGS = (
         (SHARED / "strokes" / "svg" / "delfem2_shape0.svg", []),
         (SHARED / "strokes" / "svg" / "delfem2_shape2.svg", []),
     ]
-    if SHARED.is_dir()
+    if SHARED_PRESENT
     else []
 )
 
@@ -494,8 +494,7 @@ def test_bvh_order_option(tmp_path):
 
 
 def test_usd_and_bvh_characters_are_inspected_and_animated(tmp_path):
-    if not SHARED.is_dir():
-        pytest.skip("the shared characters are absent")
+    shared_or_skip()
     for rig in ("CesiumMan.usdz", "cmu_walk_cgspeed.bvh", "openusd_twoBends.usda"):
         result = run("inspect", SHARED / "characters" / rig, "--json")
         assert result.exit_code == 0, result.output
@@ -543,8 +542,7 @@ def recording_strokes(kind):
 
 @pytest.mark.parametrize("kind", ["pointer", "svc-seconds", "svc-ms"])
 def test_tablet_recordings_convert_as_space_time_curves(kind, tmp_path, gltf_validator):
-    if not SHARED.is_dir():
-        pytest.skip("the shared recordings are absent")
+    shared_or_skip()
     strokes = recording_strokes(kind)
     longest = max(strokes, key=len)
     pts = np.array(longest)

@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import FIXTURE_CHARACTERS, SHARED
+from conftest import FIXTURE_CHARACTERS, SHARED, SHARED_PRESENT
 from gltf_eval import GltfFile
 from test_gltf import clip_for
 from test_usd import usd_joint_positions
@@ -30,7 +30,7 @@ SHARED_RIGS = (
         for p in SHARED.glob("characters/*")
         if p.suffix.lower() in (".glb", ".gltf", ".usda", ".usdz", ".bvh")
     )
-    if SHARED.is_dir()
+    if SHARED_PRESENT
     else []
 )
 RIGS = FIXTURE_CHARACTERS + SHARED_RIGS

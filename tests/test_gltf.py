@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pygltflib
 import pytest
-from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED_GLTF
+from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED_GLTF, shared_or_skip
 from gltf_eval import GltfFile
 from support import bend_polyline, key_stroke, rest_line_pixels, sketch_of
 
@@ -176,9 +176,7 @@ def test_written_files_validate_and_carry_the_solved_motion(
 
 
 def test_keep_animations_puts_the_new_one_first(tmp_path, gltf_validator):
-    rig = FIXTURES / "characters" / "humanoid.glb"
-    fox = next((p for p in SHARED_GLTF if p.name == "Fox.glb"), None)
-    character = read_character_gltf(fox or rig)
+    character = read_character_gltf(shared_or_skip() / "characters" / "Fox.glb")
     original = len(character.source.document.json["animations"])
     clip = clip_for(character).clip
     kept = GltfFile_from(
@@ -304,10 +302,7 @@ def test_joints_sharing_a_name_are_told_apart():
 
 
 def test_unnamed_joints_are_named_by_node_index():
-    rig = next((p for p in SHARED_GLTF if p.name == "RiggedSimple.glb"), None)
-    if rig is None:
-        pytest.skip("the shared RiggedSimple.glb is absent")
-    skeleton = read_character_gltf(rig).skeleton
+    skeleton = read_character_gltf(shared_or_skip() / "characters" / "RiggedSimple.glb").skeleton
     assert skeleton.names == ("node_2", "node_3")
 
 

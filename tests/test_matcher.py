@@ -304,7 +304,8 @@ def test_perspective_stretch_off_where_no_turn_reaches_the_direction():
     skeleton, view, line, targets, result = perspective_stretch_off(
         "worm", eye_offset=(0.26, -0.64, 0.34), fov=53.5, curl=3.1, stretch=0.9, tilt=0.74
     )
-    assert result.pose.inexact_frames == 1
+    # One bone in each frame; the single pose is held for one frame, so two frames.
+    assert result.clip.n_frames == 2 and result.pose.inexact_frames == 2
     assert any("could not be matched exactly in perspective" in w for w in result.warnings)
     positions = joint_positions(skeleton, result.clip)[0]
     assert_rigid_turns_about_f(skeleton, view, positions)

@@ -12,8 +12,9 @@ from support import key_stroke, rest_line_pixels, sketch_of
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.mesh import Material, MeshSet, SkinnedMesh
-from sketchanim.engine.pipeline import STRETCH_WARNING, convert_sketch
+from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.skeleton import resolve_joint, tree_path
+from sketchanim.engine.tolerances import STRETCH_WARNING
 from sketchanim.engine.view import framing_view
 from sketchanim.formats.gltf import encode_clip_gltf, read_character_gltf
 from sketchanim.formats.gltf_mesh import strongest_influences

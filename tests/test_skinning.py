@@ -19,7 +19,7 @@ import pytest
 
 pytest.importorskip("pxr", reason="usd-core is not installed")
 from click.testing import CliRunner  # noqa: E402
-from conftest import FIXTURE_CHARACTERS, SHARED, SHARED_GLTF  # noqa: E402
+from conftest import FIXTURE_CHARACTERS, SHARED, SHARED_GLTF, SHARED_PRESENT  # noqa: E402
 from gltf_eval import GltfFile, trs  # noqa: E402
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
@@ -33,7 +33,7 @@ from sketchanim.formats.gltf import pack_gltf  # noqa: E402
 from sketchanim.formats.registry import read_character  # noqa: E402
 from sketchanim.formats.usd import axis_correction  # noqa: E402
 
-SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED.is_dir() else []
+SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED_PRESENT else []
 MESH_RIGS = FIXTURE_CHARACTERS + SHARED_GLTF + SHARED_USD
 FPS = 10.0
 

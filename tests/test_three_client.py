@@ -12,7 +12,14 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED, SHARED_GLTF, shared_or_skip
+from conftest import (
+    FIXTURE_CHARACTERS,
+    FIXTURES,
+    SHARED,
+    SHARED_GLTF,
+    SHARED_PRESENT,
+    shared_or_skip,
+)
 from test_gltf import clip_for
 
 from sketchanim.engine.mesh import skin_points
@@ -29,7 +36,7 @@ FIXTURE_STROKES = {
     "lamp.glb": "lamp_hops.json",
     "worm.glb": "worm_roll.json",
 }
-SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED.is_dir() else []
+SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED_PRESENT else []
 RIGS = FIXTURE_CHARACTERS + SHARED_GLTF + SHARED_USD
 BVH = SHARED / "characters" / "cmu_walk_cgspeed.bvh"
 

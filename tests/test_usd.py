@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 pxr = pytest.importorskip("pxr", reason="usd-core is not installed")
-from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED  # noqa: E402
+from conftest import FIXTURE_CHARACTERS, FIXTURES, SHARED, SHARED_PRESENT  # noqa: E402
 from pxr import Ar, Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, UsdValidation, Vt  # noqa: E402
 from test_gltf import RIGS, clip_for  # noqa: E402
 from test_skinning import tiny_png, write_feature_stage  # noqa: E402
@@ -32,7 +32,7 @@ from sketchanim.formats.usd import (  # noqa: E402
 )
 from sketchanim.formats.usd_material import image_mime  # noqa: E402
 
-SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED.is_dir() else []
+SHARED_USD = sorted(SHARED.glob("characters/*.usd*")) if SHARED_PRESENT else []
 USD_IDS = [p.name for p in SHARED_USD]
 
 
