@@ -67,7 +67,6 @@ from .usd_material import NO_TEXTURES_WARNING, AssetFile
 
 FloatArray = NDArray[np.float64]
 
-USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 WRITE_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 ANIMATION_NAME = "SketchanimAnimation"
 
