@@ -5,7 +5,7 @@ overwrite an input), 3 invalid input data, 4 cannot write output, 130 interrupte
 SIGINT) and 143 terminated (SIGTERM) — 128 + the signal number, as shells report a process
 a signal killed. An interrupted or terminated run removes its temporary files and leaves
 any existing output as it was. Errors are one line on stderr; heavy modules (numpy, scipy,
-pygltflib) are imported inside the commands so ``sketchanim --help`` stays instant.
+usd-core) are imported inside the commands so ``sketchanim --help`` stays instant.
 """
 
 from __future__ import annotations

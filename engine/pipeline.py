@@ -512,10 +512,39 @@ def convert_sketch(
     )
 
 
+def body_line_lengths(skeleton: Skeleton, clip: Clip, path: Sequence[int]) -> FloatArray:
+    """The 3D length ``(T,)`` of a joint path (consecutive joints parent and child) in each
+    frame of a clip: the sum of its bones' world lengths.
+
+    A bone's world length is its child's local translation scaled by the parent's world
+    linear part; rotations keep lengths, so where every scale is the same on all three axes
+    (every rig without squash-and-stretch scaling, whatever its armature scale) that is the
+    translation's length times the product of the scales above it — no forward kinematics
+    over the whole skeleton. Other scales take the full forward kinematics.
+    """
+    scales = clip.scales
+    bones = zip(path[:-1], path[1:], strict=True)
+    pairs = [(a, b) if int(skeleton.parents[b]) == a else (b, a) for a, b in bones]
+    if not np.all(scales == scales[..., :1]):
+        positions = world_matrices(skeleton, clip.rotations, clip.translations, scales)
+        ends = positions[..., :3, 3]
+        return sum(
+            (np.linalg.norm(ends[:, c] - ends[:, p], axis=-1) for p, c in pairs),
+            np.zeros(clip.n_frames),
+        )
+    uniform = scales[..., 0]  # (T, J)
+    above = np.ones((clip.n_frames, skeleton.n_joints))  # product of the scales down to j
+    for j, parent in enumerate(skeleton.parents):
+        above[:, j] = uniform[:, j] * (above[:, parent] if parent >= 0 else 1.0)
+    length = np.zeros(clip.n_frames)
+    for parent, child in pairs:
+        length += above[:, parent] * np.linalg.norm(clip.translations[:, child], axis=-1)
+    return length
+
+
 def overstretch_warnings(skeleton: Skeleton, clip: Clip, lines: Sequence[PlannedLine]) -> list[str]:
     """A warning for each body line whose 3D length (the sum of its bones) goes beyond
     :data:`STRETCH_WARNING` times its rest length at some frame."""
-    positions = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[..., :3, 3]
     rest = skeleton.rest_positions()
     out = []
     for planned in lines:
@@ -523,7 +552,7 @@ def overstretch_warnings(skeleton: Skeleton, clip: Clip, lines: Sequence[Planned
         rest_length = float(np.linalg.norm(np.diff(rest[path], axis=0), axis=-1).sum())
         if rest_length <= 0:
             continue
-        length = np.linalg.norm(np.diff(positions[:, path], axis=1), axis=-1).sum(axis=1)
+        length = body_line_lengths(skeleton, clip, path)
         k = int(np.argmax(length))
         ratio = float(length[k]) / rest_length
         if ratio > STRETCH_WARNING:

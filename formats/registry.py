@@ -1,6 +1,6 @@
 """Which reader or writer handles a file: one suffix registry, the modules imported only when
-a file of theirs is read or written (so ``sketchanim --help`` never loads pygltflib, and USD's
-import cost is paid only for USD files)."""
+a file of theirs is read or written (so a glTF-to-glTF conversion never loads usd-core or
+svgelements: USD's import cost is paid only for USD files)."""
 
 from __future__ import annotations
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from conftest import FIXTURES, SHARED, shared_or_skip
 from gltf_eval import GltfFile
-from support import key_stroke, rest_line_pixels, sketch_of
+from support import bend_polyline, key_stroke, rest_line_pixels, sketch_of
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.mesh import Material, MeshSet, SkinnedMesh
 from sketchanim.engine.pipeline import convert_sketch
-from sketchanim.engine.skeleton import resolve_joint, tree_path
+from sketchanim.engine.skeleton import maximal_chains, resolve_joint, tree_path
 from sketchanim.engine.tolerances import STRETCH_WARNING
 from sketchanim.engine.view import framing_view
 from sketchanim.formats.gltf import encode_clip_gltf, read_character_gltf
@@ -140,3 +140,38 @@ def test_what_the_neutral_mesh_form_drops_is_listed():
     assert any("morph targets" in d for d in dropped)
     fox = read_character_gltf(SHARED / "characters" / "Fox.glb").meshes()
     assert fox.dropped == () and fox.textures and fox.materials[0].base_color_texture == 0
+
+
+@pytest.mark.parametrize("stretch", ["translate", "scale", "off"])
+@pytest.mark.parametrize("rig", ["worm", "CesiumMan"])
+def test_body_line_lengths_are_those_of_the_joint_positions(rig, stretch):
+    """The fast length of a body line (isotropic scales: no full forward kinematics) equals
+    the sum of the distances between its joints' world positions, for an armature scaled as
+    CesiumMan's is and for --stretch scale (per-axis scales: the full kinematics)."""
+    from sketchanim.engine.options import ConvertOptions
+    from sketchanim.engine.pipeline import body_line_lengths
+    from sketchanim.engine.skeleton import world_matrices
+
+    if rig == "worm":
+        character = read_character_gltf(WORM)
+    else:
+        character = read_character_gltf(shared_or_skip() / "characters" / "CesiumMan.glb")
+    skeleton = character.skeleton
+    chain = max(maximal_chains(skeleton), key=len)
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    _, px = rest_line_pixels(skeleton, chain, view)
+    a, b = skeleton.names[chain[0]], skeleton.names[chain[-1]]
+    strokes = [
+        key_stroke("k0", bend_polyline(px, curl=0.6, stretch=1.3), 0.0, start=a, end=b),
+        key_stroke("k1", bend_polyline(px, wave=0.5, stretch=0.8), 1.0, start=a, end=b),
+    ]
+    clip = convert_sketch(sketch_of(*strokes), skeleton, ConvertOptions(stretch=stretch)).clip
+    ends = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[..., :3, 3]
+    expected = np.linalg.norm(np.diff(ends[:, chain], axis=1), axis=-1).sum(axis=1)
+    got = body_line_lengths(skeleton, clip, chain)
+    assert np.allclose(got, expected, rtol=1e-12, atol=0)
+    if stretch == "off":  # rest lengths
+        rest = skeleton.rest_positions()[chain]
+        assert np.allclose(got, np.linalg.norm(np.diff(rest, axis=0), axis=-1).sum())
+    else:
+        assert np.ptp(got) > 0.01 * got.mean()  # the line does squash and stretch
