@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from .matcher import MatchedPose
 from .skeleton import Skeleton, translations_for_positions, world_matrices
@@ -100,6 +101,48 @@ def sample_times(end: float, fps: float, extra: FloatArray | None = None) -> Flo
             keep = np.concatenate([[True], np.diff(times) > TIME_TOLERANCE])
             times = times[keep]
     return times
+
+
+@dataclass(frozen=True)
+class ClipSample:
+    """A clip's joint-local transforms at chosen times (see :func:`sample_clip`)."""
+
+    times: FloatArray
+    rotations: FloatArray
+    translations: FloatArray
+    scales: FloatArray
+
+
+def sample_clip(clip: Clip, times: FloatArray) -> ClipSample:
+    """``clip``'s local transforms at ``times`` (seconds, any order), held at its first and
+    last frames outside its span: translations and scales interpolated linearly, rotations
+    along the shortest arc (glTF's LINEAR sampler, USD's linear interpolation), through
+    scipy's ``Rotation``. Times on a frame give that frame exactly.
+    """
+    at = np.asarray(times, dtype=np.float64).reshape(-1)
+    n = clip.n_frames
+    if n == 1 or len(at) == 0:
+        pick = np.zeros(len(at), dtype=np.int64)
+        return ClipSample(at, clip.rotations[pick], clip.translations[pick], clip.scales[pick])
+    clamped = np.clip(at, clip.times[0], clip.times[-1])
+    k = np.clip(np.searchsorted(clip.times, clamped, side="right") - 1, 0, n - 2)
+    span = clip.times[k + 1] - clip.times[k]
+    a = (clamped - clip.times[k]) / span
+    on_next = a >= 1.0
+    k = np.where(on_next, k + 1, k)
+    a = np.where(on_next, 0.0, a)
+    last = np.minimum(k + 1, n - 1)
+    weight = a[:, None, None]
+    translations = clip.translations[k] + weight * (clip.translations[last] - clip.translations[k])
+    scales = clip.scales[k] + weight * (clip.scales[last] - clip.scales[k])
+    n_joints = clip.rotations.shape[1]
+    start = Rotation.from_quat(clip.rotations[k].reshape(-1, 4))
+    end = Rotation.from_quat(clip.rotations[last].reshape(-1, 4))
+    step = (start.inv() * end).as_rotvec() * np.repeat(a, n_joints)[:, None]
+    rotations = (start * Rotation.from_rotvec(step)).as_quat().reshape(len(at), n_joints, 4)
+    exact = a == 0.0
+    rotations[exact] = clip.rotations[k[exact]]
+    return ClipSample(at, rotations, translations, scales)
 
 
 @dataclass(frozen=True)
