@@ -186,3 +186,44 @@ def write_clip(
 
         return tuple(write_clip_bvh(path, character, clip, rotation_order=bvh_order))
     raise OutputError(f"unknown output format {output!r}", file=str(path))
+
+
+def read_animation(path: str | Path, *, animation: int = 0) -> tuple[Character, Clip | None]:
+    """The character a file holds (as :func:`read_character` reads it) and its animation,
+    on that character's skeleton in the engine's frame (+Y up, metres; ``joint_names ==
+    character.skeleton.names``), or None when the file holds no animation.
+
+    - glTF/GLB: animation ``animation`` (sketchanim writes its own at index 0), see
+      :func:`.gltf_animation.animation_clip_gltf`; a file without animations gives None.
+    - USD: the Skeleton's bound ``SkelAnimation``; None when none is bound.
+    - BVH: the MOTION table; ``Frames: 0`` holds no motion and gives None (a BVH always
+      has a MOTION section, so that is how a BVH says "no animation").
+
+    ``animation`` picks among a glTF file's animations; USD and BVH hold one (any other
+    index is an InputError). Errors are :class:`InputError` naming the file.
+    """
+    path = Path(path)
+    character = read_character(path)
+    kind = CHARACTER_SUFFIXES[path.suffix.lower()]
+    try:
+        if kind == "gltf":
+            from .gltf_animation import animation_clip_gltf
+
+            return character, animation_clip_gltf(character, animation)
+        if animation != 0:
+            raise InputError(f"has one animation (index 0), not {animation!r}")
+        if kind == "usd":
+            from .usd import UsdSource, animation_clip_usd
+
+            source = character.source
+            if not isinstance(source, UsdSource) or source.animation_path is None:
+                return character, None
+            return character, animation_clip_usd(character, path)
+        from .bvh import BvhSource, motion_clip_bvh
+
+        source = character.source
+        if not isinstance(source, BvhSource) or source.n_frames == 0:
+            return character, None
+        return character, motion_clip_bvh(character)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
