@@ -702,9 +702,18 @@ def animation_clip_usd(character: Character, path: str | Path | None = None) -> 
     targets = UsdSkel.BindingAPI(skel_prim).GetAnimationSourceRel().GetTargets()
     if not targets:
         raise InputError(f"Skeleton {source.skeleton_path} has no bound SkelAnimation")
-    anim = UsdSkel.Animation(stage.GetPrimAtPath(targets[0]))
-    anim_tokens = [str(t) for t in anim.GetJointsAttr().Get()]
+    anim_prim = stage.GetPrimAtPath(targets[0])
+    if not (anim_prim and anim_prim.IsA(UsdSkel.Animation)):
+        raise InputError(
+            f"Skeleton {source.skeleton_path}'s skel:animationSource {targets[0]} "
+            "is not a SkelAnimation"
+        )
+    anim = UsdSkel.Animation(anim_prim)
+    anim_tokens = [str(t) for t in anim.GetJointsAttr().Get() or []]
     index = {t: j for j, t in enumerate(source.joint_tokens)}
+    unknown = [t for t in anim_tokens if t not in index]
+    if unknown:
+        raise InputError(f"{targets[0]} animates {unknown[0]!r}, which is not a joint")
     columns = [index[t] for t in anim_tokens]
     attrs = (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr())
     codes = sorted(set().union(*(a.GetTimeSamples() for a in attrs))) or [0.0]
@@ -719,12 +728,22 @@ def animation_clip_usd(character: Character, path: str | Path | None = None) -> 
     for k, code in enumerate(codes):
         time = Usd.TimeCode(code)
         t, r, s = (a.Get(time) for a in attrs)
+        for value, attr in zip((t, r, s), attrs, strict=True):
+            if value is not None and len(value) != len(columns):
+                raise InputError(
+                    f"{targets[0]}.{attr.GetName()} at time {code:g} holds {len(value)} "
+                    f"values for {len(columns)} joints"
+                )
         if t is not None:
             translations[k, columns] = np.array(t, dtype=np.float64)
         if r is not None:
             rotations[k, columns] = np.array(r, dtype=np.float64)  # GfQuatf rows are xyzw
         if s is not None:
             scales[k, columns] = np.array(s, dtype=np.float64)
+    if not all(np.all(np.isfinite(a)) for a in (translations, rotations, scales)):
+        raise InputError(f"{targets[0]} holds a non-finite value")
+    if not np.all(np.linalg.norm(rotations, axis=-1) > 0):
+        raise InputError(f"{targets[0]} holds a zero rotation quaternion")
     local = source.pre @ trs_to_matrices(translations, rotations, scales)
     t, r, s = decompose_matrices(local)
     fps = float(stage.GetTimeCodesPerSecond())

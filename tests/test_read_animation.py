@@ -350,3 +350,16 @@ def test_a_zero_rotation_and_a_repeated_target_are_input_errors(tmp_path):
     assert read_error(doc, path) == (
         f"{path}: animations[0].channels[1]: animates node 2's rotation a second time"
     )
+
+
+def test_a_usd_animation_source_that_is_no_animation_is_an_input_error(conversions, tmp_path):
+    character, clip = conversions["lamp"]
+    usda = tmp_path / "out.usda"
+    write_clip(usda, character, clip, output="usda")
+    text = usda.read_text()
+    usda.write_text(re.sub(r"(rel skel:animationSource = <)[^>]*>", r"\1/lamp/Nope>", text))
+    with pytest.raises(InputError) as err:
+        read_animation(usda)
+    assert str(err.value) == (
+        f"{usda}: Skeleton /lamp/Skeleton's skel:animationSource /lamp/Nope is not a SkelAnimation"
+    )
