@@ -59,28 +59,35 @@ def run_convert(
     bvh_order: str = "ZXY",
     output_format: str | None = None,
     keep_animations: bool = False,
+    preview: str | None = None,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
 
-    Raises ``click.UsageError`` (exit status 2), before any work, when the output is one of
-    the inputs: the stroke file, the character or a file the character was read from.
+    With ``preview``, also renders the result with the strokes over it (see
+    :func:`preview_kind`), from what is in memory.
+
+    Raises ``click.UsageError`` (exit status 2), before any work, when the output (or the
+    preview) is one of the inputs: the stroke file, the character or a file the character
+    was read from.
     """
     # Fail on a bad output, or one that would overwrite an input, before reading anything.
     fmt = pick_output_format(output if output is not None else "-", output_format)
-    refuse_overwriting_inputs(
-        output,
-        [
-            (strokes, f"the stroke file {strokes}"),
-            (character_path, f"the character {character_path}"),
-        ],
-    )
+    inputs = [
+        (strokes, f"the stroke file {strokes}"),
+        (character_path, f"the character {character_path}"),
+    ]
+    preview_as = preview_kind(preview, output) if preview is not None else None
+    preview_path = Path(preview) if preview is not None else None
+    for target in (output, preview_path):
+        refuse_overwriting_inputs(target, inputs)
     sketch = read_sketch(strokes, drawing=drawing)
     character = read_character(character_path)
-    refuse_overwriting_inputs(
-        output,
-        [(path, f"{path}, which the character was read from") for path in character.source_files],
-    )
+    for target in (output, preview_path):
+        refuse_overwriting_inputs(
+            target,
+            [(p, f"{p}, which the character was read from") for p in character.source_files],
+        )
     options = ConvertOptions(
         fps=fps,
         stretch=stretch,
@@ -124,9 +131,26 @@ def run_convert(
         where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""
         lines.append(f"  --stretch scale: largest shear {report.max_shear_deg:.3f} deg{where}")
     warnings = (*sketch.warnings, *result.warnings, *written)
+    if preview is not None and preview_as is not None:
+        from .render import render_preview
+
+        rendered = render_preview(character, result, sketch, preview, preview_as)
+        lines.extend(f"  {line}" for line in rendered.lines)
+        warnings = (*warnings, *rendered.warnings)
     return ConvertSummary(
         lines=tuple(lines), warnings=tuple(dict.fromkeys(warnings)), notes=sketch.notes
     )
+
+
+def preview_kind(preview: str, output: Path | None) -> str:
+    """The render kind of ``--preview`` (checked before any work): a .png (a contact
+    sheet of the motion), .gif, .mp4 or a folder, never the output itself."""
+    from sketchanim.formats.image_files import render_output_kind
+
+    if output is not None and same_file(preview, output):
+        raise click.UsageError(f"--preview {preview} is the output")
+    kind = render_output_kind(preview, sheet=None)
+    return "sheet" if kind == "png" else kind
 
 
 def refuse_overwriting_inputs(

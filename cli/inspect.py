@@ -98,3 +98,99 @@ def format_description(d: dict[str, Any]) -> str:
         f"canvas {v['canvas']['width']:g}x{v['canvas']['height']:g}",
     ]
     return "\n".join(out)
+
+
+#: Largest tracing sheet side, in pixels.
+MAX_SHEET_SIDE = 8192
+
+
+def render_tracing_sheet(
+    path: Path, output: Path, *, canvas: tuple[float, float], view: str
+) -> str:
+    """``inspect --render``: the rest pose in ``view`` on the stroke canvas, pixel for
+    pixel (a 1000×1000 canvas is a 1000×1000 PNG), with the canvas frame, the skeleton,
+    and the end joints of the maximal chains dotted and named — a sheet to draw strokes
+    over in Krita or Inkscape. Returns the summary line."""
+    import numpy as np
+
+    from sketchanim.engine.errors import UsageError
+    from sketchanim.engine.overlay import canvas_frame
+    from sketchanim.engine.scene import (
+        Dots2D,
+        Frame,
+        Overlay,
+        bones,
+        image_camera,
+        posed_worlds,
+    )
+    from sketchanim.formats.image_files import render_output_kind, write_render
+    from sketchanim.formats.renderer import Renderer, mesh_looks
+
+    from .convert import refuse_overwriting_inputs
+
+    width, height = (int(round(v)) for v in canvas)
+    if not (16 <= width <= MAX_SHEET_SIDE and 16 <= height <= MAX_SHEET_SIDE):
+        raise UsageError(f"--render draws the canvas pixel for pixel: 16 to {MAX_SHEET_SIDE} px")
+    kind = render_output_kind(output, sheet=None)
+    if kind != "png":
+        raise UsageError(f"--render writes a .png tracing sheet, not {output}")
+    refuse_overwriting_inputs(output, [(path, f"the character {path}")])
+    character = read_character(path)
+    skeleton = character.skeleton
+    camera = image_camera(
+        framing_view(view, skeleton.rest_positions(), width, height), width, height
+    )
+    worlds = posed_worlds(skeleton, None, np.zeros(1))
+    mesh_set = character.meshes()
+    from sketchanim.engine.mesh import skin_points
+
+    points = tuple(skin_points(mesh, worlds)[0] for mesh in mesh_set.meshes)
+    joints = worlds[0, :, :3, 3]
+    chains = maximal_chains(skeleton)
+    ends = sorted({j for chain in chains for j in (chain[0], chain[-1])})
+    pixels = camera.project(joints[ends])
+    labels = tuple(
+        _end_label(_short_name(skeleton.names, j), pixels[k], width) for k, j in enumerate(ends)
+    )
+    overlay = Overlay(
+        lines=(canvas_frame(camera),),
+        dots=(Dots2D(pixels, (0.80, 0.16, 0.10), 7.0),),
+        labels=labels,
+    )
+    frame = Frame(0.0, points, joints, overlay, f"{path.name}: rest pose, view {view!r}")
+    renderer = Renderer(width, height, mesh_looks(mesh_set), bones(skeleton), skeleton.n_joints)
+    try:
+        image = renderer.render(camera, frame)
+    finally:
+        renderer.close()
+    write_render(output, iter([image]), kind="png", fps=1.0, count=1)
+    return (
+        f"wrote {output}: tracing sheet {width}x{height}, view {view!r}, "
+        f"{len(ends)} chain ends labelled"
+    )
+
+
+def _short_name(names: tuple[str, ...], j: int) -> str:
+    """A joint's name without its ``prefix:`` namespace where that is still unique (stroke
+    files may name joints so, DESIGN.md), else in full."""
+    from sketchanim.engine.skeleton import strip_namespace
+
+    short = strip_namespace(names[j])
+    return short if sum(strip_namespace(n) == short for n in names) == 1 else names[j]
+
+
+def _end_label(name: str, pixel: Any, width: int) -> tuple[str, Any, str]:
+    """A chain end's label beside its dot, pointing away from the middle of the sheet (two
+    ends side by side, feet, do not write over each other) unless it would leave the
+    sheet, then above the dot, towards the middle."""
+    import numpy as np
+
+    font = max(10, round(width / 60))
+    text_width = 0.62 * font * len(name)  # Courier: 0.6 em per character
+    x, y = float(pixel[0]), float(pixel[1])
+    right = x >= width / 2.0
+    if right and x + 8.0 + text_width > width:
+        return name, np.array([x, y - font]), "right"
+    if not right and x - 8.0 - text_width < 0.0:
+        return name, np.array([x, y - font]), "left"
+    return name, np.array([x + 8.0 if right else x - 8.0, y]), "left" if right else "right"

@@ -170,6 +170,13 @@ def cli() -> None:
     is_flag=True,
     help="Keep the character's own animations after the new one (which is index 0).",
 )
+@click.option(
+    "--preview",
+    type=click.Path(),
+    default=None,
+    help="Also render the result with the strokes over it: a .png contact sheet, a .gif, "
+    "an .mp4 or a folder of frames (as sketchanim render --strokes draws them).",
+)
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True, help="Also say what the stroke reader skipped.")
 @reports_errors
@@ -186,6 +193,7 @@ def convert(
     output_format: str | None,
     bvh_order: str,
     keep_animations: bool,
+    preview: str | None,
     quiet: bool,
     verbose: bool,
 ) -> None:
@@ -213,6 +221,7 @@ def convert(
         bvh_order=bvh_order,
         output_format=output_format,
         keep_animations=keep_animations,
+        preview=preview,
     )
     if verbose:
         for line in summary.notes:
@@ -242,11 +251,31 @@ def convert(
     show_default=True,
     help="Built-in view whose framing and joint pixels to show.",
 )
+@click.option(
+    "--render",
+    "render_to",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also draw a tracing sheet: the rest pose in the view on the canvas, pixel for "
+    "pixel, with the canvas frame and the chain ends named (a .png to draw strokes over).",
+)
 @reports_errors
-def inspect(character: Path, as_json: bool, canvas: tuple[float, float], view: str) -> None:
+def inspect(
+    character: Path,
+    as_json: bool,
+    canvas: tuple[float, float],
+    view: str,
+    render_to: Path | None,
+) -> None:
     """Show CHARACTER's joint tree, maximal linear chains, rest bounding box and the
     framing of a built-in view (the default view, front, unless --view says)."""
     from .inspect import describe_character, format_description
+
+    if render_to is not None:
+        from .inspect import render_tracing_sheet
+
+        line = render_tracing_sheet(character, render_to, canvas=canvas, view=view)
+        click.echo(line, err=True)
 
     description = describe_character(character, canvas=canvas, view=view)
     if as_json:
@@ -297,6 +326,156 @@ def classify(
         click.echo(json.dumps(description, indent=2))
     else:
         click.echo(format_strokes(description))
+
+
+def _pair(text: str, what: str, low: int, high: int) -> tuple[int, int]:
+    """``AxB`` as two integers in ``[low, high]`` (a usage error otherwise)."""
+    parts = text.lower().split("x")
+    try:
+        a, b = (int(p) for p in parts)
+    except ValueError:
+        raise click.BadParameter(f"{text!r} is not {what}") from None
+    if not (low <= a <= high and low <= b <= high):
+        raise click.BadParameter(f"{text!r}: each of {what} must be {low} to {high}")
+    return a, b
+
+
+def _size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    return _pair(value, "WIDTHxHEIGHT", 16, 8192)
+
+
+def _sheet(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[int, int] | None:
+    return None if value is None else _pair(value, "COLSxROWS", 1, 64)
+
+
+def _frames(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    """``all``, ``keys``, a count ``N`` or times ``T1,T2,…`` in seconds."""
+    if value is None or value in ("all", "keys"):
+        return value
+    if value.isdigit():
+        count = int(value)
+        if count < 1:
+            raise click.BadParameter("a frame count must be at least 1")
+        return count
+    try:
+        times = tuple(float(t) for t in value.split(","))
+    except ValueError:
+        raise click.BadParameter(
+            f"{value!r} is not all, keys, a count or comma-separated times in seconds"
+        ) from None
+    if not all(t == t and abs(t) != float("inf") for t in times):
+        raise click.BadParameter("times must be finite numbers of seconds")
+    return times
+
+
+@cli.command()
+@click.argument("animation", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(),
+    help="Picture(s) to write: .png (one frame, or a contact sheet with --sheet), .gif, "
+    ".mp4 (H.264), or a folder of numbered PNGs (a path ending in / or an existing folder).",
+)
+@click.option(
+    "--frames",
+    callback=_frames,
+    default=None,
+    metavar="all|keys|N|T1,T2,...",
+    help="Which times: the file's frames (all, default for movies and folders), the "
+    "strokes' key times (keys, needs --strokes), N evenly spaced, or times in seconds. "
+    "A .png defaults to the first frame, a sheet to one frame per cell.",
+)
+@click.option(
+    "--sheet",
+    callback=_sheet,
+    default=None,
+    metavar="COLSxROWS",
+    help="Lay the frames out in a grid of cells of --size each (a .png output).",
+)
+@click.option(
+    "--size",
+    callback=_size,
+    default="640x480",
+    show_default=True,
+    metavar="WxH",
+    help="Image (or sheet cell) size in pixels.",
+)
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, min_open=True, max=1000),
+    default=None,
+    help="Frame rate of a .gif/.mp4 (default: the file's).",
+)
+@click.option(
+    "--strokes",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Overlay this stroke file, through its view's camera.",
+)
+@click.option(
+    "--view",
+    default=None,
+    help="Without --strokes: front (default), back, left, right, side, top or "
+    "three-quarter, framed on the whole motion. With --strokes: the view of strokes that "
+    "name none, as for convert.",
+)
+@click.option(
+    "-c",
+    "--character",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="The character the animation was made for: its meshes are drawn (for a BVH, or "
+    "a glTF/USD written without them); joints are matched by name.",
+)
+@click.option("--skeleton", is_flag=True, help="Draw the skeleton over the mesh.")
+@body_line_option
+@drawing_option
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
+@reports_errors
+def render(
+    animation: Path,
+    output: str,
+    frames: Any,
+    sheet: tuple[int, int] | None,
+    size: tuple[int, int],
+    fps: float | None,
+    strokes: Path | None,
+    view: str | None,
+    character: Path | None,
+    skeleton: bool,
+    body_line: str | None,
+    drawing: int | None,
+    quiet: bool,
+) -> None:
+    """Render ANIMATION (any file convert writes, or a character's rest pose) to pictures.
+
+    The meshes are skinned from the file's own skin, flat-coloured by material; a file
+    without meshes is drawn as sticks and dots. The same file and options give the same
+    bytes.
+    """
+    from .render import RenderRequest, run_render
+
+    if body_line is not None and strokes is None:
+        raise click.UsageError("--body-line needs --strokes")
+    request = RenderRequest(
+        frames=frames, sheet=sheet, size=size, fps=fps, view=view, skeleton=skeleton
+    )
+    summary = run_render(
+        animation,
+        output,
+        request,
+        strokes=strokes,
+        character=character,
+        body_line=body_line,
+        drawing=drawing,
+    )
+    for line in summary.warnings:
+        click.echo(f"sketchanim: warning: {line}", err=True)
+    if not quiet:
+        for line in summary.lines:
+            click.echo(line, err=True)
 
 
 @cli.command()

@@ -40,3 +40,10 @@ class OutputError(SketchanimError):
     """The output cannot be written (unwritable path, unknown output format). Exit status 4."""
 
     exit_status = 4
+
+
+class UsageError(SketchanimError):
+    """The command cannot run as asked: an option a file does not allow, or an optional
+    package that is not installed. Exit status 2, like click's own usage errors."""
+
+    exit_status = 2

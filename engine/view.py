@@ -199,14 +199,43 @@ def framing_view(
     if name not in BUILTIN_VIEWS:
         raise InputError(f"unknown view {name!r}; built-in views: {', '.join(BUILTIN_VIEWS)}")
     direction, up = (np.array(v, dtype=np.float64) for v in BUILTIN_VIEWS[name])
-    points = np.asarray(rest_positions, dtype=np.float64).reshape(-1, 3)
-    centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+    return frame_points(name, direction, up, rest_positions, width, height, margin=1.5)
+
+
+def frame_points(
+    name: str,
+    direction: FloatArray,
+    up: FloatArray,
+    points: FloatArray,
+    width: float,
+    height: float,
+    *,
+    margin: float,
+) -> View:
+    """An orthographic view looking along ``direction`` at the centre of the box of
+    ``points (..., 3)`` (in the view's own axes), ``ortho_height = margin ×
+    max(box height, box width × H/W)``, the eye in front of the box by one
+    ``ortho_height`` plus its depth."""
+    direction = np.asarray(direction, dtype=np.float64)
+    direction = direction / np.linalg.norm(direction)
+    up = np.asarray(up, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     right = np.cross(direction, up)
+    right /= np.linalg.norm(right)
     cam_up = np.cross(right, direction)
-    extent_x = np.ptp(points @ right) if len(points) else 0.0
-    extent_y = np.ptp(points @ cam_up) if len(points) else 0.0
-    extent_z = np.ptp(points @ direction) if len(points) else 0.0
-    ortho_height = 1.5 * max(float(extent_y), float(extent_x) * height / width)
+    if len(points):
+        axes = np.stack([right, cam_up, direction])
+        coords = points @ axes.T
+        low, high = coords.min(axis=0), coords.max(axis=0)
+        if np.all(np.isin(axes, (-1.0, 0.0, 1.0))):  # axis-aligned: the world box's centre
+            centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
+        else:
+            centre = ((low + high) / 2.0) @ axes
+        extent_x, extent_y, extent_z = (float(v) for v in high - low)
+    else:
+        centre = np.zeros(3)
+        extent_x = extent_y = extent_z = 0.0
+    ortho_height = margin * max(extent_y, extent_x * height / width)
     if not ortho_height > MIN_FRAMING_HEIGHT:
         ortho_height = 1.0
     distance = ortho_height + extent_z
