@@ -310,6 +310,52 @@ def schema() -> None:
     click.echo(json.dumps(stroke_schema(), indent=2))
 
 
+# diff ---------------------------------------------------------------------------------------
+# Its exit statuses follow diff(1): 0 equal within --tol, 1 different, 2 usage, 3 an input
+# that cannot be read or holds no animation. An internal error (a bug) also exits 1, with
+# the "internal error" line on stderr; a script tells them apart by that line.
+
+
+@cli.command()
+@click.argument("file_a", metavar="A", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("file_b", metavar="B", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--tol",
+    "tolerance",
+    type=click.FloatRange(min=0, max=1e9),
+    default=1e-4,
+    show_default=True,
+    help="Largest joint position difference that is equal, in units of the character's "
+    "height (the largest side of A's rest joint bounding box).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON.")
+@reports_errors
+def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool) -> None:
+    """Compare the animations of A and B (any formats convert writes) by their joints'
+    world positions; exit 0 when equal within --tol, 1 when different, 3 when a file
+    cannot be read or holds no animation.
+
+    \b
+    Joints are matched by name (BVH's and USD's sanitised names too); positions are
+    sampled on the union of both files' times, held at each file's ends.
+    """
+    import math
+
+    from .diff import comparison_report, format_comparison, run_diff
+
+    if math.isnan(tolerance):
+        raise click.BadParameter("must be a number", param_hint="'--tol'")
+    comparison = run_diff(file_a, file_b, tolerance=tolerance)
+    if as_json:
+        import json
+
+        click.echo(json.dumps(comparison_report(comparison, file_a, file_b), indent=2))
+    else:
+        click.echo(format_comparison(comparison))
+    if not comparison.equal:
+        sys.exit(1)
+
+
 def main() -> None:
     """The console script: SIGTERM becomes :class:`Terminated` (exit 143) so that an output
     being written leaves no temporary file; the handler is installed here, not on import,
