@@ -287,9 +287,32 @@ def compared_times(
 
 
 def joint_world_positions(skeleton: Skeleton, clip: Clip, times: FloatArray) -> FloatArray:
-    """World joint positions ``(T, J, 3)`` of ``clip`` at ``times`` (held at its ends)."""
-    sample = sample_clip(clip, times)
-    world = world_matrices(skeleton, sample.rotations, sample.translations, sample.scales)
+    """World joint positions ``(T, J, 3)`` of ``clip`` at ``times`` (held at its ends).
+
+    A time within ``TIME_TOLERANCE`` of one of the clip's frames is that frame (a float32
+    glTF time and a BVH frame time are one instant); others are sampled with
+    :func:`sample_clip`. Both files sampled at their own frames then interpolate nothing.
+    """
+    at = np.asarray(times, dtype=np.float64)
+    frame = np.clip(np.searchsorted(clip.times, at), 1, max(clip.n_frames - 1, 1))
+    if clip.n_frames > 1:
+        before = np.abs(at - clip.times[frame - 1]) <= np.abs(clip.times[frame] - at)
+        frame = np.where(before, frame - 1, frame)
+    else:
+        frame = np.zeros(len(at), dtype=np.int64)
+    on_frame = np.abs(clip.times[frame] - at) <= TIME_TOLERANCE
+    on_frame |= (at <= clip.times[0]) & (frame == 0)
+    on_frame |= (at >= clip.times[-1]) & (frame == clip.n_frames - 1)
+    rotations = np.array(clip.rotations[frame])
+    translations = np.array(clip.translations[frame])
+    scales = np.array(clip.scales[frame])
+    between = ~on_frame
+    if np.any(between):
+        sample = sample_clip(clip, at[between])
+        rotations[between] = sample.rotations
+        translations[between] = sample.translations
+        scales[between] = sample.scales
+    world = world_matrices(skeleton, rotations, translations, scales)
     return world[..., :3, 3]
 
 

@@ -448,6 +448,8 @@ def motion_clip_bvh(character: Character) -> Clip:
     rotations = np.empty((n_frames, n_joints, 4))
     rotations[:] = (0.0, 0.0, 0.0, 1.0)
     column = 0
+    # One Rotation.from_euler per rotation order, not per joint (65 calls cost 50 ms).
+    by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
     for j, channels in enumerate(channels_of):
         order = ""
         angle_columns = []
@@ -459,9 +461,13 @@ def motion_clip_bvh(character: Character) -> Clip:
                 angle_columns.append(column)
             column += 1
         if order:
-            rotations[:, j] = Rotation.from_euler(
-                order, frames[:, angle_columns], degrees=True
-            ).as_quat()
+            joints, columns = by_order.setdefault(order, ([], []))
+            joints.append(j)
+            columns.append(angle_columns)
+    for order, (joints, columns) in by_order.items():
+        angles = frames[:, np.array(columns)]  # (F, joints, len(order))
+        quats = Rotation.from_euler(order, angles.reshape(-1, len(order)), degrees=True).as_quat()
+        rotations[:, joints] = quats.reshape(n_frames, len(joints), 4)
     return Clip(
         fps=source.fps,
         times=np.arange(n_frames) * source.frame_time,

@@ -104,20 +104,34 @@ class _Sampler:
         keys, values = self.times, self.values
         clamped = np.clip(at, keys[0], keys[-1])
         if len(keys) == 1:
-            out = np.repeat(values[:1], len(at), axis=0)
-        elif self.interpolation == "STEP":
-            out = values[np.searchsorted(keys, clamped, side="right") - 1]
-        elif self.interpolation == "LINEAR" and rotation:
-            out = Slerp(keys, Rotation.from_quat(values))(clamped).as_quat()
-        elif self.interpolation == "LINEAR":
-            k = np.clip(np.searchsorted(keys, clamped, side="right") - 1, 0, len(keys) - 2)
-            u = ((clamped - keys[k]) / (keys[k + 1] - keys[k]))[:, None]
-            out = values[k] + u * (values[k + 1] - values[k])
-        else:
-            out = self._hermite(clamped)
+            return np.repeat(values[:1], len(at), axis=0) / self._norms(values[:1], rotation)
+        # Times on a key take it as it is (every interpolation passes through its keys):
+        # a clip sampled at its own keys, the usual case, interpolates nothing.
+        k = np.minimum(np.searchsorted(keys, clamped), len(keys) - 1)
+        on_key = keys[k] == clamped
+        out = np.empty((len(at), values.shape[1]))
+        out[on_key] = values[k[on_key]]
+        between = ~on_key
+        if np.any(between):
+            out[between] = self._between(clamped[between], rotation=rotation)
+        return out / self._norms(out, rotation)
+
+    @staticmethod
+    def _norms(values: FloatArray, rotation: bool) -> FloatArray | float:
+        return np.linalg.norm(values, axis=1, keepdims=True) if rotation else 1.0
+
+    def _between(self, clamped: FloatArray, *, rotation: bool) -> FloatArray:
+        """Values at times strictly between keys."""
+        keys, values = self.times, self.values
+        if self.interpolation == "STEP":
+            return values[np.searchsorted(keys, clamped, side="right") - 1]
+        if self.interpolation == "CUBICSPLINE":
+            return self._hermite(clamped)
         if rotation:
-            out = out / np.linalg.norm(out, axis=1, keepdims=True)
-        return out
+            return Slerp(keys, Rotation.from_quat(values))(clamped).as_quat()
+        k = np.searchsorted(keys, clamped, side="right") - 1
+        u = ((clamped - keys[k]) / (keys[k + 1] - keys[k]))[:, None]
+        return values[k] + u * (values[k + 1] - values[k])
 
     def _hermite(self, at: FloatArray) -> FloatArray:
         """glTF 2.0 Appendix C: ``p(s) = (2s³−3s²+1)v_k + td(s³−2s²+s)b_k + (−2s³+3s²)v_k+1
