@@ -323,6 +323,7 @@ def schema() -> None:
     "--tol",
     "tolerance",
     type=click.FloatRange(min=0, max=1e9),
+    metavar="X",
     default=1e-4,
     show_default=True,
     help="Largest joint position difference that is equal, in units of the character's "
