@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from .clip import Clip, sample_clip
 from .errors import InputError
+from .joint_names import match_joints
 from .mesh import MeshSet, skin_points
 from .skeleton import Skeleton, world_matrices
 from .tolerances import GRID_ROUNDING
@@ -119,45 +120,22 @@ def posed_worlds(skeleton: Skeleton, clip: Clip | None, times: FloatArray) -> Fl
     return world_matrices(skeleton, sample.rotations, sample.translations, sample.scales)
 
 
-def name_key(name: str) -> str:
-    """A joint name as every writer's sanitising leaves it: a USD joint path's last
-    element, each character outside ``[A-Za-z0-9_]`` made ``_`` (BVH turns spaces and
-    ``:`` into ``_``; USD prim names allow only identifiers), case kept."""
-    leaf = name.rsplit("/", 1)[-1]
-    return "".join(c if c.isalnum() or c == "_" else "_" for c in leaf)
-
-
-def match_joints(wanted: Sequence[str], available: Sequence[str]) -> list[int]:
-    """For each name of ``wanted``, the index of the same joint in ``available`` or −1:
-    the same name, else the one name with the same :func:`name_key` (an ambiguous key
-    matches nothing)."""
-    exact = {name: i for i, name in enumerate(available)}
-    by_key: dict[str, list[int]] = {}
-    for i, name in enumerate(available):
-        by_key.setdefault(name_key(name), []).append(i)
-    out = []
-    for name in wanted:
-        if name in exact:
-            out.append(exact[name])
-            continue
-        found = by_key.get(name_key(name), [])
-        out.append(found[0] if len(found) == 1 else -1)
-    return out
-
-
 def carried_worlds(
     target: Skeleton, source: Skeleton, source_worlds: FloatArray
 ) -> tuple[FloatArray, int]:
     """World matrices ``(T, J_target, 4, 4)`` of ``target``'s joints moved by an animation
     of ``source`` (another file of the same character: a BVH or glTF written from it).
 
-    Joints are matched by name (:func:`match_joints`). Both files hold one rest pose, each
-    in its own joint frames (a BVH has no rest rotations), so a matched joint carries the
-    source joint's motion relative to its rest: ``W_t = W_s(t) · W_s(rest)⁻¹ · W_t(rest)``.
+    Joints are matched by name (:mod:`~sketchanim.engine.joint_names`). Both files hold
+    one rest pose, each in its own joint frames (a BVH has no rest rotations), so a
+    matched joint carries the source joint's motion relative to its rest:
+    ``W_t = W_s(t) · W_s(rest)⁻¹ · W_t(rest)``.
     An unmatched joint follows its parent rigidly. Returns the worlds and how many joints
     matched.
     """
-    columns = match_joints(target.names, source.names)
+    match = match_joints(target.names, source.names)
+    columns = np.full(target.n_joints, -1, dtype=np.int64)
+    columns[match.a] = match.b
     target_rest = posed_worlds(target, None, np.zeros(1))[0]
     source_rest = posed_worlds(source, None, np.zeros(1))[0]
     n_frames = source_worlds.shape[0]
@@ -172,7 +150,7 @@ def carried_worlds(
             worlds[:, j] = worlds[:, p] @ local_rest[j]
         else:
             worlds[:, j] = target_rest[j]
-    return worlds, sum(c >= 0 for c in columns)
+    return worlds, len(match.a)
 
 
 def bones(skeleton: Skeleton) -> IntArray:

@@ -15,12 +15,8 @@ from test_read_animation import CONVERSIONS, SUFFIXES, conversions  # noqa: F401
 from sketchanim.cli.main import cli
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
-from sketchanim.engine.comparison import (
-    canonical_joint_name,
-    character_height,
-    compare_animations,
-    match_joints,
-)
+from sketchanim.engine.comparison import character_height, compare_animations
+from sketchanim.engine.joint_names import canonical_joint_name, match_joints
 from sketchanim.engine.skeleton import world_matrices
 from sketchanim.formats.registry import read_character, write_clip
 
