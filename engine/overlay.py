@@ -111,8 +111,8 @@ def stroke_overlay(
             dots.append(Dots2D(camera.canvas_to_image(pen), PEN_COLOR, 6.0 + 4.0 * scale))
         body = camera.project(joints[list(line.joints)])
         if np.all(np.isfinite(body)):
-            strokes.append(Stroke2D(body, BODY_COLOR, 1.5, 0.9))
-            dots.append(Dots2D(body, BODY_COLOR, 4.0 + 3.0 * scale))
+            strokes.append(Stroke2D(body, BODY_COLOR, 1.0, 0.7))
+            dots.append(Dots2D(body, BODY_COLOR, 3.0 + 2.0 * scale))
     return Overlay(lines=tuple(strokes), dots=tuple(dots))
 
 

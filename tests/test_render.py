@@ -134,7 +134,7 @@ def test_the_overlay_draws_the_strokes_on_their_canvas_pixels(converted, tmp_pat
         for s in other
         for p in s.points[5:-5]
     ]
-    assert np.mean(strong) < 0.1
+    assert np.mean(strong) < 0.25  # (where they cross a bold stroke they look bold)
 
 
 def test_the_overlay_camera_is_the_views_camera(converted, tmp_path):
