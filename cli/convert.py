@@ -146,7 +146,9 @@ def preview_kind(preview: str, output: Path | None) -> str:
     """The render kind of ``--preview`` (checked before any work): a .png (a contact
     sheet of the motion), .gif, .mp4 or a folder, never the output itself."""
     from sketchanim.formats.image_files import render_output_kind
+    from sketchanim.formats.renderer import require_render_extra
 
+    require_render_extra()
     if output is not None and same_file(preview, output):
         raise click.UsageError(f"--preview {preview} is the output")
     kind = render_output_kind(preview, sheet=None)

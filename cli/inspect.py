@@ -124,10 +124,11 @@ def render_tracing_sheet(
         posed_worlds,
     )
     from sketchanim.formats.image_files import render_output_kind, write_render
-    from sketchanim.formats.renderer import Renderer, mesh_looks
+    from sketchanim.formats.renderer import Renderer, mesh_looks, require_render_extra
 
     from .convert import refuse_overwriting_inputs
 
+    require_render_extra()
     width, height = (int(round(v)) for v in canvas)
     if not (16 <= width <= MAX_SHEET_SIDE and 16 <= height <= MAX_SHEET_SIDE):
         raise UsageError(f"--render draws the canvas pixel for pixel: 16 to {MAX_SHEET_SIDE} px")

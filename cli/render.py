@@ -32,6 +32,7 @@ from sketchanim.engine.sketch import BodyLineRef, Sketch
 from sketchanim.engine.view import View
 from sketchanim.formats.image_files import check_render_size, render_output_kind, write_render
 from sketchanim.formats.registry import read_animation, read_character, read_sketch
+from sketchanim.formats.renderer import require_render_extra
 
 from .convert import body_line_option, refuse_overwriting_inputs
 
@@ -71,6 +72,7 @@ def run_render(
 ) -> RenderSummary:
     """Render the animation file ``animation`` (or a character's rest pose) to ``output``
     (a string: a trailing ``/`` says a folder)."""
+    require_render_extra()
     kind = render_output_kind(output, sheet=request.sheet)
     inputs = [(animation, f"the animation {animation}")]
     inputs += [(p, f"the input {p}") for p in (strokes, character) if p is not None]

@@ -87,6 +87,24 @@ def _srgb_to_linear(c: FloatArray) -> FloatArray:
     return np.where(c <= 0.04045, c / 12.92, np.power((c + 0.055) / 1.055, 2.4))
 
 
+#: The modules of the ``render`` extra: VTK, Pillow, imageio-ffmpeg.
+RENDER_MODULES = ("vtkmodules", "PIL", "imageio_ffmpeg")
+
+
+def require_render_extra() -> None:
+    """A usage error naming the ``render`` extra unless its packages are installed; checked
+    before any work (finding a module does not import it)."""
+    import importlib.util
+
+    for name in RENDER_MODULES:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            raise UsageError(MISSING_EXTRA)
+
+
 def _vtk() -> Any:
     """The VTK modules the renderer uses, or a usage error naming the extra."""
     try:

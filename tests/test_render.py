@@ -351,21 +351,32 @@ def test_bad_render_requests(converted, tmp_path, args, status, message):
     assert not (tmp_path / "x.png").exists()
 
 
-def test_without_the_render_extra_render_exits_2_naming_it(converted, tmp_path):
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["render", "{glb}", "-o", "{tmp}/x.png"],
+        ["convert", str(HOPS), "-c", str(LAMP), "-o", "{tmp}/x.glb", "--preview", "{tmp}/x.png"],
+        ["inspect", str(HUMANOID), "--render", "{tmp}/x.png"],
+    ],
+    ids=["render", "convert --preview", "inspect --render"],
+)
+def test_without_the_render_extra_the_commands_exit_2_naming_it(converted, tmp_path, command):
+    """VTK missing (as it is after a plain ``pip install sketchanim``): one line naming the
+    extra, before any work — no conversion is written either."""
+    argv = [a.format(glb=converted["glb"], tmp=tmp_path) for a in command]
     code = (
-        "import sys, builtins\n"
-        "real = builtins.__import__\n"
-        "def fake(name, *a, **k):\n"
-        "    if name.startswith('vtkmodules'):\n"
-        "        raise ImportError(name)\n"
-        "    return real(name, *a, **k)\n"
-        "builtins.__import__ = fake\n"
+        "import sys, importlib.util\n"
+        "real = importlib.util.find_spec\n"
+        "importlib.util.find_spec = lambda name, *a: None if name == 'vtkmodules' "
+        "else real(name, *a)\n"
         "from sketchanim.cli.main import main\n"
-        f"sys.argv = ['sketchanim', 'render', {str(converted['glb'])!r}, '-o', "
-        f"{str(tmp_path / 'x.png')!r}]\n"
+        f"sys.argv = ['sketchanim', *{argv!r}]\n"
         "main()\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert result.returncode == 2
-    assert "pip install 'sketchanim[render]'" in result.stderr
-    assert not (tmp_path / "x.png").exists()
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "sketchanim: error: rendering needs the optional packages of the 'render' extra: "
+        "pip install 'sketchanim[render]'"
+    ]
+    assert list(tmp_path.iterdir()) == []
