@@ -30,8 +30,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 #: Views ``render`` frames an animation in without strokes: the built-in framings, ``side``
-#: (the character's left side, so that travel along +Z, its facing, goes left to right)
-#: and ``three-quarter`` (35° round from the front to the character's left, 20° above).
+#: (``left``: the eye on −X sees the character's right side, and travel along +Z, its
+#: facing, goes left to right) and ``three-quarter`` (the eye 35° round from the front
+#: towards +X, the character's left, and 20° above).
 _AZIMUTH, _ELEVATION = math.radians(35.0), math.radians(20.0)
 RENDER_VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     **BUILTIN_VIEWS,
