@@ -15,6 +15,7 @@ from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.sketch import BodyLineRef, Sketch
+from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
 from sketchanim.formats.files import STDOUT_NAME, same_file, stdout_target
 from sketchanim.formats.registry import output_format as pick_output_format
 from sketchanim.formats.registry import read_character, read_sketch, write_clip
@@ -52,6 +53,7 @@ def run_convert(
     *,
     fps: float | None = None,
     stretch: str = "translate",
+    stretch_limits: tuple[float, float] | None = DEFAULT_STRETCH_LIMITS,
     preserve_volume: bool = False,
     view: str | None = None,
     body_line: str | None = None,
@@ -91,6 +93,7 @@ def run_convert(
     options = ConvertOptions(
         fps=fps,
         stretch=stretch,
+        stretch_limits=stretch_limits,
         preserve_volume=preserve_volume,
         default_view=view,
         default_body_line=body_line_option(body_line, character.skeleton, sketch),

@@ -64,6 +64,23 @@ drawing_option = click.option(
 )
 
 
+def _limits(text: str) -> tuple[float, float] | None:
+    """``--stretch-limits LO,HI`` (``0 < LO < 1 < HI``) or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise click.BadParameter(
+            f"{text!r} is not LO,HI or none", param_hint="'--stretch-limits'"
+        ) from None
+    if not 0 < lo < 1 < hi < float("inf"):
+        raise click.BadParameter(
+            f"{text!r}: the limits must be 0 < LO < 1 < HI", param_hint="'--stretch-limits'"
+        )
+    return lo, hi
+
+
 def reports_errors(command: F) -> F:
     """Turn sketchanim's typed errors into one line on stderr and their exit status; any
     other exception is a bug (exit 1), shown with a traceback only when SKETCHANIM_DEBUG
@@ -144,6 +161,15 @@ def cli() -> None:
     "the stretched joints (scale), or keep rest lengths (off).",
 )
 @click.option(
+    "--stretch-limits",
+    "stretch_limits",
+    default="0.5,2",
+    show_default=True,
+    metavar="LO,HI|none",
+    help="Hold each body line's length within LO to HI times its rest length (smoothly, "
+    "with a warning when the strokes ask for more); none: no limits.",
+)
+@click.option(
     "--preserve-volume",
     is_flag=True,
     help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
@@ -186,6 +212,7 @@ def convert(
     output: str,
     fps: float | None,
     stretch: str,
+    stretch_limits: str,
     preserve_volume: bool,
     view: str | None,
     body_line: str | None,
@@ -214,6 +241,7 @@ def convert(
         None if output == "-" else Path(output),
         fps=fps,
         stretch=stretch,
+        stretch_limits=_limits(stretch_limits),
         preserve_volume=preserve_volume,
         view=view,
         body_line=body_line,

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from .clip import STRETCH_MODES, STRETCH_TRANSLATE
 from .sketch import BodyLineRef
+from .stretch_limits import DEFAULT_STRETCH_LIMITS
 
 DEFAULT_FPS = 30.0
 #: Uniform samples along a key line (the body line's joint parameters are added to them).
@@ -31,6 +32,9 @@ class ConvertOptions:
     default_body_line : BodyLineRef or None
         The body line of strokes that name none (None: ``"auto"``, the nearest maximal
         chain) — stroke formats without body lines (Quick, Draw!, InkML) rely on it.
+    stretch_limits : (lo, hi) or None
+        Each body line's length within ``[lo, hi]`` times its projected rest length,
+        applied smoothly (:mod:`sketchanim.engine.stretch_limits`); None: no limits.
     """
 
     fps: float | None = None
@@ -39,6 +43,7 @@ class ConvertOptions:
     default_view: str | None = None
     line_samples: int = DEFAULT_LINE_SAMPLES
     default_body_line: BodyLineRef | None = None
+    stretch_limits: tuple[float, float] | None = DEFAULT_STRETCH_LIMITS
 
     def __post_init__(self) -> None:
         if self.stretch not in STRETCH_MODES:
@@ -47,3 +52,7 @@ class ConvertOptions:
             raise ValueError("fps must be positive")
         if self.line_samples < 2:
             raise ValueError("line_samples must be at least 2")
+        if self.stretch_limits is not None:
+            lo, hi = self.stretch_limits
+            if not 0 < lo < 1 < hi:
+                raise ValueError("stretch limits must be 0 < lo < 1 < hi")

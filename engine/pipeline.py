@@ -25,13 +25,15 @@ from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
+from .hop_motion import hop_line
 from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .skeleton import Skeleton, world_matrices
 from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
-from .space_time import SpaceTimeCurve, hop_line, path_line, space_time_curve
+from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
+from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING
 from .view import BUILTIN_VIEWS, View, framing_view
@@ -409,13 +411,21 @@ def line_curve(planned: PlannedLine) -> SpaceTimeCurve:
 
 
 def build_dynamic_lines(
-    lines: Sequence[PlannedLine], times: FloatArray, *, line_samples: int
+    lines: Sequence[PlannedLine],
+    times: FloatArray,
+    *,
+    line_samples: int,
+    stretch_limits: tuple[float, float] | None = None,
+    warnings: list[str] | None = None,
 ) -> list[DynamicLine]:
     """Each line's dynamic line over ``times``: its key strokes interpolated in polar form
-    (eq 5.3), or its space-time curve's path, bounce or roll (§5.2.2)."""
+    (eq 5.3), or its space-time curve's path, bounce or roll (§5.2.2), its length held
+    within ``stretch_limits`` of the body's (a warning added to ``warnings`` when the
+    strokes ask for more)."""
     out = []
     for planned in lines:
         s = line_parameters(planned.line, line_samples)
+        anchor = int(np.argmin(np.abs(s - planned.line.s[planned.line.root_group])))
         if planned.curve is not None:
             curve = line_curve(planned)
             hops = planned.curve.hops
@@ -427,12 +437,25 @@ def build_dynamic_lines(
                     analysis = planned.curve.analysis
                     assert analysis is not None
                     points = hop_line(curve, analysis, hops, planned.line, s, times)
+                    # a hop's lower tip stands on its contacts
+                    anchor = 0 if lower_tip_is_from(planned.line) else len(s) - 1
             except InputError as err:
                 raise err.located(where=planned.curve.stroke.where) from None
         else:
             key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
             key_times = np.array([_key_time(k) for k in planned.keys])
             points = interpolate_key_lines(key_times, key_points, times)
+        if stretch_limits is not None:
+            points, low, high = limit_stretch(
+                points, planned.line.projected_length, stretch_limits, anchor
+            )
+            lo, hi = stretch_limits
+            if (low < lo or high > hi) and warnings is not None:
+                warnings.append(
+                    f"body line {planned.line.label}: the strokes ask for {low:.2f} to "
+                    f"{high:.2f} times its length; held within {lo:g} to {hi:g} "
+                    "(--stretch-limits)"
+                )
         out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
     return out
 
@@ -472,7 +495,14 @@ def convert_sketch(
     times = output_times(lines, fps) if lines else np.zeros(1)
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
-    dynamic = build_dynamic_lines(lines, times, line_samples=options.line_samples)
+    limits = options.stretch_limits if options.stretch != STRETCH_OFF else None
+    dynamic = build_dynamic_lines(
+        lines,
+        times,
+        line_samples=options.line_samples,
+        stretch_limits=limits,
+        warnings=warnings,
+    )
     targets = [
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
         for p, d in zip(lines, dynamic, strict=True)

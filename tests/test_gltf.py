@@ -263,7 +263,9 @@ def test_scale_stretch_of_a_straight_line_scales_along_each_bone_exactly():
     line, px = rest_line_pixels(skeleton, list(range(10)), view)
     stroke = key_stroke("k", bend_polyline(px, stretch=1.8), 0.0, start="Worm0", end="Worm9")
     result = convert_sketch(
-        sketch_of(stroke), skeleton, ConvertOptions(stretch="scale", preserve_volume=True)
+        sketch_of(stroke),
+        skeleton,
+        ConvertOptions(stretch="scale", preserve_volume=True, stretch_limits=None),
     )
     clip = result.clip
     world = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[0]

@@ -153,7 +153,12 @@ def test_all_frames_at_once_equal_each_frame_alone(make, projection, kind, stret
     assert {p.view.projection for p in result.lines} == {projection}
     assert {p.curve.summary if p.curve else "key" for p in result.lines} == {kind}
     times = result.clip.times
-    dynamic = build_dynamic_lines(result.lines, times, line_samples=options.line_samples)
+    dynamic = build_dynamic_lines(
+        result.lines,
+        times,
+        line_samples=options.line_samples,
+        stretch_limits=options.stretch_limits if stretch else None,
+    )
     targets = [
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
         for p, d in zip(result.lines, dynamic, strict=True)

@@ -12,7 +12,8 @@ from support import bend_polyline, key_stroke, rest_line_pixels, sketch_of
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.mesh import Material, MeshSet, SkinnedMesh
-from sketchanim.engine.pipeline import convert_sketch
+from sketchanim.engine.options import ConvertOptions
+from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
 from sketchanim.engine.skeleton import maximal_chains, resolve_joint, tree_path
 from sketchanim.engine.tolerances import STRETCH_WARNING
 from sketchanim.engine.view import framing_view
@@ -22,9 +23,9 @@ from sketchanim.formats.gltf_mesh import strongest_influences
 WORM = FIXTURES / "characters" / "worm.glb"
 
 
-def worm_line(stretch):
+def worm_line(stretch, limits=None):
     """The worm's whole body drawn straight along its rest projection, ``stretch`` times as
-    long (from the same start)."""
+    long (from the same start); ``limits`` the squash-and-stretch limits (None: none)."""
     character = read_character_gltf(WORM)
     skeleton = character.skeleton
     view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
@@ -33,11 +34,14 @@ def worm_line(stretch):
     _, px = rest_line_pixels(skeleton, path, view)
     points = px[0] + (px - px[0]) * stretch
     stroke = key_stroke("k", points, 0.0, start=a, end=b)
-    return character, convert_sketch(sketch_of(stroke), skeleton)
+    return character, convert_sketch(
+        sketch_of(stroke), skeleton, ConvertOptions(stretch_limits=limits)
+    )
 
 
 @pytest.mark.parametrize("stretch", [2.5, 3.5])
 def test_a_body_stretched_beyond_three_times_its_length_is_a_warning(stretch):
+    """Without limits the body follows the stroke, warned of beyond three times."""
     _, result = worm_line(stretch)
     warned = [w for w in result.warnings if "times its rest length" in w]
     if stretch < STRETCH_WARNING:
@@ -45,6 +49,35 @@ def test_a_body_stretched_beyond_three_times_its_length_is_a_warning(stretch):
     else:
         (warning,) = warned
         assert warning.startswith(f"body line {result.lines[0].line.label} stretches to 3.5 times")
+
+
+@pytest.mark.parametrize("stretch", [0.3, 1.2, 2.5])
+def test_the_default_limits_hold_a_body_within_half_and_twice_its_length(stretch):
+    """The default squash-and-stretch limits, [0.5, 2.0]: a stroke inside the knees is
+    followed exactly, one beyond them is held inside the limits with a warning naming the
+    line and the ratio asked for."""
+    _, result = worm_line(stretch, limits=(0.5, 2.0))
+    clip_line = result.lines[0].line
+    (dynamic,) = build_dynamic_lines(result.lines, result.clip.times, line_samples=129)
+    asked = np.linalg.norm(np.diff(dynamic.points[0], axis=0), axis=1).sum()
+    assert asked / clip_line.projected_length == pytest.approx(stretch, rel=1e-9)
+    _, limited = worm_line(stretch, limits=(0.5, 2.0))
+    warned = [w for w in limited.warnings if "--stretch-limits" in w]
+    if stretch == 1.2:
+        assert warned == []
+    else:
+        assert warned == [
+            f"body line {clip_line.label}: the strokes ask for {stretch:.2f} to {stretch:.2f} "
+            "times its length; held within 0.5 to 2 (--stretch-limits)"
+        ]
+    (held,) = build_dynamic_lines(
+        limited.lines, limited.clip.times, line_samples=129, stretch_limits=(0.5, 2.0)
+    )
+    ratio = np.linalg.norm(np.diff(held.points[0], axis=0), axis=1).sum()
+    ratio /= clip_line.projected_length
+    assert 0.5 < ratio < 2.0
+    if stretch == 1.2:
+        assert ratio == pytest.approx(1.2, rel=1e-12)
 
 
 def test_the_warning_reaches_the_cli(tmp_path):
@@ -78,7 +111,8 @@ def test_the_warning_reaches_the_cli(tmp_path):
         cli, ["convert", str(strokes), "-c", str(WORM), "-o", str(tmp_path / "o.glb")]
     )
     assert run.exit_code == 0
-    assert "sketchanim: warning: body line" in run.output and "stretches to 4.0 times" in run.output
+    assert "sketchanim: warning: body line" in run.output
+    assert "ask for 4.00 to 4.00 times its length; held within 0.5 to 2" in run.output
 
 
 def test_at_most_four_influences_are_written_to_gltf_with_a_warning(tmp_path, gltf_validator):

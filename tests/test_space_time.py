@@ -15,11 +15,12 @@ from support import curve_stroke, fit_box, joint_positions, timed, winding
 from sketchanim.engine.analysis import AnalysisOptions, analyse_stroke, split_hops
 from sketchanim.engine.classification import classify_stroke
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.hop_motion import _ballistic
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch, line_curve
 from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
-from sketchanim.engine.space_time import _ballistic, space_time_curve
+from sketchanim.engine.space_time import space_time_curve
 from sketchanim.engine.tolerances import MIN_CONTACT
 from sketchanim.engine.view import View, framing_view
 from sketchanim.formats.gltf import read_character_gltf
@@ -514,7 +515,8 @@ def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed)
     # degrees over 16 seeds.
     d = dyn.points[:, -1] - dyn.points[:, 0]
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    assert np.abs(np.diff(heading)).max() < np.radians(15)  # 240 fps: a continuous turn
+    # 240 fps: a continuous turn (seed 13 draws its loop in 95 ms, and the body turns with it)
+    assert np.abs(np.diff(heading)).max() < np.radians(30)
     assert turns(heading) == -loop.turn
     turned_deg = np.degrees(heading[-1] - heading[0]) * -loop.turn
     assert 360.0 + 15.0 < turned_deg < 360.0 + 75.0
@@ -533,14 +535,6 @@ def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed)
     assert np.all(np.isfinite(positions))
 
 
-LONG_BODY = (
-    "known defect, found by this test: when the body's window is longer than the loop "
-    "(b over the loop's span 1.10 and 1.24 here) the path through the loop does not turn, so "
-    "hop_line takes no spin from it (it falls back to +1, not the loop's turn) and the body "
-    "lands without a revolution"
-)
-
-
 @pytest.mark.parametrize(
     "label, seed, ortho_height",
     [
@@ -549,15 +543,9 @@ LONG_BODY = (
         (("bounce", "roll", "bounce"), 2, 8.0),
         (("bounce", "roll", "roll", "bounce"), 3, 8.0),
         (("bounce", "roll", "roll", "bounce"), 4, 8.0),
-        pytest.param(
-            ("bounce", "roll", "bounce"),
-            8,
-            3.6,
-            marks=pytest.mark.xfail(strict=True, reason=LONG_BODY),
-        ),
-        pytest.param(
-            ("roll", "roll"), 4, 3.6, marks=pytest.mark.xfail(strict=True, reason=LONG_BODY)
-        ),
+        # the body's window longer than the loop (b over the loop's span 1.10 and 1.24)
+        (("bounce", "roll", "bounce"), 8, 3.6),
+        (("roll", "roll"), 4, 3.6),
     ],
 )
 def test_every_loop_of_a_stroke_turns_the_body_once(label, seed, ortho_height):

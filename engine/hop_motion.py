@@ -1,0 +1,603 @@
+"""Bounces and rolls from one space-time curve (§5.2.2, eqs 5.7–5.8), on real pen timing.
+
+A stroke split into hops at its cusps (contacts) is turned into a dynamic line of action:
+
+- **keys**: at each take-off a key line is the window of the curve just after the contact,
+  at each landing the window just before it, standing on the contact with the body's lower
+  tip (the semicircles give the shapes, Fig 5-2). A window spans ``b`` of the pen's moving
+  time (eq 5.6, so drawing speed still stretches the body) but never less than the body's
+  own projected length in arc length: where the pen is slow (into and out of a contact, at
+  the ends) a window taken by drawing time alone would cover a pixel of jitter and collapse
+  the body. Keys are sampled at constant arc length within their window.
+- **contacts**: between a landing and the next take-off the body squashes, more for a
+  sharp cusp the pen dwelt on (a squash key halfway, lengths × :func:`contact_squash`),
+  and turns from the landing to the take-off shape. A contact lasts the pen's dwell, but at
+  least :data:`MIN_CONTACT_FRACTION` of the shorter flight beside it, so the turn never
+  happens in an instant.
+- **flight**: keys are interpolated in polar form (eq 5.3) with monotone cubic Hermite
+  tangents (PCHIP, scipy), so the line turns smoothly from the take-off to the landing
+  shape, through "up", with no overshoot — Catmull-Rom tangents across a short contact
+  whip the body round in a few frames. A point ``s*`` of the line (the lower tip for a
+  shallow take-off, sliding to the middle for a vertical one) then follows a ballistic
+  trajectory through take-off, the apex ``c(u_air)`` and landing (eq 5.7).
+- **roll**: over a hop holding loops, a path-following line (eq 5.4) runs through them: its
+  window, a fraction of each loop's own length (so a loop smaller than the body rolls it
+  too, the shape scaled up to the body's length), turns once per loop in the loop's
+  direction. It is blended with the take-off and landing keys by the Hermite weight of eq
+  5.8; the landing key's winding is the take-off's plus the loops' turns, so the body never
+  unwinds; the line's centre of mass flies the ballistic trajectory.
+
+Every duration here is a fraction of the stroke's own (hop, flight, contact) durations and
+every length a fraction of the body's or the curve's, so a drawing played uniformly faster
+or slower, or drawn larger or smaller, gives the same poses at corresponding times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import PchipInterpolator
+
+from .analysis import ROLL, Hop, Loop, StrokeAnalysis
+from .body_line import BodyLine
+from .keyframes import hermite_basis
+from .polar import decompose_polar, reconstruct_polar
+from .space_time import SpaceTimeCurve, lower_tip_is_from, window_scale
+from .tolerances import (
+    FLAT_PARABOLA,
+    KEY_TIME_NUDGE,
+    MIN_DURATION,
+    SHALLOW_TAKEOFF_DEG,
+    TINY,
+    ZERO_LENGTH_PX,
+    ZERO_TRAVEL_PX,
+)
+
+FloatArray = NDArray[np.float64]
+
+#: A contact lasts at least this fraction of the shorter flight beside it.
+MIN_CONTACT_FRACTION = 0.2
+#: The most a contact squashes the body (a sharp cusp the pen dwelt on): lengths × (1 − this).
+MAX_SQUASH = 0.35
+#: A dwell this fraction of the flights' mean duration counts as a full stop.
+FULL_DWELL_FRACTION = 0.25
+#: A roll's path-following window spans at most this fraction of a loop's arc length.
+LOOP_WINDOW_FRACTION = 0.5
+#: The body turns through a hop's loops over their drawing time, but at least this many
+#: output frames (a loop dashed off in a tenth of a second would otherwise spin the body a
+#: third of a turn per frame at 30 fps): the one limit on a roll's timing invariance...
+ROLL_MIN_FRAMES = 8
+#: ...leaving this fraction of the hop at each end to blend from and to the keys.
+ROLL_EDGE = 0.1
+#: Samples of the dense time grid a roll's winding is unwrapped on.
+ROLL_GRID = 721
+#: Moves shorter than this (pixels) where the pen is slow are jitter, not arc length: a
+#: floor against sensor noise, not a scale.
+JITTER_PX = 1.5
+
+
+@dataclass(frozen=True)
+class _Key:
+    time: float  # clip time
+    points: FloatArray  # (S, 2), the line from `from` to `to`
+    tip_u: float  # where the lower tip stands on the curve
+
+
+def hop_line(
+    curve: SpaceTimeCurve,
+    analysis: StrokeAnalysis,
+    hops: Sequence[Hop],
+    line: BodyLine,
+    s: FloatArray,
+    times: FloatArray,
+) -> FloatArray:
+    """Bouncing and rolling dynamic line ``(T, S, 2)`` of a stroke split into hops (see the
+    module docstring)."""
+    arc = _ArcLength(curve)
+    body_px = max(line.projected_length, ZERO_LENGTH_PX)
+    dwell = sum(c.dwell for c in analysis.cusps)
+    moving = max(1.0 - dwell / (analysis.t_end - analysis.t_start), 0.05)
+    b = window_scale(line, curve) * moving
+    tip_from = lower_tip_is_from(line)
+    s_tip = s if tip_from else 1.0 - s  # distance from the lower tip along the line
+    tip_index = 0 if tip_from else len(s) - 1
+
+    contacts = _contacts(curve, analysis, hops)
+    if len(contacts) + 1 != len(hops):
+        raise ValueError("hops and cusps disagree")
+    # Each hop runs from the contact before it to the contact after it (or an end): its
+    # keys stand on the contacts' points and are timed at the contacts' edges.
+    anchors = [0.0, *(c.u for c in contacts), 1.0]
+    key_u = [0.0]
+    for c in contacts:
+        key_u += [c.u_in, c.u_out]
+    key_u.append(1.0)
+
+    keys: list[_Key] = []
+    for h in range(len(hops)):
+        u_from, u_to = anchors[h], anchors[h + 1]
+        for forward, u_key in ((True, key_u[2 * h]), (False, key_u[2 * h + 1])):
+            points = _window(arc, u_from, u_to, b, body_px, s_tip, forward=forward)
+            tip = u_from if forward else u_to
+            keys.append(_Key(float(curve.clip_time(u_key)), points, tip))
+    flights = [key_u[2 * h + 1] - key_u[2 * h] for h in range(len(hops))]  # in u
+
+    polar = [decompose_polar(k.points) for k in keys]
+    angles = [p[0] for p in polar]
+    lengths = [p[1] for p in polar]
+    origins = [p[2] for p in polar]
+    upright = -np.pi / 2 if tip_from else np.pi / 2  # canvas y is down
+
+    rolls: dict[int, tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray]] = {}
+    for h, hop in enumerate(hops):
+        i_up, i_down = 2 * h, 2 * h + 1
+        if h > 0:  # the take-off after a contact: the short way from the landing before it
+            angles[i_up] = _nearest_winding(angles[i_up], angles[i_up - 1])
+        loops = _hop_loops(analysis, hop)
+        if hop.behaviour == ROLL and loops:
+            between = (key_u[i_up], key_u[i_down])  # the hop between its contacts
+            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, angles[i_up],
+                                times, keys[i_up].time, keys[i_down].time)  # fmt: skip
+            rolls[h] = rolled[:4]
+            # The landing after a roll: past the winding the path through the loops ends
+            # with, the way the loops turn (canvas y is down: a counter-clockwise loop turns
+            # the angles negatively), so the body keeps rolling onto its feet and never
+            # unwinds.
+            turning = sum(loop.turn for loop in loops)
+            spin = (
+                -float(np.sign(turning))
+                if turning
+                else float(np.sign(np.mean(rolled[4]) - np.mean(angles[i_up])) or -1.0)
+            )
+            angles[i_down] = _continue_turning(angles[i_down], rolled[4], spin)
+        else:
+            angles[i_down] = _through_up(angles[i_up], angles[i_down], upright)
+
+    # Contacts: a squash key halfway, its winding between the landing's and the take-off's.
+    key_times = [k.time for k in keys]
+    stacked = [np.concatenate([angles[i], lengths[i], origins[i]]) for i in range(len(keys))]
+    n_seg = len(s) - 1
+    extra_times: list[float] = []
+    extra_values: list[FloatArray] = []
+    for k, contact in enumerate(contacts):
+        landing, take_off = 2 * k + 1, 2 * k + 2
+        middle = 0.5 * (angles[landing] + angles[take_off])
+        squash = contact_squash(contact, flights[k], flights[k + 1])
+        length = 0.5 * (lengths[landing] + lengths[take_off]) * squash
+        origin = 0.5 * (origins[landing] + origins[take_off])
+        extra_times.append(0.5 * (key_times[landing] + key_times[take_off]))
+        extra_values.append(np.concatenate([middle, length, origin]))
+    all_times = np.array(key_times + extra_times)
+    all_values = np.stack(stacked + extra_values)
+    order = np.argsort(all_times, kind="stable")
+    values = _interpolate(all_times[order], all_values[order], times)
+    theta = values[:, :n_seg]
+    length = values[:, n_seg : 2 * n_seg]
+    origin = values[:, 2 * n_seg :]
+
+    # Rolls: blend the path through the loops with the keys (eq 5.8).
+    # (The origins stay keyed: the roll's trajectory is set by its centre of mass below.)
+    for sel, w, r_theta, r_length in rolls.values():
+        theta[sel] = w[:, None] * theta[sel] + (1 - w[:, None]) * r_theta
+        length[sel] = w[:, None] * length[sel] + (1 - w[:, None]) * r_length
+    points = reconstruct_polar(theta, np.maximum(length, 0.0), origin)
+
+    # Trajectory: contacts hold the tip on the pen, flights follow ballistic arcs.
+    correction = np.zeros((len(times), 2))
+    for h, hop in enumerate(hops):
+        up, down = keys[2 * h], keys[2 * h + 1]
+        sel = (times > up.time) & (times < down.time)
+        if not np.any(sel):
+            continue
+        t_sel = times[sel]
+        if h in rolls:
+            loops = _hop_loops(analysis, hop)
+            u_air = 0.5 * (loops[0].u1 + loops[-1].u2)
+            centre = _centroid(points[sel])
+            p1 = _centroid(up.points[None])[0]
+            p2 = _centroid(down.points[None])[0]
+            t_air = float(curve.clip_time(u_air))
+            target = _ballistic(t_sel, up.time, t_air, down.time, p1, curve.at(u_air), p2)
+            correction[sel] = target - centre
+            continue
+        u_air = 0.5 * (up.tip_u + down.tip_u)
+        s1 = _flight_point(curve, up.tip_u, u_air)
+        s2 = _flight_point(curve, down.tip_u, u_air)
+        tau = (t_sel - up.time) / (down.time - up.time)
+        s_star = (1.0 - tau) * s1 + tau * s2  # along the line from the tip
+        on_line = _sample_along(points[sel], s_tip, s_star)
+        p1 = _sample_along(up.points[None], s_tip, np.array([s1]))[0]
+        p2 = _sample_along(down.points[None], s_tip, np.array([s2]))[0]
+        offset_air = 0.5 * ((p1 - curve.at(up.tip_u)) + (p2 - curve.at(down.tip_u)))
+        target = _ballistic(
+            t_sel,
+            up.time,
+            float(curve.clip_time(u_air)),
+            down.time,
+            p1,
+            curve.at(u_air) + offset_air,
+            p2,
+        )
+        correction[sel] = target - on_line
+    for k, contact in enumerate(contacts):
+        arrive, leave = keys[2 * k + 1].time, keys[2 * k + 2].time
+        sel = (times >= arrive) & (times <= leave)
+        if np.any(sel):
+            correction[sel] = contact.point - points[sel, tip_index]
+    return points + correction[:, None, :]
+
+
+# contacts ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Contact:
+    """A contact between two hops: the pen arrives at ``u_in`` and leaves at ``u_out``;
+    ``sharpness`` is how far it reverses (0 a straight line, 1 straight back)."""
+
+    u: float
+    u_in: float
+    u_out: float
+    dwell_fraction: float  # of the drawing's duration
+    sharpness: float
+    point: FloatArray
+
+
+def _contacts(
+    curve: SpaceTimeCurve, analysis: StrokeAnalysis, hops: Sequence[Hop]
+) -> list[_Contact]:
+    """The contacts, each lasting at least :data:`MIN_CONTACT_FRACTION` of the shorter
+    flight beside it (widened evenly round the cusp, never past a neighbour's middle)."""
+    cusps = analysis.cusps
+    duration = analysis.t_end - analysis.t_start
+    raw = []
+    for c in cusps:
+        u_in = float(analysis.u_of_time(c.t_in))
+        u_out = float(analysis.u_of_time(c.t_out))
+        raw.append((min(u_in, c.u), max(u_out, c.u), c))
+    out = []
+    for k, (u_in, u_out, c) in enumerate(raw):
+        before = u_in - (raw[k - 1][1] if k > 0 else 0.0)
+        after = (raw[k + 1][0] if k + 1 < len(raw) else 1.0) - u_out
+        least = MIN_CONTACT_FRACTION * max(min(before, after), 0.0)
+        if u_out - u_in < least:
+            grow = 0.5 * (least - (u_out - u_in))
+            u_in, u_out = u_in - min(grow, 0.5 * before), u_out + min(grow, 0.5 * after)
+        out.append(
+            _Contact(
+                u=float(c.u),
+                u_in=u_in,
+                u_out=u_out,
+                dwell_fraction=c.dwell / duration,
+                sharpness=_sharpness(curve, c.u, u_in, u_out),
+                point=np.asarray(c.point, dtype=np.float64),
+            )
+        )
+    return out
+
+
+def _sharpness(curve: SpaceTimeCurve, u: float, u_in: float, u_out: float) -> float:
+    """How far the pen reverses at a cusp: ``(1 − cos turn) / 2`` between the directions it
+    arrives and leaves in (read a little beyond the contact)."""
+    span = max(u_out - u_in, 0.02)
+    a, m, z = curve.at(np.array([max(u_in - span, 0.0), u, min(u_out + span, 1.0)]))
+    d_in, d_out = m - a, z - m
+    n_in, n_out = np.linalg.norm(d_in), np.linalg.norm(d_out)
+    if n_in < TINY or n_out < TINY:
+        return 1.0
+    cos = float(d_in @ d_out) / (n_in * n_out)
+    return float(np.clip((1.0 - cos) / 2.0, 0.0, 1.0))
+
+
+def contact_squash(contact: _Contact, flight_before: float, flight_after: float) -> float:
+    """The length factor at a contact's middle: ``1 − MAX_SQUASH × sharpness × dwell``,
+    where ``dwell`` runs from ½ (no pause) to 1 (a pause of :data:`FULL_DWELL_FRACTION` of
+    the flights beside it, or more). Flights and dwell are fractions of the drawing."""
+    mean_flight = max(0.5 * (flight_before + flight_after), MIN_DURATION)
+    dwell = contact.dwell_fraction / (mean_flight * FULL_DWELL_FRACTION)
+    weight = 0.5 + 0.5 * min(max(dwell, 0.0), 1.0)
+    return 1.0 - MAX_SQUASH * contact.sharpness * weight
+
+
+# key windows ------------------------------------------------------------------------------
+
+
+class _ArcLength:
+    """Arc length along a curve, with the pen's jitter where it is slow left out."""
+
+    def __init__(self, curve: SpaceTimeCurve) -> None:
+        steps = np.linalg.norm(np.diff(curve.points, axis=0), axis=1)
+        # Jitter: a step shorter than JITTER_PX counts only for what exceeds it, so a pen
+        # resting in a contact adds no length.
+        counted = np.maximum(steps - JITTER_PX * (steps < 2 * JITTER_PX), 0.0)
+        self.u = curve.u
+        self.arc = np.concatenate([[0.0], np.cumsum(counted)])
+        self.curve = curve
+
+    def at_u(self, u: FloatArray | float) -> FloatArray:
+        return np.interp(np.asarray(u, dtype=np.float64), self.u, self.arc)
+
+    def u_at(self, a: FloatArray | float) -> FloatArray:
+        # arc is non-decreasing; np.interp on it picks the first u of a flat stretch
+        return np.interp(np.asarray(a, dtype=np.float64), self.arc, self.u)
+
+    def points_at_arc(self, a: FloatArray) -> FloatArray:
+        return self.curve.at(self.u_at(a))
+
+
+def _window(
+    arc: _ArcLength,
+    u_from: float,
+    u_to: float,
+    b: float,
+    body_px: float,
+    s_tip: FloatArray,
+    *,
+    forward: bool,
+) -> FloatArray:
+    """A key line ``(S, 2)`` of the hop from contact ``u_from`` to contact ``u_to``: the
+    curve forwards from the first (a take-off) or back from the second (a landing) over
+    ``b`` of the drawing time, or the body's projected length if that is longer, never past
+    the hop; sampled at constant arc length, the lower tip on the contact."""
+    u_contact = u_from if forward else u_to
+    u_far = min(u_from + b, u_to) if forward else max(u_to - b, u_from)
+    a_from, a_to = float(arc.at_u(u_from)), float(arc.at_u(u_to))
+    a_contact = float(arc.at_u(u_contact))
+    span = abs(float(arc.at_u(u_far)) - a_contact)
+    span = min(max(span, body_px), a_to - a_from)
+    if span <= ZERO_LENGTH_PX:  # a hop with no length: the body stands on the contact
+        u = u_from + (u_to - u_from) * s_tip if forward else u_to - (u_to - u_from) * s_tip
+        return arc.curve.at(u)
+    along = a_contact + (span if forward else -span) * s_tip
+    return arc.points_at_arc(along)
+
+
+# polar interpolation and windings --------------------------------------------------------
+
+
+def _interpolate(key_times: FloatArray, values: FloatArray, times: FloatArray) -> FloatArray:
+    """eq 5.3 with monotone cubic Hermite tangents (PCHIP): between two keys each value
+    moves one way only, so no overshoot. Keys at equal times are nudged apart."""
+    t = np.array(key_times, dtype=np.float64)
+    for i in range(1, len(t)):
+        if t[i] <= t[i - 1]:
+            t[i] = t[i - 1] + KEY_TIME_NUDGE
+    query = np.clip(np.asarray(times, dtype=np.float64), t[0], t[-1])
+    if len(t) == 1:
+        return np.broadcast_to(values[0], (len(query), values.shape[1])).copy()
+    return np.asarray(PchipInterpolator(t, values, axis=0)(query))
+
+
+def _nearest_winding(
+    angles: FloatArray, reference: FloatArray | None, *, mean: float | None = None
+) -> FloatArray:
+    """``angles`` shifted by whole turns so their mean is nearest ``reference``'s mean (or
+    the given ``mean``)."""
+    goal = float(np.mean(reference)) if reference is not None else float(mean or 0.0)
+    turns = np.round((float(np.mean(angles)) - goal) / (2 * np.pi))
+    return angles - 2 * np.pi * turns
+
+
+def _through_up(before: FloatArray, after: FloatArray, upright: float) -> FloatArray:
+    """The landing key's winding after a take-off: of the windings within a turn of the
+    shortest, the one whose halfway heading is nearest upright — a hopping body turns
+    through "up", away from the ground — unless that costs a much longer sweep."""
+    base = _nearest_winding(after, before)
+    start = float(np.mean(before))
+    best, best_cost = base, np.inf
+    for k in (-1, 0, 1):
+        candidate = base + 2 * np.pi * k
+        end = float(np.mean(candidate))
+        mid = 0.5 * (start + end)
+        off_up = abs((mid - upright + np.pi) % (2 * np.pi) - np.pi)
+        cost = abs(end - start) + off_up
+        if cost < best_cost - 1e-9:
+            best, best_cost = candidate, cost
+    return best
+
+
+# rolls ------------------------------------------------------------------------------------
+
+
+#: After a roll a landing may sit this far back against the roll's turn (a settle, not an
+#: unwinding) rather than a turn of nearly a revolution more.
+SETTLE_BACK_RAD = np.pi / 3
+
+
+def _continue_turning(angles: FloatArray, reference: FloatArray, spin: float) -> FloatArray:
+    """``angles`` shifted by whole turns to lie the least way past ``reference`` in the
+    direction ``spin`` (+1 or −1), allowing a step back of up to :data:`SETTLE_BACK_RAD`."""
+    gap = float(np.mean(angles - reference)) * spin
+    turns = np.floor((gap + SETTLE_BACK_RAD) / (2 * np.pi))
+    return angles - spin * 2 * np.pi * turns
+
+
+def _hop_loops(analysis: StrokeAnalysis, hop: Hop) -> list[Loop]:
+    """The loops inside a hop, in drawing order (every one of them rolls)."""
+    inside = [lp for lp in analysis.loops if hop.u_start <= lp.u1 and lp.u2 <= hop.u_end]
+    if hop.loop is not None and hop.loop not in inside:
+        inside.append(hop.loop)
+    return sorted(inside, key=lambda lp: lp.u1)
+
+
+def _roll_path(
+    curve: SpaceTimeCurve,
+    arc: _ArcLength,
+    loops: list[Loop],
+    between: tuple[float, float],
+    body_px: float,
+    s_tip: FloatArray,
+    start_angles: FloatArray,
+    times: FloatArray,
+    t_up: float,
+    t_down: float,
+) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The path-following line through a hop's loops at the output times of the hop: which
+    times ``sel``, the keys' blending weight there (eq 5.8), and the line's segment angles
+    and lengths — its winding continuous in time from ``start_angles`` (the take-off key),
+    scaled to the body's length — and its angles at landing.
+
+    The window is centred on the pen and spans the body's length, but at most
+    :data:`LOOP_WINDOW_FRACTION` of the loop the pen is in, so it always travels round a
+    loop and turns the body once with it."""
+    sel = (times >= t_up) & (times <= t_down)
+    grid_t = np.linspace(t_up, t_down, ROLL_GRID)
+    t1 = float(curve.clip_time(loops[0].u1))
+    t2 = float(curve.clip_time(loops[-1].u2))
+    t1w, t2w = _spread_roll(t_up, t1, t2, t_down, times)
+    # The pen's time for each time of the roll: the loops' stretch of the drawing played
+    # over [t1w, t2w] (monotone and C1), the rest of the hop squeezed round it.
+    warp = PchipInterpolator([t_up, t1w, t2w, t_down], [t_up, t1, t2, t_down])
+    u_pen = curve.u_at(warp(grid_t))
+    a_pen = arc.at_u(u_pen)
+    # The window stays off the contacts' cusps, where the pen turns back on itself.
+    a_lo, a_hi = float(arc.at_u(between[0])), float(arc.at_u(between[1]))
+    # The window's length as the pen goes: the body's, narrowing to a fraction of each
+    # loop inside it, over a body's length of arc before and after (continuously: a jump
+    # in the window's length would jump its shape).
+    span = np.full(ROLL_GRID, body_px)
+    for loop in loops:
+        a1, a2 = float(arc.at_u(loop.u1)), float(arc.at_u(loop.u2))
+        narrow = min(body_px, LOOP_WINDOW_FRACTION * (a2 - a1))
+        profile = np.interp(
+            a_pen, [a1 - body_px, a1, a2, a2 + body_px], [body_px, narrow, narrow, body_px]
+        )
+        span = np.minimum(span, profile)
+    span = np.maximum(span, ZERO_LENGTH_PX)
+    # The window runs with the pen: from behind it at the hop's start to ahead at its end,
+    # as the path window of eq 5.5 does.
+    tau = (grid_t - t_up) / max(t_down - t_up, MIN_DURATION)
+    start = np.clip(a_pen - span * (1.0 - tau), a_lo, np.maximum(a_hi - span, a_lo))
+    along = start[:, None] + span[:, None] * s_tip[None, :]
+    window = arc.points_at_arc(along)
+    angles, lengths, _ = decompose_polar(window)
+    # Each row is continuous along the line; rows are made continuous in time by whole
+    # turns of their mean (unwrapping each segment on its own would let a segment that
+    # sweeps fast past a sharp bend slip a turn from its neighbours).
+    means = angles.mean(axis=1)
+    slips = np.round(np.diff(means) / (2 * np.pi))
+    angles -= 2 * np.pi * np.concatenate([[0.0], np.cumsum(slips)])[:, None]
+    angles -= 2 * np.pi * np.round(np.mean(angles[0] - start_angles) / (2 * np.pi))
+    scale = body_px / np.maximum(lengths.sum(axis=1, keepdims=True), ZERO_LENGTH_PX)
+    lengths = lengths * scale
+    t_sel = times[sel]
+    theta = np.stack([np.interp(t_sel, grid_t, angles[:, i]) for i in range(angles.shape[1])], 1)
+    length = np.stack([np.interp(t_sel, grid_t, lengths[:, i]) for i in range(lengths.shape[1])], 1)
+    weight = _roll_key_weight(t_sel, t_up, t1w, t2w, t_down)
+    return sel, weight, theta, length, angles[-1]
+
+
+def _spread_roll(
+    t_up: float, t1: float, t2: float, t_down: float, times: FloatArray
+) -> tuple[float, float]:
+    """When the body turns through the loops: their drawing times ``[t1, t2]``, widened
+    round their middle to at least :data:`ROLL_MIN_FRAMES` output frames, within the hop."""
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    hop = t_down - t_up
+    least = min(hop * (1.0 - 2 * ROLL_EDGE), ROLL_MIN_FRAMES * step)
+    if t2 - t1 >= least:
+        return t1, t2
+    middle = 0.5 * (t1 + t2)
+    lo = min(max(middle - 0.5 * least, t_up + ROLL_EDGE * hop), t_down - ROLL_EDGE * hop - least)
+    return lo, lo + least
+
+
+def _roll_key_weight(
+    times: FloatArray, t_up: float, t1: float, t2: float, t_down: float
+) -> FloatArray:
+    """The keys' weight in a roll (eq 5.8): 1 at take-off, easing (Hermite ``h01``) to 0 as
+    the first loop begins, 0 through the loops, easing back to 1 at landing."""
+
+    def h01(x: FloatArray) -> FloatArray:
+        return hermite_basis(np.clip(x, 0.0, 1.0))[2]
+
+    w = np.zeros_like(times)
+    before = times < t1
+    after = times > t2
+    w[before] = 1.0 - h01((times[before] - t_up) / max(t1 - t_up, MIN_DURATION))
+    w[after] = h01((times[after] - t2) / max(t_down - t2, MIN_DURATION))
+    return w
+
+
+# trajectory -------------------------------------------------------------------------------
+
+
+def _flight_point(curve: SpaceTimeCurve, u_contact: float, u_air: float) -> float:
+    """``s*`` at a take-off or landing: 0 (the lower tip) for shallow angles, rising to 0.5
+    (the middle) for a vertical one (§5.2.2). The angle is read towards the apex ``u_air``,
+    so a landing (``u_air`` before the contact) looks back along the curve."""
+    du = 0.25 * (u_air - u_contact)
+    a = curve.at(u_contact)
+    b = curve.at(u_contact + du)
+    d = b - a
+    angle = np.degrees(np.arctan2(-d[1], abs(d[0]) + TINY))  # above the canvas horizontal
+    angle = float(np.clip(angle, 0.0, 90.0))
+    if angle <= SHALLOW_TAKEOFF_DEG:
+        return 0.0
+    return 0.5 * (angle - SHALLOW_TAKEOFF_DEG) / (90.0 - SHALLOW_TAKEOFF_DEG)
+
+
+def _sample_along(points: FloatArray, s_tip: FloatArray, at: FloatArray) -> FloatArray:
+    """Points ``(T, 2)`` at distance-from-tip parameters ``at (T,)`` of lines ``(T, S, 2)``."""
+    order = np.argsort(s_tip)
+    s_sorted = s_tip[order]
+    idx = np.clip(np.searchsorted(s_sorted, at, side="right") - 1, 0, len(s_sorted) - 2)
+    span = s_sorted[idx + 1] - s_sorted[idx]
+    frac = np.clip((at - s_sorted[idx]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    rows = np.arange(points.shape[0])
+    a = points[rows, order[idx]]
+    b = points[rows, order[idx + 1]]
+    return a * (1 - frac)[:, None] + b * frac[:, None]
+
+
+def _centroid(points: FloatArray) -> FloatArray:
+    """Centres of mass ``(T, 2)`` of polylines ``(T, S, 2)`` (uniform density along them)."""
+    mid = 0.5 * (points[:, 1:] + points[:, :-1])
+    w = np.linalg.norm(np.diff(points, axis=1), axis=-1)
+    total = w.sum(axis=1, keepdims=True)
+    flat = total[:, 0] <= ZERO_LENGTH_PX
+    w = np.where(flat[:, None], 1.0, w)
+    return np.sum(mid * w[..., None], axis=1) / np.sum(w, axis=1, keepdims=True)
+
+
+def _ballistic(
+    times: FloatArray,
+    t1: float,
+    t_air: float,
+    t2: float,
+    p1: FloatArray,
+    p_air: FloatArray,
+    p2: FloatArray,
+) -> FloatArray:
+    """A ballistic trajectory ``(T, 2)`` through ``p1`` at ``t1``, ``p_air`` at ``t_air`` and
+    ``p2`` at ``t2``.
+
+    Across the travel direction (``p1 → p2``) it is the parabola through the three points.
+    Along it, it is that parabola too when it moves monotonically from ``p1`` to ``p2``,
+    else uniform motion (a ballistic body never moves backwards).
+    """
+    travel = p2 - p1
+    n = float(np.linalg.norm(travel))
+    along = travel / n if n > ZERO_TRAVEL_PX else np.array([1.0, 0.0])
+    across = np.array([-along[1], along[0]])
+    ts = np.array([t1, t_air, t2])
+    if not (t1 < t_air < t2):
+        ts[1] = 0.5 * (t1 + t2)
+    pts = np.stack([p1, p_air, p2])
+    a_vals, c_vals = pts @ along, pts @ across
+    c = np.polyval(np.polyfit(ts, c_vals, 2), times)
+    coeffs = np.polyfit(ts, a_vals, 2)
+    # The parabola's turning point, if inside the hop, would make it go back.
+    monotone = True
+    if abs(coeffs[0]) > FLAT_PARABOLA:
+        vertex = -coeffs[1] / (2 * coeffs[0])
+        monotone = not (t1 < vertex < t2)
+    a = (
+        np.polyval(coeffs, times)
+        if monotone
+        else np.interp(times, [t1, t2], [a_vals[0], a_vals[2]])
+    )
+    return a[:, None] * along + c[:, None] * across

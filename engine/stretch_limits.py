@@ -1,0 +1,57 @@
+"""Squash-and-stretch limits: a dynamic line's length held within ``[lo, hi]`` times the
+body's projected rest length, smoothly.
+
+A stroke can ask for any length — a pen dashing across the canvas stretches a
+path-following body five times, an outline traced from SVG seven — and an animator wants
+squash and stretch, not a body pulled into a string. The limit is soft: in log length
+ratio ``x = log r`` it is the identity between the knees and saturates towards ``log lo``
+and ``log hi`` with ``tanh`` beyond them (C1 everywhere: no kink where a limit starts to
+bite). Each frame's line is scaled about one of its points (the anchor), its shape kept.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .tolerances import ZERO_LENGTH_PX
+
+FloatArray = NDArray[np.float64]
+
+#: Body length within [0.5, 2.0] times its rest length unless ``--stretch-limits`` says.
+DEFAULT_STRETCH_LIMITS = (0.5, 2.0)
+#: The knees sit this fraction of the half-range (in log ratio) inside each limit.
+KNEE_FRACTION = 0.2
+
+
+def soft_limit(ratio: FloatArray, lo: float, hi: float) -> FloatArray:
+    """``ratio`` (> 0) pulled smoothly into ``[lo, hi]``: unchanged between the knees,
+    approaching the limits asymptotically beyond them, C1."""
+    x = np.log(np.maximum(np.asarray(ratio, dtype=np.float64), 1e-12))
+    a, b = math.log(lo), math.log(hi)
+    knee = KNEE_FRACTION * (b - a) / 2.0
+    top, bottom = b - knee, a + knee
+    out = x.copy()
+    high, low = x > top, x < bottom
+    out[high] = top + knee * np.tanh((x[high] - top) / knee)
+    out[low] = bottom + knee * np.tanh((x[low] - bottom) / knee)
+    return np.exp(out)
+
+
+def limit_stretch(
+    points: FloatArray, rest_px: float, limits: tuple[float, float], anchor: int
+) -> tuple[FloatArray, float, float]:
+    """Lines ``(T, S, 2)`` scaled about their point ``anchor`` so that each frame's length
+    over ``rest_px`` lies within ``limits`` (see :func:`soft_limit`). Returns the lines and
+    the smallest and largest ratio asked for."""
+    lengths = np.linalg.norm(np.diff(points, axis=1), axis=-1).sum(axis=1)
+    rest = max(rest_px, ZERO_LENGTH_PX)
+    ratio = lengths / rest
+    lo, hi = limits
+    wanted = soft_limit(np.maximum(ratio, 1e-12), lo, hi)
+    scale = np.where(lengths > ZERO_LENGTH_PX, wanted / np.maximum(ratio, 1e-12), 1.0)
+    pivot = points[:, anchor : anchor + 1, :]
+    limited = pivot + (points - pivot) * scale[:, None, None]
+    return limited, float(ratio.min()), float(ratio.max())
