@@ -10,7 +10,10 @@ stroke's view (DESIGN.md "Mapping, orientation, offsets and several lines"):
   normalised to [0, 1];
 - each pair of consecutive groups is a *segment*, rotated at the group nearer the root;
   where the root is inside the path it has two segments, and the one more parallel to the
-  projected rest chord ``to − from`` is matched while the other is an *offset*;
+  projected rest chord ``to − from`` is matched while the other is an *offset* — except
+  where the root has children off the line and does not carry the whole body (the chest
+  of an arms line): the line does not turn it, both its segments are offsets, and each
+  branch is matched from its first joint (:func:`_keeps_its_root`);
 - a segment whose projected rest length is under 0.1 % of the line's is *degenerate*
   (a bone pointing at the camera): it keeps its rest rotation and takes no stretch.
 """
@@ -321,7 +324,13 @@ def plan_body_line(
     if root_group < len(groups_sorted) - 1:
         root_children.append(root_group + 1)
     segments: list[Segment] = []
-    if len(root_children) == 2:
+    if len(root_children) == 2 and _keeps_its_root(skeleton, path, groups_sorted, root_group):
+        # Both branches hang off a root this line does not turn (an arms line through the
+        # chest): each is an offset carried by the root's pose from the lines above (or
+        # rest), and each branch is matched from its first joint outwards.
+        for child_g in root_children:
+            segments.append(segment(root_group, child_g, offset=True))
+    elif len(root_children) == 2:
         chord = rest_chord / max(np.linalg.norm(rest_chord), TINY)
 
         def parallelism(child_g: int) -> float:
@@ -356,6 +365,37 @@ def plan_body_line(
         rest_chord=rest_chord,
         label=label,
     )
+
+
+def _keeps_its_root(
+    skeleton: Skeleton,
+    path: list[int],
+    groups: tuple[tuple[int, ...], ...],
+    root_group: int,
+) -> bool:
+    """Whether a line whose root lies inside its path leaves that root unturned
+    (DESIGN.md "Decisions added 2026-12-15": a line rotates only its own branches).
+
+    It does when turning the root would swing joints off the line (the neck and head for an
+    arms line through the chest), unless the root carries the whole body — every ancestor's
+    other children are leaves (a rig's ``Root`` or IK targets above the hips), so no line
+    above can pose it and the offset rule (Fig 3-5) holds there — or unless the line has
+    no segment beyond the root's two (a shoulder-to-shoulder line), which the root's turn
+    is then the only way to match.
+    """
+    if len(groups) <= 3:
+        return False
+    on_line = set(path)
+    root_members = groups[root_group]
+    if not any(c not in on_line for j in root_members for c in skeleton.children(j)):
+        return False  # nothing off the line to swing
+    joint = root_members[0]
+    parent = int(skeleton.parents[joint])
+    while parent >= 0:
+        if any(c != joint and skeleton.children(c) for c in skeleton.children(parent)):
+            return True  # a branch above: the root is a limb's, not the body's
+        joint, parent = parent, int(skeleton.parents[parent])
+    return False
 
 
 def nearest_chain(
