@@ -25,6 +25,7 @@ from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
+from .facing import front_end, looks_along_up, turned_around
 from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
@@ -56,6 +57,9 @@ class PlannedLine:
         Position of its first stroke in the file (ties of root depth are broken by it).
     curve : StrokeClassification or None
         The space-time curve that drives it instead of keys.
+    lead_to : bool or None
+        For a path: whether its ``to`` end leads (set where the character turns to face
+        its travel, :func:`face_travel`); None leaves it to the orientation rule.
     """
 
     line: BodyLine
@@ -63,6 +67,7 @@ class PlannedLine:
     keys: tuple[Stroke, ...]
     order: int
     curve: StrokeClassification | None = None
+    lead_to: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -89,13 +94,20 @@ class StrokePlan:
 
 @dataclass(frozen=True)
 class ConvertResult:
-    """A clip and what the user should hear about how it was made."""
+    """A clip and what the user should hear about how it was made.
+
+    ``turned`` says the character was yawed 180° to face its path's travel
+    (:func:`face_travel`): ``lines`` were planned and ``pose`` matched on that turned rest
+    pose, ``rest``.
+    """
 
     clip: Clip
     lines: tuple[PlannedLine, ...]
     pose: MatchedPose
     report: ClipReport
     warnings: tuple[str, ...]
+    turned: bool = False
+    rest: Skeleton | None = None
 
 
 def resolve_views(
@@ -155,9 +167,15 @@ def classify_strokes(
     view = default_view or "front"
     if skeleton is not None:
         views, view = resolve_views(sketch, skeleton, default_view)
-    plans, _, warnings = _plan(
+    plans, planned, warnings = _plan(
         sketch, sketch.strokes, skeleton, views, view, default_body_line, list_unsupported=True
     )
+    if skeleton is not None:
+        rest = face_travel(skeleton, planned)
+        if rest is not skeleton:  # planned as convert plans it: on the turned character
+            plans, _, warnings = _plan(
+                sketch, sketch.strokes, rest, views, view, default_body_line, list_unsupported=True
+            )
     return plans, warnings
 
 
@@ -297,6 +315,8 @@ def _plan(
             continue
         draft.keys.append(stroke)
         plans.append(StrokePlan(raw, classified, line))
+        if is_reversed(stroke, line):
+            warnings.append(reversed_key_warning(stroke, line, skeleton))
 
     depths = skeleton.depths() if skeleton is not None else None
     planned: list[PlannedLine] = []
@@ -366,14 +386,33 @@ def _key_time(stroke: Stroke) -> float:
     return float(stroke.key_time)
 
 
+def is_reversed(stroke: Stroke, line: BodyLine) -> bool:
+    """Whether the orientation rule turns a key stroke end for end (DESIGN.md "Mapping,
+    orientation"): ``(last − first) · (to − from)_projected < 0``, unless the stroke says
+    ``"orient": "as-drawn"``."""
+    points = stroke.points
+    return (
+        stroke.orient != ORIENT_AS_DRAWN and float((points[-1] - points[0]) @ line.rest_chord) < 0
+    )
+
+
+def reversed_key_warning(stroke: Stroke, line: BodyLine, skeleton: Skeleton) -> str:
+    """The one line that says the orientation rule turned a key end for end (a head-down
+    key is turned upright), naming the stroke."""
+    first, last = (skeleton.names[line.joints[i]] for i in (0, -1))
+    return (
+        f"{stroke.where}: key drawn from the {last} end towards {first}, against body line "
+        f"{line.label}; it is turned end for end so {first} is at its first point "
+        '("orient": "as-drawn" keeps it as drawn)'
+    )
+
+
 def oriented_points(stroke: Stroke, line: BodyLine) -> FloatArray:
     """The stroke's samples with ``s = 0`` at the body line's ``from`` joint (DESIGN.md
-    orientation rule): reversed when ``(last − first) · (to − from)_projected < 0``, unless
-    the stroke says ``"orient": "as-drawn"``."""
-    points = stroke.points
-    if stroke.orient != ORIENT_AS_DRAWN and float((points[-1] - points[0]) @ line.rest_chord) < 0:
-        return points[::-1].copy()
-    return points
+    orientation rule, :func:`is_reversed`)."""
+    if is_reversed(stroke, line):
+        return stroke.points[::-1].copy()
+    return stroke.points
 
 
 def line_parameters(line: BodyLine, n_uniform: int) -> FloatArray:
@@ -422,7 +461,9 @@ def build_dynamic_lines(
             try:
                 if hops[0].behaviour == PATH:
                     as_drawn = planned.curve.stroke.orient == ORIENT_AS_DRAWN
-                    points = path_line(curve, planned.line, s, times, as_drawn=as_drawn)
+                    points = path_line(
+                        curve, planned.line, s, times, as_drawn=as_drawn, lead_to=planned.lead_to
+                    )
                 else:
                     analysis = planned.curve.analysis
                     assert analysis is not None
@@ -469,6 +510,15 @@ def convert_sketch(
     lines, warnings = plan_lines(
         sketch, strokes, skeleton, views, default_view, options.default_body_line
     )
+    rest = face_travel(skeleton, lines)
+    turned = rest is not skeleton
+    if turned:
+        lines, warnings = plan_lines(
+            sketch, strokes, rest, views, default_view, options.default_body_line
+        )
+        lines[0] = dataclasses.replace(lines[0], lead_to=front_end(skeleton, lines[0].line) > 0)
+    elif lines and looks_along_up(lines[0].view) and _travels_tail_first(skeleton, lines[0]):
+        lines[0] = dataclasses.replace(lines[0], lead_to=front_end(skeleton, lines[0].line) > 0)
     times = output_times(lines, fps) if lines else np.zeros(1)
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
@@ -477,7 +527,7 @@ def convert_sketch(
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
         for p, d in zip(lines, dynamic, strict=True)
     ]
-    pose = match_skeleton(skeleton, targets, stretch=options.stretch != STRETCH_OFF)
+    pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
     if not (np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations))):
         perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
         raise InputError(
@@ -509,7 +559,54 @@ def convert_sketch(
         pose=pose,
         report=report,
         warnings=tuple(warnings),
+        turned=turned,
+        rest=rest,
     )
+
+
+def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:
+    """Whether a line's space-time path, left to the orientation rule, would lead with the
+    character's back end: a path (not ``"orient": "as-drawn"``) on a line that runs front to
+    back (:func:`front_end`) whose travel the rest chord points against the facing."""
+    curve = planned.curve
+    if curve is None or curve.hops[0].behaviour != PATH or curve.stroke.orient == ORIENT_AS_DRAWN:
+        return False
+    front = front_end(skeleton, planned.line)
+    if front == 0:
+        return False
+    points = line_curve(planned).points
+    to_leads = float((points[-1] - points[0]) @ planned.line.rest_chord) >= 0
+    return to_leads != (front > 0)
+
+
+def face_travel(skeleton: Skeleton, lines: Sequence[PlannedLine]) -> Skeleton:
+    """The rest pose to match against: ``skeleton`` itself, or, where the primary line is a
+    path the orientation rule would run tail first, the character yawed 180° about its up
+    axis through that line's root (:func:`turned_around`), so it faces its travel and the
+    head leads (DESIGN.md "Decisions added 2026-12-15").
+
+    The turn is decided here, before the lines' mappings are fixed, because it changes them
+    (the projected rest chord mirrors left-right); the caller re-plans every line on the
+    turned rest pose. Only the primary line turns the character (its root carries the
+    whole body); a secondary path keeps the orientation rule. No turn is made in a view
+    looking along the up axis (the caller lets the head lead there by the choice of the
+    leading end, a yaw being a turn in the drawing plane) nor where the turn would not
+    make the rest chord point along the travel (a line seen end-on, as from the front).
+    """
+    if not lines or not _travels_tail_first(skeleton, lines[0]):
+        return skeleton
+    primary = lines[0]
+    if looks_along_up(primary.view):
+        return skeleton
+    rest = skeleton.rest_positions()
+    turned = turned_around(skeleton, rest[primary.line.root])
+    turned_rest = turned.rest_positions()
+    ends = primary.view.project(turned_rest[[primary.line.joints[0], primary.line.joints[-1]]])
+    points = line_curve(primary).points
+    to_leads = float((points[-1] - points[0]) @ (ends[1] - ends[0])) >= 0
+    if to_leads != (front_end(skeleton, primary.line) > 0):
+        return skeleton
+    return turned
 
 
 def body_line_lengths(skeleton: Skeleton, clip: Clip, path: Sequence[int]) -> FloatArray:

@@ -130,9 +130,17 @@ def lower_tip_is_from(line: BodyLine) -> bool:
 
 
 def path_line(
-    curve: SpaceTimeCurve, line: BodyLine, s: FloatArray, times: FloatArray, *, as_drawn: bool
+    curve: SpaceTimeCurve,
+    line: BodyLine,
+    s: FloatArray,
+    times: FloatArray,
+    *,
+    as_drawn: bool,
+    lead_to: bool | None = None,
 ) -> FloatArray:
-    """Path-following dynamic line ``(T, S, 2)`` (eqs 5.4–5.6)."""
+    """Path-following dynamic line ``(T, S, 2)`` (eqs 5.4–5.6); ``lead_to`` (when not None)
+    says which end leads instead of the orientation rule (a character turned to face its
+    travel, engine/facing.py)."""
     b = window_scale(line, curve)
     if b >= 1.0:
         raise InputError(
@@ -140,6 +148,8 @@ def path_line(
             f"(the body spans {b:.2f} times the curve's length); draw a longer path"
         )
     forward = as_drawn or float((curve.points[-1] - curve.points[0]) @ line.rest_chord) >= 0
+    if lead_to is not None and not as_drawn:
+        forward = lead_to
     sigma = s if forward else 1.0 - s
     tau = curve.u_at(times)
     w = (1.0 - b) * tau[:, None] + b * sigma[None, :]  # eq 5.5 (erratum)

@@ -21,7 +21,7 @@ from support import (
 
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
-from sketchanim.engine.pipeline import convert_sketch, oriented_points
+from sketchanim.engine.pipeline import convert_sketch, is_reversed, oriented_points
 from sketchanim.engine.skeleton import maximal_chains, tree_path
 from sketchanim.engine.strokes import arc_length_parameter, sample_polyline
 from sketchanim.engine.transforms import axis_rotation_matrices
@@ -139,10 +139,13 @@ def test_every_rig_follows_its_strokes_exactly(rig):
             end=b,
         )
         result = convert_sketch(sketch_of(k0, k1), skeleton, ConvertOptions(fps=10))
-        assert result.warnings == ()
         positions = joint_positions(skeleton, result.clip)
         assert np.all(np.isfinite(positions))
         planned = result.lines[0]
+        # Where the orientation rule turns a key end for end (k1 is drawn from the other
+        # end), it says so; nothing else is warned about.
+        flipped = [f"stroke {k.id!r}: key drawn" for k in (k0, k1) if is_reversed(k, planned.line)]
+        assert [w[: len("stroke 'k0': key drawn")] for w in result.warnings] == flipped
         for frame, stroke in ((0, k0), (result.clip.n_frames - 1, k1)):
             err = matched_segment_errors(
                 planned.line,
