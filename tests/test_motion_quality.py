@@ -1,0 +1,220 @@
+"""Issue 9's motion-quality properties, asserted on the output of ``convert``: on the
+fixtures' space-time strokes and on seeded hand-timed strokes (tests/hand_timed.py) on the
+lamp, the worm, the humanoid and the dragon.
+
+Properties (tests/motion_metrics.py, the issue's default limits):
+
+- ``turns``: no body-line bone turns more than 90° between two output frames;
+- ``fast``: at most 2 % of frame steps turn one more than 60°;
+- ``length``: the projected body length stays within [0.5, 2.0] of rest;
+- ``rolls``: every loop of a roll hop turns the body once (360° ± 90° per loop) the way
+  the loop was drawn, with no backwards turn or unwinding over 90°;
+- ``hops``: a generated stroke's hops are classified as drawn (shallow hops with pauses
+  are bounces, loops of any size are loops);
+- ``timing``: drawn 2× faster or 2× slower, the poses at corresponding times are within
+  1 % of the body length;
+- ``scale``: drawn ×0.25 or ×4 about the canvas centre (views zoomed to match), the same
+  classification and poses within 1 % of the body length.
+
+Where today's engine breaks a property the case is a strict xfail whose reason holds the
+number measured when it was marked: a fix turns it into an XPASS, which fails the suite
+until the mark is removed. The full experiment is ``python tests/measure_motion.py``.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import hand_timed
+import motion_metrics as mm
+import pytest
+from conftest import FIXTURES
+
+from sketchanim.engine.pipeline import ConvertResult, convert_sketch
+from sketchanim.engine.skeleton import Skeleton
+from sketchanim.engine.sketch import Sketch
+from sketchanim.formats.strokes_json import read_sketch_json
+
+FIXTURE_CASES = {
+    "lamp_hops": "lamp.glb",
+    "worm_roll": "worm.glb",
+    "worm_bounce_roll_bounce": "worm.glb",
+    "dragon_path": "dragon.glb",
+    "dragon_flight": "dragon.glb",
+}
+WITH_LOOPS = ("worm_roll", "worm_bounce_roll_bounce")
+RIGS = ("lamp", "worm", "humanoid", "dragon")
+#: Generated strokes per rig: four bounces (one shallow) and four rolls (one, two and
+#: three loops in a hop among them), about 0.1 s of conversions each with its transforms.
+PER_RIG = 8
+SEED = 90
+
+
+@cache
+def generated(rig: str) -> tuple[hand_timed.HandTimed, ...]:
+    return tuple(hand_timed.sample(PER_RIG, seed=SEED + RIGS.index(rig), rigs=(rig,)))
+
+
+def check_result(
+    skeleton: Skeleton, sketch: Sketch, result: ConvertResult, loops=None
+) -> dict[str, str]:
+    """What breaks each property on one drawing ("" when it holds)."""
+    summary = mm.summarise(skeleton, result, loops_per_hop=loops)
+    low, high = summary.length_range
+    failed = [r for r in summary.rolls if not r.rolls_once_per_loop]
+    timing = max(
+        mm.pose_difference(skeleton, result, convert_sketch(hand_timed.time_scaled(sketch, k),
+                                                            skeleton), k)
+        for k in (0.5, 2.0)
+    )  # fmt: skip
+    scaled = [
+        convert_sketch(hand_timed.space_scaled(sketch, k, skeleton), skeleton) for k in (0.25, 4)
+    ]
+    moved = max(mm.pose_difference(skeleton, result, r) for r in scaled)
+    reclassified = [mm.behaviours(r) for r in scaled if mm.behaviours(r) != summary.behaviours]
+    return {
+        "turns": f"turns {summary.max_turn_deg:.0f}°" * (summary.max_turn_deg > mm.MAX_TURN_DEG),
+        "fast": f"{100 * summary.fast_fraction:.1f} % > 60°"
+        * (summary.fast_fraction > mm.MAX_FAST_FRACTION),
+        "length": f"length {low:.2f}–{high:.2f}"
+        * (low < mm.STRETCH_LIMITS[0] or high > mm.STRETCH_LIMITS[1]),
+        "rolls": ", ".join(
+            f"{r.revolution_deg:+.0f}°/{r.loops} loop (back {r.backwards_deg:.0f}°, "
+            f"unwinds {r.unwinding_deg:.0f}°)"
+            for r in failed
+        ),
+        "timing": f"{timing:.3f} body lengths" * (timing > mm.INVARIANCE),
+        "scale": (f"reclassified {reclassified[0]} " if reclassified else "")
+        + f"{moved:.3f} body lengths" * (moved > mm.INVARIANCE),
+    }
+
+
+@cache
+def fixture_problems(name: str) -> dict[str, str]:
+    skeleton = hand_timed.character(FIXTURE_CASES[name]).skeleton
+    sketch = read_sketch_json(FIXTURES / "strokes" / f"{name}.json")
+    return check_result(skeleton, sketch, convert_sketch(sketch, skeleton))
+
+
+@cache
+def rig_problems(rig: str) -> dict[str, str]:
+    """Per property, the generated strokes of ``rig`` that break it (count and worst)."""
+    skeleton = hand_timed.character(hand_timed.RIGS[rig].file).skeleton
+    found: dict[str, list[str]] = {}
+    strokes = generated(rig)
+    for stroke in strokes:
+        sketch = stroke.sketch()
+        result = convert_sketch(sketch, skeleton)
+        hops = result.lines[0].curve.behaviours
+        classified = hops == stroke.label
+        problems = check_result(
+            skeleton, sketch, result, loops=stroke.loops if classified else None
+        )
+        problems["hops"] = "" if classified else f"{'+'.join(hops)} for {'+'.join(stroke.label)}"
+        if not classified and "roll" in stroke.label:
+            problems["rolls"] = problems["rolls"] or "rolls not found"
+        for key, why in problems.items():
+            if why:
+                found.setdefault(key, []).append(f"{stroke.name}: {why}")
+    return {key: f"{len(v)}/{len(strokes)}, e.g. {v[0]}" for key, v in found.items()}
+
+
+PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
+
+#: Measured on main at 9f34bf2 (issue 9 open): what each failing case does today.
+FIXTURE_XFAIL: dict[tuple[str, str], str] = {
+    ("lamp_hops", "fast"): "4.1 % > 60°",
+    ("lamp_hops", "scale"): "1.339 body lengths",
+    ("worm_roll", "length"): "length 0.35–1.96",
+    ("worm_roll", "rolls"): "+134°/1 loop (back 20°, unwinds 67°)",
+    ("worm_roll", "scale"): "0.995 body lengths",
+    ("worm_bounce_roll_bounce", "turns"): "turns 104°",
+    ("worm_bounce_roll_bounce", "rolls"): "+48°/1 loop (back 0°, unwinds 78°)",
+    ("worm_bounce_roll_bounce", "scale"): "1.772 body lengths",
+}
+RIG_XFAIL: dict[tuple[str, str], str] = {
+    ("lamp", "turns"): "4/8, e.g. lamp:roll: turns 145°",
+    ("lamp", "fast"): "4/8, e.g. lamp:roll: 21.1 % > 60°",
+    ("lamp", "length"): "6/8, e.g. lamp:bounce+bounce: length 0.34–1.09",
+    ("lamp", "rolls"): "3/8, e.g. lamp:roll: +806°/1 loop (back 0°, unwinds 0°)",
+    ("lamp", "scale"): "4/8, e.g. lamp:bounce+bounce: 0.693 body lengths",
+    ("lamp", "hops"): "2/8, e.g. lamp:bounce+bounce+bounce: bounce+bounce for bounce+bounce+bounce",
+    ("worm", "turns"): "4/8, e.g. worm:bounce+bounce: turns 159°",
+    ("worm", "fast"): "5/8, e.g. worm:bounce+bounce: 4.8 % > 60°",
+    ("worm", "length"): "6/8, e.g. worm:bounce+bounce: length 0.44–1.16",
+    ("worm", "rolls"): "4/8, e.g. worm:roll: +116°/1 loop (back 0°, unwinds 58°)",
+    ("worm", "scale"): "4/8, e.g. worm:bounce+bounce: 0.603 body lengths",
+    (
+        "worm",
+        "hops",
+    ): "2/8, e.g. worm:bounce+bounce+bounce+bounce: path for bounce+bounce+bounce+bounce",
+    ("humanoid", "turns"): "3/8, e.g. humanoid:bounce+bounce+bounce: turns 113°",
+    ("humanoid", "fast"): "2/8, e.g. humanoid:bounce+bounce+bounce+bounce: 36.9 % > 60°",
+    ("humanoid", "length"): "5/8, e.g. humanoid:bounce+bounce+bounce: length 0.48–1.47",
+    ("humanoid", "rolls"): "4/8, e.g. humanoid:roll: +72°/1 loop (back 0°, unwinds 83°)",
+    ("humanoid", "scale"): "4/8, e.g. humanoid:bounce+bounce: 0.830 body lengths",
+    (
+        "humanoid",
+        "hops",
+    ): "2/8, e.g. humanoid:bounce+bounce+bounce: bounce+bounce for bounce+bounce+bounce",
+    ("dragon", "turns"): "4/8, e.g. dragon:bounce+bounce+bounce: turns 137°",
+    ("dragon", "fast"): "6/8, e.g. dragon:bounce+bounce: 3.2 % > 60°",
+    ("dragon", "length"): "7/8, e.g. dragon:bounce+bounce: length 0.28–0.96",
+    ("dragon", "rolls"): "2/8, e.g. dragon:bounce+rollx3: +44°/3 loop (back 21°, unwinds 66°)",
+    ("dragon", "scale"): "4/8, e.g. dragon:bounce+bounce: 0.647 body lengths",
+    ("dragon", "hops"): "2/8, e.g. dragon:bounce+rollx3: roll for bounce+roll",
+}
+
+
+def cases(names, properties, known) -> list:
+    out = []
+    for name in names:
+        for prop in properties:
+            if prop == "rolls" and name not in WITH_LOOPS and name in FIXTURE_CASES:
+                continue
+            why = known.get((name, prop))
+            marks = [pytest.mark.xfail(strict=True, reason=f"issue 9: {why}")] if why else []
+            out.append(pytest.param(name, prop, marks=marks, id=f"{name}-{prop}"))
+    return out
+
+
+@pytest.mark.parametrize("name, prop", cases(FIXTURE_CASES, PROPERTIES, FIXTURE_XFAIL))
+def test_fixture_motion_quality(name, prop):
+    assert not fixture_problems(name)[prop], fixture_problems(name)[prop]
+
+
+@pytest.mark.parametrize("name, prop", cases(RIGS, (*PROPERTIES, "hops"), RIG_XFAIL))
+def test_hand_timed_motion_quality(name, prop):
+    problem = rig_problems(name).get(prop, "")
+    assert not problem, problem
+
+
+def test_the_sample_covers_what_the_issue_asks_for():
+    """Bounces and rolls on every rig; hops 1.2–3 bodies long, unequal within a stroke;
+    take-offs down to 30°; several loops in a hop; dwells of 0–0.15 s; 60–240 Hz."""
+    strokes = [s for rig in RIGS for s in generated(rig)]
+    assert {s.rig for s in strokes} == set(RIGS)
+    spans = [x for s in strokes for x in s.spans]
+    assert 1.2 <= min(spans) and max(spans) <= 3.0
+    assert all(len(set(s.spans)) == len(s.spans) for s in strokes)
+    assert min(x for s in strokes for x in s.takeoffs_deg) < 40.0
+    assert max(n for s in strokes for n in s.loops) >= 3
+    dwells = [d for s in strokes for d in s.dwells]
+    assert dwells and 0.0 <= min(dwells) and max(dwells) <= 0.15
+    rates = {s.rate_hz for s in strokes}
+    assert min(rates) >= 60.0 and max(rates) <= 240.0 and len(rates) > 2
+    for s in strokes:
+        span = s.times[-1] - s.times[0]
+        assert s.constant_times[-1] - s.constant_times[0] == pytest.approx(span)
+
+
+def test_pose_difference_compares_corresponding_times():
+    """The dragon's path drawn 2× slower is the same motion at twice the times: zero at the
+    right correspondence, and far from zero when the times are not mapped."""
+    skeleton = hand_timed.character("dragon.glb").skeleton
+    sketch = read_sketch_json(FIXTURES / "strokes" / "dragon_path.json")
+    original = convert_sketch(sketch, skeleton)
+    slower = convert_sketch(hand_timed.time_scaled(sketch, 2.0), skeleton)
+    assert slower.clip.duration == pytest.approx(2.0 * original.clip.duration)
+    assert mm.pose_difference(skeleton, original, slower, 2.0) < 1e-9
+    assert mm.pose_difference(skeleton, original, slower, 1.0) > 0.5
