@@ -26,6 +26,17 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "lamp.glb",
         ["--sheet", "4x2", "--size", "320x240"],
     ),
+    # The bounces and rolls of issue 9: regenerated once its fixes land, to show them.
+    "worm_roll_sheet.png": (
+        "worm_roll.json",
+        "worm.glb",
+        ["--sheet", "5x2", "--size", "320x240"],
+    ),
+    "worm_bounce_roll_bounce_sheet.png": (
+        "worm_bounce_roll_bounce.json",
+        "worm.glb",
+        ["--sheet", "5x2", "--size", "320x240"],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",
