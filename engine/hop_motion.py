@@ -23,7 +23,8 @@ A stroke split into hops at its cusps (contacts) is turned into a dynamic line o
 - **roll**: over a hop holding loops, a path-following line (eq 5.4) runs through them: its
   window, a fraction of each loop's own length (so a loop smaller than the body rolls it
   too, the shape scaled up to the body's length), turns once per loop in the loop's
-  direction. It is blended with the take-off and landing keys by the Hermite weight of eq
+  direction (over at least :data:`ROLL_SPREAD` of the hop). It is blended with the
+  take-off and landing keys by the Hermite weight of eq
   5.8; the landing key's winding is the take-off's plus the loops' turns, so the body never
   unwinds; the line's centre of mass flies the ballistic trajectory.
 
@@ -66,10 +67,12 @@ MAX_SQUASH = 0.35
 FULL_DWELL_FRACTION = 0.25
 #: A roll's path-following window spans at most this fraction of a loop's arc length.
 LOOP_WINDOW_FRACTION = 0.5
-#: The body turns through a hop's loops over their drawing time, but at least this many
-#: output frames (a loop dashed off in a tenth of a second would otherwise spin the body a
-#: third of a turn per frame at 30 fps): the one limit on a roll's timing invariance...
-ROLL_MIN_FRAMES = 8
+#: The body turns through a hop's loops over their drawing time, but over at least this
+#: fraction of the hop, plus this much per loop (a loop dashed off in a tenth of a second
+#: would otherwise spin the body a third of a turn per frame at 30 fps); fractions, so
+#: timing stays scale-free...
+ROLL_SPREAD = 0.3
+ROLL_SPREAD_PER_LOOP = 0.25
 #: ...leaving this fraction of the hop at each end to blend from and to the keys.
 ROLL_EDGE = 0.1
 #: Samples of the dense time grid a roll's winding is unwrapped on.
@@ -142,17 +145,18 @@ def hop_line(
             rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, angles[i_up],
                                 times, keys[i_up].time, keys[i_down].time)  # fmt: skip
             rolls[h] = rolled[:4]
-            # The landing after a roll: past the winding the path through the loops ends
-            # with, the way the loops turn (canvas y is down: a counter-clockwise loop turns
-            # the angles negatively), so the body keeps rolling onto its feet and never
-            # unwinds.
+            # The landing after a roll: one revolution per loop from the take-off, the way
+            # the loops turn (canvas y is down: a counter-clockwise loop turns the angles
+            # negatively), never turning back from where the path through them ends.
             turning = sum(loop.turn for loop in loops)
             spin = (
                 -float(np.sign(turning))
                 if turning
                 else float(np.sign(np.mean(rolled[4]) - np.mean(angles[i_up])) or -1.0)
             )
-            angles[i_down] = _continue_turning(angles[i_down], rolled[4], spin)
+            angles[i_down] = _landing_winding(
+                angles[i_down], angles[i_up], rolled[4], spin, max(abs(turning), 1)
+            )
         else:
             angles[i_down] = _through_up(angles[i_up], angles[i_down], upright)
 
@@ -402,17 +406,33 @@ def _through_up(before: FloatArray, after: FloatArray, upright: float) -> FloatA
 # rolls ------------------------------------------------------------------------------------
 
 
-#: After a roll a landing may sit this far back against the roll's turn (a settle, not an
-#: unwinding) rather than a turn of nearly a revolution more.
+#: After a roll a landing may sit this far back against the roll's turn from where the path
+#: through the loops ends (a settle, not an unwinding).
 SETTLE_BACK_RAD = np.pi / 3
 
 
-def _continue_turning(angles: FloatArray, reference: FloatArray, spin: float) -> FloatArray:
-    """``angles`` shifted by whole turns to lie the least way past ``reference`` in the
-    direction ``spin`` (+1 or −1), allowing a step back of up to :data:`SETTLE_BACK_RAD`."""
-    gap = float(np.mean(angles - reference)) * spin
-    turns = np.floor((gap + SETTLE_BACK_RAD) / (2 * np.pi))
-    return angles - spin * 2 * np.pi * turns
+def _landing_winding(
+    landing: FloatArray, take_off: FloatArray, path_end: FloatArray, spin: float, loops: int
+) -> FloatArray:
+    """The landing key after a roll, shifted by whole turns: of the windings that do not
+    turn back from where the path through the loops ends by more than
+    :data:`SETTLE_BACK_RAD` (no unwinding), the one whose turn from the take-off is nearest
+    one revolution per loop in the direction ``spin`` (+1 or −1)."""
+    start, end = float(np.mean(take_off)), float(np.mean(path_end))
+    base = float(np.mean(landing))
+    best, best_cost = 0, np.inf
+    for k in range(-loops - 2, loops + 3):
+        mean = base + 2 * np.pi * k
+        back = -(mean - end) * spin  # > 0: turning back against the roll
+        if back > SETTLE_BACK_RAD:
+            continue
+        cost = abs((mean - start) * spin - 2 * np.pi * loops)
+        if cost < best_cost:
+            best, best_cost = k, cost
+    if not np.isfinite(best_cost):  # nothing settles: the least way on past the path's end
+        gap = (base - end) * spin
+        best = int(-spin * np.floor((gap + SETTLE_BACK_RAD) / (2 * np.pi)))
+    return landing + 2 * np.pi * best
 
 
 def _hop_loops(analysis: StrokeAnalysis, hop: Hop) -> list[Loop]:
@@ -447,7 +467,7 @@ def _roll_path(
     grid_t = np.linspace(t_up, t_down, ROLL_GRID)
     t1 = float(curve.clip_time(loops[0].u1))
     t2 = float(curve.clip_time(loops[-1].u2))
-    t1w, t2w = _spread_roll(t_up, t1, t2, t_down, times)
+    t1w, t2w = _spread_roll(t_up, t1, t2, t_down, len(loops))
     # The pen's time for each time of the roll: the loops' stretch of the drawing played
     # over [t1w, t2w] (monotone and C1), the rest of the hop squeezed round it.
     warp = PchipInterpolator([t_up, t1w, t2w, t_down], [t_up, t1, t2, t_down])
@@ -491,13 +511,13 @@ def _roll_path(
 
 
 def _spread_roll(
-    t_up: float, t1: float, t2: float, t_down: float, times: FloatArray
+    t_up: float, t1: float, t2: float, t_down: float, n_loops: int
 ) -> tuple[float, float]:
     """When the body turns through the loops: their drawing times ``[t1, t2]``, widened
-    round their middle to at least :data:`ROLL_MIN_FRAMES` output frames, within the hop."""
-    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    round their middle to at least :data:`ROLL_SPREAD` of the hop plus
+    :data:`ROLL_SPREAD_PER_LOOP` per loop, within it."""
     hop = t_down - t_up
-    least = min(hop * (1.0 - 2 * ROLL_EDGE), ROLL_MIN_FRAMES * step)
+    least = hop * min(1.0 - 2 * ROLL_EDGE, ROLL_SPREAD + ROLL_SPREAD_PER_LOOP * n_loops)
     if t2 - t1 >= least:
         return t1, t2
     middle = 0.5 * (t1 + t2)

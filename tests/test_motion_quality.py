@@ -125,11 +125,7 @@ PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
 FIXTURE_XFAIL: dict[tuple[str, str], str] = {
     ("lamp_hops", "fast"): "4.1 % > 60°",
     ("lamp_hops", "scale"): "1.339 body lengths",
-    ("worm_roll", "length"): "length 0.35–1.96",
-    ("worm_roll", "rolls"): "+134°/1 loop (back 20°, unwinds 67°)",
     ("worm_roll", "scale"): "0.995 body lengths",
-    ("worm_bounce_roll_bounce", "turns"): "turns 104°",
-    ("worm_bounce_roll_bounce", "rolls"): "+48°/1 loop (back 0°, unwinds 78°)",
     ("worm_bounce_roll_bounce", "scale"): "1.772 body lengths",
 }
 RIG_XFAIL: dict[tuple[str, str], str] = {
