@@ -8,15 +8,23 @@ speed changing along the stroke, a hook at either end — and splits the stroke 
 
 How:
 
+- every length is a fraction of the stroke's own size ``D`` (its bounding-box diagonal) or
+  arc length ``L``, every time a ratio with its own timing (engine/tolerances.py): the same
+  stroke scaled about any point, or drawn uniformly faster or slower, analyses the same;
 - the stroke is resampled at constant arc length and smoothed by a Gaussian at the pen's
-  jitter scale (pixels), so the geometry no longer depends on the sampling;
+  jitter scale ``σ`` (a fraction of ``D``), so the geometry no longer depends on the
+  sampling;
 - a cusp is a local maximum of the turn between the chords ``c(s) − c(s − δ)`` and
   ``c(s + δ) − c(s)`` above :attr:`AnalysisOptions.cusp_turn_deg`, with ``δ`` a few percent
-  of the stroke's length (a smooth curve turns little over δ, a reversal nearly 180°);
+  of the stroke's length (a smooth curve turns little over δ, a reversal nearly 180°); a
+  shallower corner (above :attr:`AnalysisOptions.paused_turn_deg`) is a cusp when the pen
+  pauses on it, for a time long against the stroke's own median speed;
 - a cusp within a hook's length of either end is a hook, and that end is trimmed;
 - self-intersections come from a k-d tree of segment midpoints (scipy's ``cKDTree``,
   ``O(n log n)``) and an exact segment test; a crossing closes a loop when the sub-curve
-  between its two passes encloses a real area (not a thin there-and-back) and holds no cusp;
+  between its two passes encloses a real area (not a thin there-and-back), whatever its
+  size against the stroke; round a sharp reversal it must be rounder, as noise crossing a
+  hairpin's two passes closes only a sliver, which is the cusp;
 - the dwell at a cusp is the time the pen spends within a small radius of it, read from
   the timestamps.
 
@@ -30,7 +38,25 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .tolerances import ARC_NUDGE_FRACTION, FAR_FROM_CUSP_S, NEIGHBOUR_SLACK_PX, PARALLEL_FRACTION
+from .tolerances import (
+    ARC_NUDGE_FRACTION,
+    CUSP_TURN_DEG,
+    HAIRPIN_LOOP_EFFICIENCY,
+    HOOK_FRACTION,
+    JITTER_FRACTION,
+    LOOP_EFFICIENCY,
+    MAX_JITTER_FRACTION,
+    NEIGHBOUR_SLACK_PX,
+    NOISE_JITTERS,
+    PARALLEL_FRACTION,
+    PAUSE_SCALES,
+    PAUSED_CUSP_TURN_DEG,
+    RESAMPLE_STEP_FRACTION,
+    SCALE_FRACTION,
+    SCALE_MAX_FRACTION,
+    SCALE_MIN_JITTERS,
+    TINY,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -42,31 +68,48 @@ BEHAVIOURS = (PATH, BOUNCE, ROLL)
 
 @dataclass(frozen=True)
 class AnalysisOptions:
-    """Tolerances of the analysis, in one place.
+    """Tolerances of the analysis, in one place; all relative to the stroke's own scale
+    (defaults and their meaning: engine/tolerances.py).
 
     Attributes
     ----------
-    jitter_px : float
-        The pen noise to smooth away (Gaussian sigma, pixels).
+    jitter_fraction : float
+        The least pen noise to smooth away: the Gaussian's sigma ``σ`` as a fraction of the
+        stroke's size ``D`` (its bounding-box diagonal).
+    noise_jitters : float
+        ``σ`` is at least this many times the noise the samples show (their roughness), up
+        to ``MAX_JITTER_FRACTION`` of ``D``.
     scale_fraction : float
-        ``δ`` as a fraction of the stroke's length, kept within
-        ``[scale_min_px, scale_max_px]`` (a long stroke of many hops has hops no bigger).
-    scale_min_px, scale_max_px : float
+        ``δ`` as a fraction of the stroke's arc length, at least ``scale_min_jitters`` times
+        ``σ`` and at most ``scale_max_fraction`` of the stroke's width across its principal
+        direction (a long stroke of many hops has hops no bigger).
+    scale_min_jitters, scale_max_fraction : float
     cusp_turn_deg : float
         The least turn at scale ``δ`` that is a cusp.
+    paused_turn_deg : float
+        The least turn at scale ``δ`` that is a cusp when the pen pauses on it.
+    pause_scales : float
+        A pause: the pen rests (within ``3σ``) at least as long as it takes to draw this many
+        ``δ`` at the stroke's median speed.
     hook_fraction : float
         A cusp nearer an end than this fraction of the length (or ``2δ``) is a hook.
     loop_efficiency : float
         A loop's area over that of a circle of the same perimeter, at least.
+    hairpin_loop_efficiency : float
+        The least efficiency of a loop round a turn sharper than ``cusp_turn_deg``.
     """
 
-    jitter_px: float = 2.5
-    scale_fraction: float = 0.025
-    scale_min_px: float = 8.0
-    scale_max_px: float = 30.0
-    cusp_turn_deg: float = 90.0
-    hook_fraction: float = 0.06
-    loop_efficiency: float = 0.2
+    jitter_fraction: float = JITTER_FRACTION
+    noise_jitters: float = NOISE_JITTERS
+    scale_fraction: float = SCALE_FRACTION
+    scale_min_jitters: float = SCALE_MIN_JITTERS
+    scale_max_fraction: float = SCALE_MAX_FRACTION
+    cusp_turn_deg: float = CUSP_TURN_DEG
+    paused_turn_deg: float = PAUSED_CUSP_TURN_DEG
+    pause_scales: float = PAUSE_SCALES
+    hook_fraction: float = HOOK_FRACTION
+    loop_efficiency: float = LOOP_EFFICIENCY
+    hairpin_loop_efficiency: float = HAIRPIN_LOOP_EFFICIENCY
 
 
 @dataclass(frozen=True)
@@ -127,6 +170,9 @@ class StrokeAnalysis:
     trimmed_start, trimmed_end : bool
         Whether a hook was cut off that end.
     cusps, loops : tuples, in drawing order
+    smoothing_px, scale_px : float
+        The stroke's own jitter scale ``σ`` and chord scale ``δ`` the events were found at
+        (pixels; both proportional to the stroke's size).
     """
 
     length_px: float
@@ -136,6 +182,8 @@ class StrokeAnalysis:
     trimmed_end: bool
     cusps: tuple[Cusp, ...] = field(default_factory=tuple)
     loops: tuple[Loop, ...] = field(default_factory=tuple)
+    smoothing_px: float = 0.0
+    scale_px: float = 0.0
 
     def u_of_time(self, t: FloatArray | float) -> FloatArray:
         return (np.asarray(t, dtype=np.float64) - self.t_start) / (self.t_end - self.t_start)
@@ -154,27 +202,59 @@ def analyse_stroke(
     options = options or AnalysisOptions()
     pts = np.asarray(points, dtype=np.float64)
     t = np.asarray(times, dtype=np.float64)
+    # The stroke's own size: every length below is a fraction of it.
+    size = max(float(np.hypot(*np.ptp(pts, axis=0))), TINY)
+    width = _width(pts)
+    # The smoothing is the larger of a fraction of the size and the noise the recording
+    # itself shows (a tablet's integer units on a stroke a few dozen units long), never
+    # more than a percent of the size: both are proportional to the stroke's scale.
+    sigma = float(
+        np.clip(
+            options.noise_jitters * _roughness(pts),
+            options.jitter_fraction * size,
+            MAX_JITTER_FRACTION * size,
+        )
+    )
     # Where the pen moves slowly its samples crowd within the jitter and trace a random
-    # walk; merging each crowd into its centroid first keeps the arc length honest.
-    pts, t = _merge_crowds(pts, t, 3.0 * options.jitter_px)
-    raw_arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    # walk; merging each crowd into its centroid first keeps the arc length honest, and the
+    # time each crowd lasts is how long the pen rested there.
+    pts, t, rest = _merge_crowds(pts, t, 3.0 * sigma)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    raw_arc = np.concatenate([[0.0], np.cumsum(seg)])
     length = float(raw_arc[-1])
+    dt = np.diff(t)
+    moving = dt > 0.0
+    median_speed = float(np.median(seg[moving] / dt[moving])) if moving.any() else 0.0
 
     # Constant arc-length resampling, then a Gaussian at the jitter scale.
-    n = int(np.clip(length / 1.5, 64, 6000))
+    n = int(np.clip(length / (RESAMPLE_STEP_FRACTION * sigma), 64, 6000))
     arc = np.linspace(0.0, length, n)
     step = length / (n - 1)
     dense = np.stack(
         [np.interp(arc, raw_arc, pts[:, 0]), np.interp(arc, raw_arc, pts[:, 1])], axis=1
     )
-    smooth = _gaussian_smooth(dense, options.jitter_px / step)
+    smooth = _gaussian_smooth(dense, sigma / step)
+    # A long stroke of many hops has hops no bigger than one hop does: its width across its
+    # main direction bounds the chord scale, not its length.
+    lo = options.scale_min_jitters * sigma
     delta = float(
-        np.clip(options.scale_fraction * length, options.scale_min_px, options.scale_max_px)
+        np.clip(options.scale_fraction * length, lo, max(lo, options.scale_max_fraction * width))
     )
     m = max(int(round(delta / step)), 1)
     time_at_arc = _time_at_arc(arc, raw_arc, t)
+    radius = max(0.5 * delta, 2.0 * sigma)
 
-    cusp_idx = _cusp_indices(smooth, m, options.cusp_turn_deg)
+    turn = _turn_profile(smooth, m)
+    corners = _cusp_indices(turn, m, options.paused_turn_deg)
+    # A shallow corner is a contact only when the pen rested on it: for at least the time
+    # it takes to draw ``pause_scales`` chord scales at the stroke's median speed.
+    least_rest = options.pause_scales * delta / median_speed if median_speed > 0 else np.inf
+    cusp_idx = [
+        i
+        for i in corners
+        if turn[i] >= options.cusp_turn_deg
+        or _rest_at(pts, t, rest, smooth[i], float(time_at_arc[i]), radius) >= least_rest
+    ]
     hook_len = max(options.hook_fraction * length, 2.0 * delta)
     start_i, end_i = 0, n - 1
     trimmed_start = trimmed_end = False
@@ -197,14 +277,23 @@ def analyse_stroke(
 
     # Loops first: a loop's tight top can turn like a cusp, and a cusp inside a real loop
     # (one that encloses area) is that top, not a contact.
-    loop_spans = _loops(smooth, arc, (start_i, end_i), options.loop_efficiency, 4.0 * delta)
+    loop_spans = _loops(
+        smooth,
+        arc,
+        (start_i, end_i),
+        _LoopRule(
+            options.loop_efficiency,
+            4.0 * delta,
+            turn >= options.cusp_turn_deg,
+            options.hairpin_loop_efficiency,
+        ),
+    )
     kept = [i for i in kept if not any(a <= i <= b for a, b, _, _ in loop_spans)]
     kept = _merge_close(kept, smooth, 2.0 * delta)
 
-    radius = max(0.5 * delta, 2.0 * options.jitter_px)
     cusps = []
     for i in kept:
-        t_in, t_out = _contact_interval(pts, t, smooth[i], float(time_at_arc[i]), radius)
+        t_in, t_out = _contact_interval(pts, t, smooth[i], float(time_at_arc[i]), radius, rest)
         middle = 0.5 * (t_in + t_out)
         cusps.append(
             Cusp(u=u_of(middle), time=middle, t_in=t_in, t_out=t_out, point=smooth[i].copy())
@@ -234,6 +323,8 @@ def analyse_stroke(
         trimmed_end=trimmed_end,
         cusps=tuple(cusps),
         loops=tuple(sorted(loops, key=lambda lp: lp.u1)),
+        smoothing_px=sigma,
+        scale_px=delta,
     )
 
 
@@ -259,19 +350,40 @@ def split_hops(analysis: StrokeAnalysis, behaviour: str | None = None) -> tuple[
     return tuple(hops)
 
 
+def _roughness(points: FloatArray) -> float:
+    """The pen's noise as the recording shows it: the median distance of a sample from the
+    midpoint of its two neighbours (repeated positions left out). Smooth, dense samples
+    give a fraction of a pixel; jitter or coarse units give about their size."""
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    moved = points[np.concatenate([[True], step > 0.0])]
+    if len(moved) < 3:
+        return 0.0
+    middle = 0.5 * (moved[:-2] + moved[2:])
+    return float(np.median(np.linalg.norm(moved[1:-1] - middle, axis=1)))
+
+
+def _width(points: FloatArray) -> float:
+    """The extent of a polyline across its main (principal) direction."""
+    centred = points - points.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    across = centred @ axes[-1]
+    return float(np.ptp(across))
+
+
 def _merge_crowds(
     points: FloatArray, times: FloatArray, radius: float
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Replace each run of consecutive samples that stay within ``radius`` of the run's
     running centroid by that centroid (at their mean time). The first and last samples
-    stay."""
+    stay. Also returns, per kept sample, how long its run lasted (0 for a lone sample)."""
     if radius <= 0 or len(points) < 3:
-        return points, times
+        return points, times, np.zeros(len(points))
     step = np.linalg.norm(np.diff(points, axis=0), axis=1)
     if np.all(step > radius):
-        return points, times
+        return points, times, np.zeros(len(points))
     out_p = [points[0]]
     out_t = [times[0]]
+    out_rest = [0.0]
     start = 1
     n = len(points)
     xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
@@ -286,10 +398,12 @@ def _merge_crowds(
             end += 1
         out_p.append(points[start:end].mean(axis=0))
         out_t.append(times[start:end].mean())
+        out_rest.append(float(times[end - 1] - times[start]))
         start = end
     out_p.append(points[-1])
     out_t.append(times[-1])
-    return np.array(out_p), np.array(out_t)
+    out_rest.append(0.0)
+    return np.array(out_p), np.array(out_t), np.array(out_rest)
 
 
 def _gaussian_smooth(points: FloatArray, sigma: float) -> FloatArray:
@@ -315,48 +429,79 @@ def _gaussian_smooth(points: FloatArray, sigma: float) -> FloatArray:
 def _time_at_arc(arc: FloatArray, raw_arc: FloatArray, times: FloatArray) -> FloatArray:
     """Drawing time at arc positions; a pause (samples at one place) counts at its end."""
     # np.interp needs increasing x: nudge repeated arc values apart by a hair.
-    x = raw_arc + np.arange(len(raw_arc)) * ARC_NUDGE_FRACTION * max(raw_arc[-1], 1.0)
+    x = raw_arc + np.arange(len(raw_arc)) * ARC_NUDGE_FRACTION * max(raw_arc[-1], TINY)
     return np.interp(arc, x, times)
 
 
-def _cusp_indices(points: FloatArray, m: int, turn_deg: float) -> list[int]:
+def _turn_profile(points: FloatArray, m: int) -> FloatArray:
+    """Degrees the curve turns at each sample between the chords to the samples ``m``
+    before and after it (0 within ``m`` of either end)."""
     n = len(points)
+    turn = np.zeros(n)
     if n < 2 * m + 3:
-        return []
+        return turn
     before = points[m:-m] - points[: -2 * m]
     after = points[2 * m :] - points[m:-m]
     cross = before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0]
     dot = np.sum(before * after, axis=1)
-    turn = np.degrees(np.abs(np.arctan2(cross, dot)))  # index i <-> point i + m
+    turn[m:-m] = np.degrees(np.abs(np.arctan2(cross, dot)))
+    return turn
+
+
+def _cusp_indices(turn: FloatArray, m: int, turn_deg: float) -> list[int]:
+    """Samples where ``turn`` peaks above ``turn_deg``: one per run of high turning (within
+    ``2m`` samples), the sharpest."""
     candidates = np.flatnonzero(turn > turn_deg)
     found: list[int] = []
-    # Non-maximum suppression: one cusp per run of high turning (within 2m samples).
     order = candidates[np.argsort(-turn[candidates], kind="stable")]
     taken = np.zeros(len(turn), dtype=bool)
     for c in order:
         if taken[max(0, c - 2 * m) : c + 2 * m + 1].any():
             continue
         taken[c] = True
-        found.append(int(c + m))
+        found.append(int(c))
     return sorted(found)
 
 
+def _rest_at(
+    points: FloatArray,
+    times: FloatArray,
+    rest: FloatArray,
+    corner: FloatArray,
+    corner_time: float,
+    radius: float,
+) -> float:
+    """The longest the pen rested (a merged crowd's duration) while in contact with
+    ``corner`` (within ``radius`` of it, around ``corner_time``)."""
+    t_in, t_out = _contact_interval(points, times, corner, corner_time, radius)
+    during = (times >= t_in) & (times <= t_out)
+    return float(rest[during].max()) if during.any() else 0.0
+
+
 def _contact_interval(
-    points: FloatArray, times: FloatArray, cusp: FloatArray, cusp_time: float, radius: float
+    points: FloatArray,
+    times: FloatArray,
+    cusp: FloatArray,
+    cusp_time: float,
+    radius: float,
+    rest: FloatArray | None = None,
 ) -> tuple[float, float]:
     """When the pen comes within ``radius`` of the cusp and when it leaves, around
-    ``cusp_time``."""
+    ``cusp_time``. ``rest`` (per sample, the time a merged crowd lasted about its mean
+    time) extends the interval by the first and last samples' own rests."""
     near = np.linalg.norm(points - cusp, axis=1) <= radius
-    centre = int(np.argmin(np.abs(times - cusp_time) + np.where(near, 0.0, FAR_FROM_CUSP_S)))
-    if not near[centre]:
+    if not near.any():
         return cusp_time, cusp_time
+    centre = int(np.argmin(np.where(near, np.abs(times - cusp_time), np.inf)))
     lo = centre
     while lo > 0 and near[lo - 1]:
         lo -= 1
     hi = centre
     while hi < len(points) - 1 and near[hi + 1]:
         hi += 1
-    return float(times[lo]), float(times[hi])
+    if rest is None:
+        return float(times[lo]), float(times[hi])
+    return float(times[lo] - 0.5 * rest[lo]), float(times[hi] + 0.5 * rest[hi])
 
 
 def _merge_close(indices: list[int], points: FloatArray, distance: float) -> list[int]:
@@ -371,12 +516,20 @@ def _merge_close(indices: list[int], points: FloatArray, distance: float) -> lis
     return [g[len(g) // 2] for g in groups]
 
 
+@dataclass(frozen=True)
+class _LoopRule:
+    """What a self-intersection's sub-curve needs to be a loop: ``efficiency`` of a circle's
+    area for its perimeter, ``min_length`` of arc, and, when it holds a sample of ``sharp``
+    (a reversal), ``hairpin_efficiency``."""
+
+    efficiency: float
+    min_length: float
+    sharp: NDArray[np.bool_]
+    hairpin_efficiency: float
+
+
 def _loops(
-    points: FloatArray,
-    arc: FloatArray,
-    kept_range: tuple[int, int],
-    efficiency: float,
-    min_length: float,
+    points: FloatArray, arc: FloatArray, kept_range: tuple[int, int], rule: _LoopRule
 ) -> list[tuple[float, float, FloatArray, float]]:
     """Loops closed by self-intersections: ``(index_a, index_b, point, signed area)`` with
     fractional sample indices of the two passes."""
@@ -401,8 +554,10 @@ def _loops(
     with np.errstate(divide="ignore", invalid="ignore"):
         ti = (q[:, 0] * d[:, 1] - q[:, 1] * d[:, 0]) / denom
         tj = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / denom
-    hit = (np.abs(denom) > PARALLEL_FRACTION) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
+    scale = np.linalg.norm(r, axis=1) * np.linalg.norm(d, axis=1)
+    hit = (np.abs(denom) > PARALLEL_FRACTION * scale) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
     i, j, ti, tj = i[hit], j[hit], ti[hit], tj[hit]
+    sharp = np.concatenate([[False], np.cumsum(rule.sharp[lo : hi + 1])])
     found: list[tuple[float, float, FloatArray, float]] = []
     for k in np.argsort(j + tj - i - ti, kind="stable"):  # smallest loops first
         ia, ib = i[k] + ti[k], j[k] + tj[k]
@@ -410,12 +565,16 @@ def _loops(
             np.interp(ib, np.arange(len(p)), arc[lo : hi + 1])
             - np.interp(ia, np.arange(len(p)), arc[lo : hi + 1])
         )
-        if length < min_length:
+        if length < rule.min_length:
             continue
         point = a[i[k]] + ti[k] * r[k]
         ring = np.vstack([point, p[i[k] + 1 : j[k] + 1], point])
         area = 0.5 * float(np.sum(ring[:-1, 0] * ring[1:, 1] - ring[1:, 0] * ring[:-1, 1]))
-        if abs(area) < efficiency * length * length / (4.0 * np.pi):
+        efficiency = 4.0 * np.pi * abs(area) / (length * length)
+        if efficiency < rule.efficiency:
+            continue
+        holds_reversal = sharp[j[k] + 1] > sharp[i[k] + 1]
+        if holds_reversal and efficiency < rule.hairpin_efficiency:
             continue
         if any(not (ib <= fa or ia >= fb) for fa, fb, _, _ in found):
             continue

@@ -60,20 +60,17 @@ DEGENERATE_SEGMENT_FRACTION = 1e-12
 polar form gives it its neighbour's)."""
 
 PARALLEL_FRACTION = 1e-12
-"""Squared pixels: two stroke segments whose cross product is this small are parallel
-(they do not cross)."""
+"""Of the product of their lengths: two stroke segments whose cross product is this small
+are parallel (they do not cross)."""
 
 ARC_NUDGE_FRACTION = 1e-9
-"""Of a stroke's length (at least 1 px): repeated arc-length values are moved apart by this
+"""Of a stroke's length: repeated arc-length values are moved apart by this
 much per sample so time can be interpolated along the arc."""
 
 NEIGHBOUR_SLACK_PX = 1e-9
 """Pixels added to the k-d tree's search radius so segments that exactly touch are still
-compared."""
-
-FAR_FROM_CUSP_S = 1e9
-"""Seconds: the penalty that keeps a sample outside a contact's radius from being taken as
-the contact's centre."""
+compared (a floor against rounding, far below any pen's resolution: it changes nothing for
+a stroke scaled down ×0.25 or up ×4)."""
 
 # Flight (canvas, seconds) ------------------------------------------------------------------
 
@@ -147,6 +144,83 @@ the camera; it keeps its rest rotation and takes no stretch."""
 UNSEEN_CHAIN_PX = 1e-6
 """Pixels: a chain whose projected rest length is this short is seen end-on and is no
 candidate for ``"body_line": "auto"``."""
+
+# Space-time analysis (fractions of the stroke's own size, speed and duration) -------------
+#
+# Every threshold that finds a cusp, a contact pause, a hook or a loop, or that classifies a
+# curve, is a ratio: of the stroke's size ``D`` (the diagonal of its bounding box), of its
+# arc length ``L``, of its width ``W`` across its principal direction, of the noise its
+# samples show, of the jitter scale ``σ`` and chord scale ``δ`` derived from them, or of its
+# median pen speed. A stroke scaled uniformly about any point, or drawn uniformly faster or
+# slower, therefore analyses to the same cusps, loops and hops (at the same ``u``), and its
+# dwell times scale with its clock. The only absolute quantities are the numerical floors
+# above (:data:`PARALLEL_FRACTION`, :data:`NEIGHBOUR_SLACK_PX`, :data:`ARC_NUDGE_FRACTION`),
+# far below any pixel a pen records.
+
+JITTER_FRACTION = 0.0025
+"""Of the stroke's size ``D``: the least pen jitter smoothed away (the Gaussian's sigma,
+``σ``; 2.5 px on a 1000 px stroke). Samples that stay within ``3σ`` of their running
+centroid (the pen crawling or resting) are merged first, so a rest adds no arc length."""
+
+NOISE_JITTERS = 0.5
+"""``σ`` is at least this many times the noise the samples themselves show (the median
+distance of a sample from the midpoint of its neighbours): jitter, or a tablet's integer
+units on a stroke only a few dozen units long. A length read from the stroke, so as scale
+free as ``D``."""
+
+MAX_JITTER_FRACTION = 0.01
+"""Of ``D``: the most ``σ`` grows with the samples' noise (sparse samples of a curve look
+rough without being noisy)."""
+
+RESAMPLE_STEP_FRACTION = 0.6
+"""Of ``σ``: the step of the constant-arc-length resampling the geometry is read on (64 to
+6000 samples)."""
+
+SCALE_FRACTION = 0.025
+"""Of the stroke's arc length ``L``: the chord scale ``δ`` over which turning is measured,
+at least :data:`SCALE_MIN_JITTERS` times ``σ`` and at most :data:`SCALE_MAX_FRACTION` of
+the stroke's width ``W``."""
+
+SCALE_MIN_JITTERS = 3.2
+"""Of ``σ``: the least chord scale ``δ`` (8 px on a 1000 px stroke): turning over a shorter
+chord is the noise the smoothing leaves."""
+
+SCALE_MAX_FRACTION = 0.25
+"""Of the stroke's width ``W`` (its extent across its principal direction): the largest
+chord scale ``δ``. A row of many hops is long but no wider than one hop, so its hops are
+looked at as closely as a single hop's."""
+
+CUSP_TURN_DEG = 90.0
+"""Degrees: the least turn between the chords ``c(s) − c(s − δ)`` and ``c(s + δ) − c(s)``
+that is a cusp whatever the pen's timing."""
+
+PAUSED_CUSP_TURN_DEG = 40.0
+"""Degrees: a sharper turn than this (but below :data:`CUSP_TURN_DEG`) is a cusp when the pen
+pauses on it (:data:`PAUSE_SCALES`): a shallow hop, taking off at 30–47°, with a contact
+pause is a bounce, not a path with corners."""
+
+PAUSE_SCALES = 2.0
+"""A pause at a corner: the pen rests within ``3σ`` of one point for at least the time it
+takes, at the stroke's median speed, to draw this many chord scales ``δ``
+(``rest × median speed ≥ PAUSE_SCALES × δ``: 60 px of drawing on a 1000 px stroke, about
+0.04 s at 1500 px/s). A ratio of times, so the same whatever the drawing speed."""
+
+HOOK_FRACTION = 0.06
+"""Of the stroke's arc length (at least ``2δ``): a cusp this near an end is a hook, and that
+end is trimmed."""
+
+LOOP_EFFICIENCY = 0.2
+"""A self-intersection closes a loop when the sub-curve between its passes, at least ``4δ``
+long, encloses at least this fraction of the area of a circle of the same perimeter (not a
+thin there-and-back). Nothing else bounds a loop's size: a loop small against the stroke or
+the body is a loop."""
+
+HAIRPIN_LOOP_EFFICIENCY = 0.4
+"""A loop round a sharp reversal (a turn above :data:`CUSP_TURN_DEG` inside it) must be
+rounder: at least this fraction of a circle's area for its perimeter. Half a pixel of noise
+makes the two passes of a Quick, Draw! bee's hairpin cross round a sliver (at most 0.24
+measured over 400 noise seeds), which is the cusp, not a loop; cursive l's, thin loops with
+a sharp top, measure 0.52–0.65."""
 
 # Thresholds of the method -----------------------------------------------------------------
 

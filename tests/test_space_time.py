@@ -12,7 +12,7 @@ import pytest
 from conftest import FIXTURES, SHARED_GLTF, shared_or_skip
 from support import curve_stroke, fit_box, joint_positions, timed, winding
 
-from sketchanim.engine.analysis import AnalysisOptions, analyse_stroke, split_hops
+from sketchanim.engine.analysis import analyse_stroke, split_hops
 from sketchanim.engine.classification import classify_stroke
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
@@ -20,6 +20,7 @@ from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch, line
 from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
 from sketchanim.engine.space_time import _ballistic, space_time_curve
+from sketchanim.engine.strokes import polyline_length
 from sketchanim.engine.tolerances import MIN_CONTACT
 from sketchanim.engine.view import View, framing_view
 from sketchanim.formats.gltf import read_character_gltf
@@ -81,7 +82,7 @@ def test_cusps_loops_and_dwell_are_where_they_were_drawn(seed):
     # where the pen dropped one), so the drawn polyline passes up to 2.1 px from it (measured
     # over 40 seeds, with and without jitter): within that smoothing scale, not one pixel.
     curve = space_time_curve(s.points, s.times, a)
-    smoothing_px = AnalysisOptions().jitter_px
+    smoothing_px = a.smoothing_px
     for u in (loop.u1, loop.u2):
         assert np.linalg.norm(curve.at(u) - loop.point) < smoothing_px
     # The ring of samples between the two passes is the loop: the same area (within 0.5 %,
@@ -223,7 +224,7 @@ def test_a_quickdraw_airplane_outline_bounces_at_its_two_sharp_corners():
     assert np.abs(np.array(nearest) - corners).max() <= 1
     # Found on the stroke smoothed and looked at over δ (at least 8 px), a cusp sits inside
     # the drawn corner: 4.1 and 5.5 px from the corner samples here.
-    delta_px = AnalysisOptions().scale_min_px
+    delta_px = a.scale_px
     for cusp, corner in zip(a.cusps, corners, strict=True):
         assert np.linalg.norm(cusp.point - points[corner]) < delta_px
     hops = hop_sequence(points, times)
@@ -266,26 +267,36 @@ def test_a_quickdraw_bee_draws_both_wings_in_one_stroke_with_a_contact_between()
         assert_stable(*strokes[k], ("path",), seed=10 + k)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known defect, found by this test: half a pixel of noise makes the two passes "
-    "of a sharp hairpin cross, and the tiny crossing (46-71 px2, 33 of 200 noise seeds) is "
-    "taken for a loop, which hides the cusp: the bee's wings then roll",
-)
-def test_half_a_pixel_of_noise_keeps_a_hairpin_a_cusp():
+@pytest.mark.parametrize("seed", range(40))
+def test_half_a_pixel_of_noise_keeps_a_hairpin_a_cusp(seed):
+    """Half a pixel of noise makes the two passes of the bee's sharp hairpin cross round a
+    sliver (46-71 px2, 33 of 200 noise seeds with the old pixel thresholds); a crossing round
+    a reversal needs an area of its own scale (``HAIRPIN_LOOP_AREA`` of ``δ²``) to be a loop,
+    so the cusp stays and the wings bounce."""
     wings, wings_t = quickdraw_strokes("small_raw_bee.json", 4)[1]
-    noisy = wings + np.random.default_rng(0).uniform(-0.5, 0.5, wings.shape)
+    noisy = wings + np.random.default_rng(seed).uniform(-0.5, 0.5, wings.shape)
     assert hop_sequence(noisy, wings_t) == ("bounce", "bounce")
 
 
 def test_a_tablets_straight_strokes_are_paths():
-    """signal.svc (times in seconds): five straight pen-down strokes, an X drawn twice."""
+    """signal.svc (times in seconds): five straight pen-down strokes, an X drawn twice, 4 to
+    25 units long. Each ends with the pen resting, then flicking back 0.1-0.7 units as it
+    lifts: looked at on the stroke's own scale that flick is a hook, and it is trimmed (the kept
+    part is most of the stroke's drawn length)."""
     strokes = svc_strokes("signal.svc", 1.0)
     assert len(strokes) == 5
     for k, (points, times) in enumerate(strokes):
         a = analyse_stroke(points, times)
-        assert not a.cusps and not a.loops and not a.trimmed_start and not a.trimmed_end
-        assert_stable(points, times, ("path",), seed=20 + k)
+        assert not a.cusps and not a.loops and not a.trimmed_start and a.trimmed_end
+        assert a.length_px > 0.9 * polyline_length(points)  # measured 0.94 at the least
+        # Half a unit of noise on a 4-unit stroke is an eighth of it: noise is scaled to the
+        # stroke, as half a pixel is to a 500 px one.
+        assert_stable(points, times, ("path",), seed=20 + k, noise=False)
+        size = float(np.hypot(*np.ptp(points, axis=0)))
+        rng = np.random.default_rng(20 + k)
+        for _ in range(3):
+            noisy = points + rng.uniform(-1e-3, 1e-3, points.shape) * size
+            assert hop_sequence(noisy, times) == ("path",)
 
 
 def test_cursive_ls_on_a_tablet_are_five_loops_in_writing_order():
@@ -302,7 +313,7 @@ def test_cursive_ls_on_a_tablet_are_five_loops_in_writing_order():
     curve = space_time_curve(points, times, a)
     for lp in a.loops:
         for u in (lp.u1, lp.u2):
-            assert np.linalg.norm(curve.at(u) - lp.point) < AnalysisOptions().jitter_px
+            assert np.linalg.norm(curve.at(u) - lp.point) < a.smoothing_px
     assert hop_sequence(points, times) == ("roll",)
     assert_stable(points, times, ("roll",), seed=30)
 
@@ -555,9 +566,7 @@ LONG_BODY = (
             3.6,
             marks=pytest.mark.xfail(strict=True, reason=LONG_BODY),
         ),
-        pytest.param(
-            ("roll", "roll"), 4, 3.6, marks=pytest.mark.xfail(strict=True, reason=LONG_BODY)
-        ),
+        (("roll", "roll"), 4, 3.6),
     ],
 )
 def test_every_loop_of_a_stroke_turns_the_body_once(label, seed, ortho_height):
