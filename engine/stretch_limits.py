@@ -29,15 +29,16 @@ KNEE_FRACTION = 0.2
 def soft_limit(ratio: FloatArray, lo: float, hi: float) -> FloatArray:
     """``ratio`` (> 0) pulled smoothly into ``[lo, hi]``: unchanged between the knees,
     approaching the limits asymptotically beyond them, C1."""
-    x = np.log(np.maximum(np.asarray(ratio, dtype=np.float64), 1e-12))
+    r = np.asarray(ratio, dtype=np.float64)
+    x = np.log(np.maximum(r, 1e-12))
     a, b = math.log(lo), math.log(hi)
     knee = KNEE_FRACTION * (b - a) / 2.0
     top, bottom = b - knee, a + knee
-    out = x.copy()
+    out = r.copy()  # unchanged, bit for bit, between the knees
     high, low = x > top, x < bottom
-    out[high] = top + knee * np.tanh((x[high] - top) / knee)
-    out[low] = bottom + knee * np.tanh((x[low] - bottom) / knee)
-    return np.exp(out)
+    out[high] = np.exp(top + knee * np.tanh((x[high] - top) / knee))
+    out[low] = np.exp(bottom + knee * np.tanh((x[low] - bottom) / knee))
+    return out
 
 
 def limit_stretch(
@@ -51,7 +52,12 @@ def limit_stretch(
     ratio = lengths / rest
     lo, hi = limits
     wanted = soft_limit(np.maximum(ratio, 1e-12), lo, hi)
-    scale = np.where(lengths > ZERO_LENGTH_PX, wanted / np.maximum(ratio, 1e-12), 1.0)
+    # exactly 1 between the knees, so a line inside them is left bit for bit as it was
+    scale = np.where(
+        (lengths > ZERO_LENGTH_PX) & (wanted != np.maximum(ratio, 1e-12)),
+        wanted / np.maximum(ratio, 1e-12),
+        1.0,
+    )
     pivot = points[:, anchor : anchor + 1, :]
     limited = pivot + (points - pivot) * scale[:, None, None]
     return limited, float(ratio.min()), float(ratio.max())

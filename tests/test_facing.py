@@ -13,6 +13,7 @@ from support import joint_positions, winding
 
 from sketchanim.engine.clip import pose_to_clip
 from sketchanim.engine.matcher import LineTargets, match_skeleton
+from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import (
     build_dynamic_lines,
     classify_strokes,
@@ -72,7 +73,8 @@ def test_the_dragon_flies_head_first_both_ways(dragon):
     sketch = read_sketch_json(STROKES / "dragon_path.json")
     for how, stroke in flights(sketch).items():
         result = convert_sketch(dataclasses.replace(sketch, strokes=(stroke,)), dragon)
-        assert result.warnings == ()
+        # (the pen's speed asks for a little more stretch than the default limits allow)
+        assert [w for w in result.warnings if "--stretch-limits" not in w] == []
         head_ahead, chord_along = travel_measures(dragon, result)
         turn = root_turn(dragon, result)
         up = turn.apply([0.0, 1.0, 0.0])
@@ -104,7 +106,10 @@ def test_a_path_drawn_with_the_facing_converts_as_before(dragon):
     views, default = resolve_views(sketch, dragon)
     lines, _ = plan_lines(sketch, sketch.strokes, dragon, views, default)
     times = output_times(lines, 30.0)
-    (dyn,) = build_dynamic_lines(lines, times, line_samples=65)
+    options = ConvertOptions()
+    (dyn,) = build_dynamic_lines(
+        lines, times, line_samples=options.line_samples, stretch_limits=options.stretch_limits
+    )
     targets = [LineTargets(line=lines[0].line, view=lines[0].view, points=dyn.at(lines[0].line.s))]
     clip, _ = pose_to_clip(dragon, match_skeleton(dragon, targets), times, 30.0)
     np.testing.assert_array_equal(result.clip.rotations, clip.rotations)

@@ -123,42 +123,26 @@ PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
 
 #: Measured on main at 9f34bf2 (issue 9 open): what each failing case does today.
 FIXTURE_XFAIL: dict[tuple[str, str], str] = {
-    ("lamp_hops", "fast"): "4.1 % > 60°",
     ("lamp_hops", "scale"): "1.339 body lengths",
     ("worm_roll", "scale"): "0.995 body lengths",
     ("worm_bounce_roll_bounce", "scale"): "1.772 body lengths",
 }
 RIG_XFAIL: dict[tuple[str, str], str] = {
-    ("lamp", "turns"): "4/8, e.g. lamp:roll: turns 145°",
     ("lamp", "fast"): "4/8, e.g. lamp:roll: 21.1 % > 60°",
-    ("lamp", "length"): "6/8, e.g. lamp:bounce+bounce: length 0.34–1.09",
     ("lamp", "rolls"): "3/8, e.g. lamp:roll: +806°/1 loop (back 0°, unwinds 0°)",
     ("lamp", "scale"): "4/8, e.g. lamp:bounce+bounce: 0.693 body lengths",
-    ("lamp", "hops"): "2/8, e.g. lamp:bounce+bounce+bounce: bounce+bounce for bounce+bounce+bounce",
     ("worm", "turns"): "4/8, e.g. worm:bounce+bounce: turns 159°",
     ("worm", "fast"): "5/8, e.g. worm:bounce+bounce: 4.8 % > 60°",
-    ("worm", "length"): "6/8, e.g. worm:bounce+bounce: length 0.44–1.16",
     ("worm", "rolls"): "4/8, e.g. worm:roll: +116°/1 loop (back 0°, unwinds 58°)",
     ("worm", "scale"): "4/8, e.g. worm:bounce+bounce: 0.603 body lengths",
-    (
-        "worm",
-        "hops",
-    ): "2/8, e.g. worm:bounce+bounce+bounce+bounce: path for bounce+bounce+bounce+bounce",
     ("humanoid", "turns"): "3/8, e.g. humanoid:bounce+bounce+bounce: turns 113°",
     ("humanoid", "fast"): "2/8, e.g. humanoid:bounce+bounce+bounce+bounce: 36.9 % > 60°",
-    ("humanoid", "length"): "5/8, e.g. humanoid:bounce+bounce+bounce: length 0.48–1.47",
     ("humanoid", "rolls"): "4/8, e.g. humanoid:roll: +72°/1 loop (back 0°, unwinds 83°)",
     ("humanoid", "scale"): "4/8, e.g. humanoid:bounce+bounce: 0.830 body lengths",
-    (
-        "humanoid",
-        "hops",
-    ): "2/8, e.g. humanoid:bounce+bounce+bounce: bounce+bounce for bounce+bounce+bounce",
     ("dragon", "turns"): "4/8, e.g. dragon:bounce+bounce+bounce: turns 137°",
     ("dragon", "fast"): "6/8, e.g. dragon:bounce+bounce: 3.2 % > 60°",
-    ("dragon", "length"): "7/8, e.g. dragon:bounce+bounce: length 0.28–0.96",
     ("dragon", "rolls"): "2/8, e.g. dragon:bounce+rollx3: +44°/3 loop (back 21°, unwinds 66°)",
     ("dragon", "scale"): "4/8, e.g. dragon:bounce+bounce: 0.647 body lengths",
-    ("dragon", "hops"): "2/8, e.g. dragon:bounce+rollx3: roll for bounce+roll",
 }
 
 

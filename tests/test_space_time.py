@@ -531,9 +531,11 @@ def test_a_roll_turns_once_around_and_its_centre_of_mass_only_goes_forward(seed)
     assert turns(heading) == -loop.turn
     turned_deg = np.degrees(heading[-1] - heading[0]) * -loop.turn
     assert 360.0 + 15.0 < turned_deg < 360.0 + 75.0
-    # Through the loop itself the body follows it, turning most of a revolution (measured
-    # 153 to 256 degrees).
-    inside = (times >= loop.t1) & (times <= loop.t2)
+    # Through the middle of the hop, where the loop's turn is played (spread over at least
+    # hop_motion.ROLL_SPREAD + ROLL_SPREAD_PER_LOOP of it), the body turns most of a
+    # revolution.
+    t0, t1 = times[0], times[-1]
+    inside = (times >= t0 + 0.2 * (t1 - t0)) & (times <= t1 - 0.2 * (t1 - t0))
     assert np.degrees(heading[inside][-1] - heading[inside][0]) * -loop.turn > 140.0
     # The centre of mass moves monotonically from take-off to landing.
     mid = 0.5 * (dyn.points[:, 1:] + dyn.points[:, :-1])
