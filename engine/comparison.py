@@ -13,12 +13,14 @@ positions (1 m when that box is a point), so one tolerance fits a mouse and a dr
   it matched to a root of the other file, itself at the origin) is reported as *added*,
   not as a joint only in one file.
 - **Times**: the union of both clips' times (times within ``TIME_TOLERANCE`` of one before
-  are one), each clip sampled with :func:`sample_clip` (held at its ends). One exception: a
-  file that holds whole frames only (BVH: one frame time, no key times off its grid) and
-  ends (or starts) less than one of its frames from the other is not compared over that
-  sub-frame tail, which it could not hold (a conversion's last key time is often off the
-  grid, and the BVH writer drops it); the tail shows as a duration mismatch instead. Any
-  other difference of span is compared with the shorter clip held at its end.
+  are one), each clip sampled with :func:`sample_clip` (held at its ends). Two exceptions
+  for a file that holds whole frames only (BVH: one frame time, no times off its grid):
+  it is compared at its frames alone (the other's key times and added samples between
+  frames are what it cannot hold), and where it ends (or starts) less than one of its
+  frames from the other it is not compared over that sub-frame tail (a conversion's last
+  key time is often off the grid, and the BVH writer drops it); the tail shows as a
+  duration mismatch instead. Any other difference of span is compared with the shorter
+  clip held at its end.
 - **Equal** means every matched joint within the tolerance at every compared time and no
   joint only in one file. Duration and fps mismatches are reported; they make two files
   different only through the positions they change.
@@ -202,7 +204,10 @@ def compared_times(
 ) -> tuple[FloatArray, tuple[float, float]]:
     """The union of both clips' times within the compared span, and that span: the union
     of both clips' spans, less a start or end where a clip of whole frames stops short of
-    the other by under one of its frames (``1 / fps``)."""
+    the other by under one of its frames (``1 / fps``). A clip of whole frames also cannot
+    hold the other's times between its frames (key times off its grid, the samples a
+    conversion adds where the motion turns fast): those are left out, and the two are
+    compared at its frames."""
     start = min(clip_a.times[0], clip_b.times[0])
     end = max(clip_a.times[-1], clip_b.times[-1])
     for clip, whole in zip((clip_a, clip_b), whole_frames, strict=True):
@@ -218,6 +223,10 @@ def compared_times(
         end = max(clip_a.times[-1], clip_b.times[-1])
     times = np.unique(np.concatenate([clip_a.times, clip_b.times]))
     times = times[(times >= start - TIME_TOLERANCE) & (times <= end + TIME_TOLERANCE)]
+    for clip, whole in zip((clip_a, clip_b), whole_frames, strict=True):
+        if whole and clip.fps > 0:
+            k = np.rint(times * clip.fps)
+            times = times[np.abs(times - k / clip.fps) <= TIME_TOLERANCE]
     keep = np.concatenate([[True], np.diff(times) > TIME_TOLERANCE])
     return times[keep], (float(start), float(end))
 

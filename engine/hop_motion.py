@@ -77,9 +77,6 @@ ROLL_SPREAD_PER_LOOP = 0.25
 ROLL_EDGE = 0.1
 #: Samples of the dense time grid a roll's winding is unwrapped on.
 ROLL_GRID = 721
-#: Moves shorter than this (pixels) where the pen is slow are jitter, not arc length: a
-#: floor against sensor noise, not a scale.
-JITTER_PX = 1.5
 
 
 @dataclass(frozen=True)
@@ -99,7 +96,7 @@ def hop_line(
 ) -> FloatArray:
     """Bouncing and rolling dynamic line ``(T, S, 2)`` of a stroke split into hops (see the
     module docstring)."""
-    arc = _ArcLength(curve)
+    arc = _ArcLength(curve, analysis.smoothing_px)
     body_px = max(line.projected_length, ZERO_LENGTH_PX)
     dwell = sum(c.dwell for c in analysis.cusps)
     moving = max(1.0 - dwell / (analysis.t_end - analysis.t_start), 0.05)
@@ -310,13 +307,13 @@ def contact_squash(contact: _Contact, flight_before: float, flight_after: float)
 
 
 class _ArcLength:
-    """Arc length along a curve, with the pen's jitter where it is slow left out."""
+    """Arc length along a curve, with the pen's jitter where it is slow left out: a step
+    shorter than twice the jitter (the analysis's smoothing scale, relative to the stroke's
+    size) counts only for what exceeds it, so a pen resting in a contact adds no length."""
 
-    def __init__(self, curve: SpaceTimeCurve) -> None:
+    def __init__(self, curve: SpaceTimeCurve, jitter_px: float) -> None:
         steps = np.linalg.norm(np.diff(curve.points, axis=0), axis=1)
-        # Jitter: a step shorter than JITTER_PX counts only for what exceeds it, so a pen
-        # resting in a contact adds no length.
-        counted = np.maximum(steps - JITTER_PX * (steps < 2 * JITTER_PX), 0.0)
+        counted = np.maximum(steps - jitter_px * (steps < 2 * jitter_px), 0.0)
         self.u = curve.u
         self.arc = np.concatenate([[0.0], np.cumsum(counted)])
         self.curve = curve

@@ -36,7 +36,7 @@ from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
-from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING
+from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING, TINY
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
@@ -501,6 +501,46 @@ def build_dynamic_lines(
     return out
 
 
+#: No body-line segment turns more than this between two output samples: where a frame
+#: step would, samples are added within it (glTF and USD keep them; BVH, one frame time,
+#: cannot).
+REFINE_TURN_DEG = 45.0
+#: Segments shorter than this fraction of the body's projected length have no direction.
+SHORT_SEGMENT_FRACTION = 1e-3
+#: Rounds of adding samples (a turn that is not uniform within a step may need a second).
+REFINE_PASSES = 3
+#: The most samples one frame step is split into.
+MAX_REFINE = 32
+
+
+def refinement_times(
+    lines: Sequence[PlannedLine], dynamic: Sequence[DynamicLine], times: FloatArray
+) -> FloatArray:
+    """Times to add within the steps of ``times`` where a body line's segment (between its
+    joint groups) turns more than :data:`REFINE_TURN_DEG`: each such step split evenly into
+    as many parts as its turn needs."""
+    if len(times) < 2:
+        return np.zeros(0)
+    worst = np.zeros(len(times) - 1)
+    for planned, line in zip(lines, dynamic, strict=True):
+        points = line.at(planned.line.s)  # (T, G, 2) at the joint groups
+        seg = np.diff(points, axis=1)
+        angle = np.arctan2(seg[..., 1], seg[..., 0])
+        turn = np.abs((np.diff(angle, axis=0) + np.pi) % (2 * np.pi) - np.pi)
+        # a segment shrunk to a point has no direction to turn
+        length = np.linalg.norm(seg, axis=-1)
+        seen = length > SHORT_SEGMENT_FRACTION * max(planned.line.projected_length, TINY)
+        turn = np.where(seen[1:] & seen[:-1], turn, 0.0)
+        worst = np.maximum(worst, np.degrees(turn.max(axis=1, initial=0.0)))
+    parts = np.minimum(np.ceil(worst / REFINE_TURN_DEG), MAX_REFINE).astype(np.int64)
+    extra = [
+        times[k] + (times[k + 1] - times[k]) * np.arange(1, n) / n
+        for k, n in enumerate(parts)
+        if n > 1
+    ]
+    return np.concatenate(extra) if extra else np.zeros(0)
+
+
 def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
     """Frame times from 0 to the end of the last layer, plus key times off the grid (and the
     start and end of each space-time curve). A sketch that spans no time (one key at 0) is
@@ -553,6 +593,17 @@ def convert_sketch(
         stretch_limits=limits,
         warnings=warnings,
     )
+    # Where the drawing turns the body fast between two frames (a loop dashed off, keys
+    # milliseconds apart), samples are added between them, so that a client interpolating
+    # the frames never sweeps through a wrong pose.
+    for _ in range(REFINE_PASSES):
+        extra = refinement_times(lines, dynamic, times)
+        if not len(extra):
+            break
+        times = np.union1d(times, extra)
+        dynamic = build_dynamic_lines(
+            lines, times, line_samples=options.line_samples, stretch_limits=limits
+        )
     targets = [
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
         for p, d in zip(lines, dynamic, strict=True)

@@ -530,7 +530,7 @@ def encode_clip_bvh(
         off = np.delete(clip.times, selected)
         shown = ", ".join(f"{t:.4g} s" for t in off[:4]) + (", …" if len(off) > 4 else "")
         notes.append(
-            f"BVH holds one frame every 1/{clip.fps:g} s: {len(off)} key "
+            f"BVH holds one frame every 1/{clip.fps:g} s: {len(off)} key or added "
             f"time{'s' if len(off) != 1 else ''} off that grid ({shown}) "
             f"{'are' if len(off) != 1 else 'is'} not written"
         )

@@ -233,6 +233,14 @@ def roll_turns(
     return out
 
 
+def grid_times(clip: Clip) -> np.ndarray:
+    """The clip's frames on its fps grid (``k / fps``): the samples the pipeline adds where
+    the motion turns fast lie between them and in one clip only, and comparing a clip's
+    sample with the other's interpolation there would blame the interpolation."""
+    k = np.rint(clip.times * clip.fps)
+    return clip.times[np.abs(clip.times - k / clip.fps) <= 1e-9]
+
+
 def pose_difference(
     skeleton: Skeleton,
     original: ConvertResult,
@@ -244,17 +252,17 @@ def pose_difference(
     views (``other`` is the same drawing played ``factor`` times slower, or drawn at another
     size with its views zoomed to match: the same world either way).
 
-    Compared at the frames of the coarser clip (the other's interpolated there when they
-    are not its frames), so a clip with fewer frames is not blamed for interpolation
+    Compared at the grid frames of the coarser clip (the other's interpolated there when
+    they are not its frames), so a clip with fewer frames is not blamed for interpolation
     between them. Lines are paired in order; different line counts give ``inf``.
     """
     if len(original.lines) != len(other.lines):
         return float("inf")
     if factor >= 1.0:
-        at_original = original.clip.times
+        at_original = grid_times(original.clip)
         at_other = factor * at_original
     else:
-        at_other = other.clip.times
+        at_other = grid_times(other.clip)
         at_original = at_other / factor
     world_a = clip_positions(skeleton, original.clip, at_original)
     world_b = clip_positions(skeleton, other.clip, at_other)

@@ -667,7 +667,8 @@ def test_only_frames_on_the_grid_are_written():
     clip = rigid_clip(skeleton, rotations, times=times)
     data, notes = encode_clip_bvh(character_of(skeleton), clip)
     assert notes == (
-        "BVH holds one frame every 1/30 s: 1 key time off that grid (0.05 s) is not written",
+        "BVH holds one frame every 1/30 s: 1 key or added time off that grid (0.05 s) "
+        "is not written",
     )
     back = decode_character_bvh(data)
     assert back.source.n_frames == 4

@@ -121,28 +121,16 @@ def rig_problems(rig: str) -> dict[str, str]:
 
 PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
 
-#: Measured on main at 9f34bf2 (issue 9 open): what each failing case does today.
-FIXTURE_XFAIL: dict[tuple[str, str], str] = {
-    ("lamp_hops", "scale"): "1.339 body lengths",
-    ("worm_roll", "scale"): "0.995 body lengths",
-    ("worm_bounce_roll_bounce", "scale"): "1.772 body lengths",
-}
+#: What each case still failing does (measured after the issue 9 fixes so far).
+FIXTURE_XFAIL: dict[tuple[str, str], str] = {}
+#: The rolls land one revolution per loop plus the turn from the take-off to the landing
+#: pose the stroke draws (a backward roll adds the hop's own ~100°, just past the 90° slack).
 RIG_XFAIL: dict[tuple[str, str], str] = {
-    ("lamp", "fast"): "4/8, e.g. lamp:roll: 21.1 % > 60°",
-    ("lamp", "rolls"): "3/8, e.g. lamp:roll: +806°/1 loop (back 0°, unwinds 0°)",
-    ("lamp", "scale"): "4/8, e.g. lamp:bounce+bounce: 0.693 body lengths",
-    ("worm", "turns"): "4/8, e.g. worm:bounce+bounce: turns 159°",
-    ("worm", "fast"): "5/8, e.g. worm:bounce+bounce: 4.8 % > 60°",
-    ("worm", "rolls"): "4/8, e.g. worm:roll: +116°/1 loop (back 0°, unwinds 58°)",
-    ("worm", "scale"): "4/8, e.g. worm:bounce+bounce: 0.603 body lengths",
-    ("humanoid", "turns"): "3/8, e.g. humanoid:bounce+bounce+bounce: turns 113°",
-    ("humanoid", "fast"): "2/8, e.g. humanoid:bounce+bounce+bounce+bounce: 36.9 % > 60°",
-    ("humanoid", "rolls"): "4/8, e.g. humanoid:roll: +72°/1 loop (back 0°, unwinds 83°)",
-    ("humanoid", "scale"): "4/8, e.g. humanoid:bounce+bounce: 0.830 body lengths",
-    ("dragon", "turns"): "4/8, e.g. dragon:bounce+bounce+bounce: turns 137°",
-    ("dragon", "fast"): "6/8, e.g. dragon:bounce+bounce: 3.2 % > 60°",
-    ("dragon", "rolls"): "2/8, e.g. dragon:bounce+rollx3: +44°/3 loop (back 21°, unwinds 66°)",
-    ("dragon", "scale"): "4/8, e.g. dragon:bounce+bounce: 0.647 body lengths",
+    ("lamp", "rolls"): "2/8, e.g. lamp:rollx2: +828°/2 loop (back 22°, unwinds 0°)",
+    ("worm", "rolls"): "3/8, e.g. worm:roll: +484°/1 loop (back 26°, unwinds 0°)",
+    ("worm", "scale"): "1/8, e.g. worm:bounce+rollx3: 0.011 body lengths",
+    ("humanoid", "rolls"): "2/8, e.g. humanoid:roll: +456°/1 loop (back 32°, unwinds 0°)",
+    ("dragon", "rolls"): "2/8, e.g. dragon:bounce+rollx3: +1178°/3 loop (back 1°, unwinds 0°)",
 }
 
 
