@@ -10,7 +10,8 @@ A stroke split into hops at its cusps (contacts) is turned into a dynamic line o
   the ends) a window taken by drawing time alone would cover a pixel of jitter and collapse
   the body. Keys are sampled at constant arc length within their window.
 - **contacts**: between a landing and the next take-off the body squashes, more for a
-  sharp cusp the pen dwelt on (a squash key halfway, lengths × :func:`contact_squash`),
+  sharp cusp the pen dwelt on (a squash key halfway, the body's rest length ×
+  :func:`contact_squash`),
   and turns from the landing to the take-off shape. A contact lasts the pen's dwell, but at
   least :data:`MIN_CONTACT_FRACTION` of the shorter flight beside it, so the turn never
   happens in an instant.
@@ -167,7 +168,10 @@ def hop_line(
         landing, take_off = 2 * k + 1, 2 * k + 2
         middle = 0.5 * (angles[landing] + angles[take_off])
         squash = contact_squash(contact, flights[k], flights[k + 1])
-        length = 0.5 * (lengths[landing] + lengths[take_off]) * squash
+        # the shape between the landing's and the take-off's, its length the body's rest
+        # length squashed (however fast the pen came in and left)
+        length = 0.5 * (lengths[landing] + lengths[take_off])
+        length *= squash * body_px / max(float(length.sum()), ZERO_LENGTH_PX)
         origin = 0.5 * (origins[landing] + origins[take_off])
         extra_times.append(0.5 * (key_times[landing] + key_times[take_off]))
         extra_values.append(np.concatenate([middle, length, origin]))
