@@ -45,6 +45,7 @@ from .tolerances import (
     HOOK_FRACTION,
     JITTER_FRACTION,
     LOOP_EFFICIENCY,
+    LOOP_MIN_SCALES,
     MAX_JITTER_FRACTION,
     NEIGHBOUR_SLACK_PX,
     NOISE_JITTERS,
@@ -283,13 +284,13 @@ def analyse_stroke(
         (start_i, end_i),
         _LoopRule(
             options.loop_efficiency,
-            4.0 * delta,
+            LOOP_MIN_SCALES * delta,
             turn >= options.cusp_turn_deg,
             options.hairpin_loop_efficiency,
         ),
     )
     kept = [i for i in kept if not any(a <= i <= b for a, b, _, _ in loop_spans)]
-    kept = _merge_close(kept, smooth, 2.0 * delta)
+    kept = _merge_close(kept, smooth, 2.0 * delta, arc, 3.0 * delta)
 
     cusps = []
     for i in kept:
@@ -504,12 +505,20 @@ def _contact_interval(
     return float(times[lo] - 0.5 * rest[lo]), float(times[hi] + 0.5 * rest[hi])
 
 
-def _merge_close(indices: list[int], points: FloatArray, distance: float) -> list[int]:
-    """Cusps closer together than ``distance`` on the canvas are one (the pen fumbling at a
-    contact); the one of each group in the middle of it is kept."""
+def _merge_close(
+    indices: list[int], points: FloatArray, distance: float, arc: FloatArray, along: float
+) -> list[int]:
+    """Cusps closer together than ``distance`` on the canvas and ``along`` along the stroke
+    are one (the pen fumbling at a contact; two contacts a short hop apart are close on the
+    canvas, not along the stroke); the one of each group in the middle of it is kept."""
     groups: list[list[int]] = []
     for i in indices:
-        if groups and np.hypot(*(points[i] - points[groups[-1][-1]])) < distance:
+        last = groups[-1][-1] if groups else -1
+        if (
+            groups
+            and np.hypot(*(points[i] - points[last])) < distance
+            and arc[i] - arc[last] < along
+        ):
             groups[-1].append(i)
         else:
             groups.append([i])

@@ -261,3 +261,7 @@ BVH_SCALE_TOLERANCE = 1e-6
 
 BVH_GRID_TOLERANCE = 1e-6
 """BVH: seconds; a clip time this close to ``k / fps`` is on the frame grid."""
+
+LOOP_MIN_SCALES = 2.0
+"""A loop's arc is at least this many chord scales ``δ`` (``δ`` is a fraction of the whole
+stroke, so a long stroke of many hops would otherwise lose its small loops)."""

@@ -17,7 +17,7 @@ from sketchanim.formats.strokes_inkml import read_sketch_inkml
 from sketchanim.formats.strokes_json import read_sketch_json
 
 sys.path.insert(0, str(FIXTURES))
-from synthetic_strokes import LABELS, labelled_strokes  # noqa: E402
+from synthetic_strokes import LABELS, labelled_strokes, make_stroke  # noqa: E402
 
 #: u positions of corresponding events agree within this (normalised drawing time).
 U_TOLERANCE = 0.01
@@ -248,3 +248,15 @@ def test_a_loop_smaller_than_the_body_makes_a_curve_that_rolls():
     c = classify_stroke(stroke, body_length_px=360.0)
     assert c.kind == "space-time" and c.summary == "roll"
     assert c.reason == "it holds cusps or loops"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_six_hops_in_a_row_keep_every_contact(seed):
+    """Two contacts a short hop apart are close on the canvas, not along the stroke: both
+    stay (the benchmark's six-hop stroke lost one when close cusps were merged by their
+    canvas distance alone)."""
+    label = ("bounce", "roll", "bounce", "bounce", "roll", "bounce")
+    s = make_stroke(np.random.default_rng(seed), label, rate_hz=240.0, jitter_px=1.0)
+    for factor in (0.25, 1.0, 4.0):
+        analysis = analyse_stroke(s.points * factor, s.times)
+        assert len(analysis.cusps) == 5, factor
