@@ -69,12 +69,22 @@ RIGS: dict[str, Rig] = {
     "worm": Rig("worm.glb", "Worm0", "Worm9"),
     "humanoid": Rig("humanoid.glb", "mixamorig:LeftFoot", "mixamorig:Head"),
     "dragon": Rig("dragon.glb", "HeadTip", "Tail7", view="right"),
+    # third-party rigs of ../shared/characters (``shared:`` files)
+    "cesium": Rig("shared:CesiumMan.glb", "leg_joint_L_5", "Skeleton_neck_joint_2"),
+    "robot": Rig("shared:RobotExpressive.glb", "Foot.L", "Head"),
 }
+#: The rigs whose files come from ../shared/characters.
+SHARED_RIGS = tuple(name for name, rig in RIGS.items() if rig.file.startswith("shared:"))
 
 
 @cache
 def character(name: str) -> Character:
-    """A fixture character by file name (``lamp.glb``), read once."""
+    """A fixture character by file name (``lamp.glb``), or a shared one
+    (``shared:CesiumMan.glb``, from ``../shared/characters``), read once."""
+    if name.startswith("shared:"):
+        from conftest import SHARED
+
+        return read_character_gltf(SHARED / "characters" / name.removeprefix("shared:"))
     return read_character_gltf(FIXTURES / "characters" / name)
 
 

@@ -48,6 +48,7 @@ class Measured:
     roll_hops: int
     rolls_once: int
     error: str = ""
+    in_band: int = 0
 
     @property
     def whips(self) -> bool:
@@ -78,7 +79,8 @@ def measure(stroke: hand_timed.HandTimed, sketch: Sketch) -> Measured:
     classified = hops == stroke.label
     summary = mm.summarise(skeleton, result, loops_per_hop=stroke.loops if classified else None)
     once = sum(r.rolls_once_per_loop for r in summary.rolls) if classified else 0
-    return Measured(stroke.name, summary, classified, roll_hops, once)
+    band = sum(r.within_band and r.rolls_once_per_loop for r in summary.rolls) if classified else 0
+    return Measured(stroke.name, summary, classified, roll_hops, once, in_band=band)
 
 
 def invariance(stroke: hand_timed.HandTimed, sketch: Sketch) -> tuple[float, float, bool]:
@@ -115,7 +117,8 @@ def report(title: str, rows: list[Measured]) -> None:
     print(f"  hops classified as drawn:                      {sum(r.classified for r in rows)}/{n}")
     print(
         f"  roll hops turning once per loop, loop's way:   "
-        f"{sum(r.rolls_once for r in rows)}/{roll_hops}"
+        f"{sum(r.rolls_once for r in rows)}/{roll_hops} "
+        f"(within 360°·loops ± 90°: {sum(r.in_band for r in rows)}/{roll_hops})"
     )
     refused = [r for r in rows if r.error]
     if refused:

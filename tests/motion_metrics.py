@@ -37,7 +37,8 @@ FAST_TURN_DEG = 60.0
 MAX_FAST_FRACTION = 0.02
 #: Body length within these ratios of rest (the default stretch limits).
 STRETCH_LIMITS = (0.5, 2.0)
-#: One revolution per loop, within this many degrees; no backwards turn beyond it.
+#: One revolution per loop (whole turns, the pose change taken off), and also reported: within
+#: this many degrees of 360° per loop; no backwards turn beyond the next.
 REVOLUTION_SLACK_DEG = 90.0
 MAX_BACKWARDS_DEG = 90.0
 #: Timing and scale invariance: poses within this fraction of the body length.
@@ -167,10 +168,27 @@ class RollTurn:
         return 360.0 * self.loops
 
     @property
+    def whole_turns(self) -> int:
+        """Whole revolutions in the heading's change, once the change of pose between
+        take-off and landing (less than half a turn either way) is taken off: a roll's
+        landing pose differs from its take-off pose by the hop's own turn (a body leaning
+        forward at take-off, back at landing), which adds to a backward roll's revolution
+        and takes from a forward one's."""
+        change = self.revolution_deg
+        pose = (change + 180.0) % 360.0 - 180.0
+        return int(round((change - pose) / 360.0))
+
+    @property
+    def within_band(self) -> bool:
+        """Within ``360° × loops ± 90°`` (the pose change included)."""
+        return abs(self.revolution_deg - self.expected_deg) <= REVOLUTION_SLACK_DEG
+
+    @property
     def rolls_once_per_loop(self) -> bool:
-        """Within ``360° × loops ± 90°`` and no backwards turn or unwinding over 90°."""
+        """One whole revolution per loop (:attr:`whole_turns`) the loop's way, and no
+        backwards turn or unwinding over 90°."""
         return (
-            abs(self.revolution_deg - self.expected_deg) <= REVOLUTION_SLACK_DEG
+            self.whole_turns == self.loops
             and self.backwards_deg <= MAX_BACKWARDS_DEG
             and self.unwinding_deg <= MAX_BACKWARDS_DEG
         )

@@ -28,7 +28,7 @@ from functools import cache
 import hand_timed
 import motion_metrics as mm
 import pytest
-from conftest import FIXTURES
+from conftest import FIXTURES, shared_or_skip
 
 from sketchanim.engine.pipeline import ConvertResult, convert_sketch
 from sketchanim.engine.skeleton import Skeleton
@@ -43,7 +43,8 @@ FIXTURE_CASES = {
     "dragon_flight": "dragon.glb",
 }
 WITH_LOOPS = ("worm_roll", "worm_bounce_roll_bounce")
-RIGS = ("lamp", "worm", "humanoid", "dragon")
+FIXTURE_RIGS = ("lamp", "worm", "humanoid", "dragon")
+RIGS = (*FIXTURE_RIGS, *hand_timed.SHARED_RIGS)
 #: Generated strokes per rig: four bounces (one shallow) and four rolls (one, two and
 #: three loops in a hop among them), about 0.1 s of conversions each with its transforms.
 PER_RIG = 8
@@ -99,6 +100,8 @@ def fixture_problems(name: str) -> dict[str, str]:
 @cache
 def rig_problems(rig: str) -> dict[str, str]:
     """Per property, the generated strokes of ``rig`` that break it (count and worst)."""
+    if rig in hand_timed.SHARED_RIGS:
+        shared_or_skip()
     skeleton = hand_timed.character(hand_timed.RIGS[rig].file).skeleton
     found: dict[str, list[str]] = {}
     strokes = generated(rig)
@@ -121,16 +124,11 @@ def rig_problems(rig: str) -> dict[str, str]:
 
 PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
 
-#: What each case still failing does (measured after the issue 9 fixes so far).
 FIXTURE_XFAIL: dict[tuple[str, str], str] = {}
-#: The rolls land one revolution per loop plus the turn from the take-off to the landing
-#: pose the stroke draws (a backward roll adds the hop's own ~100°, just past the 90° slack).
+#: What each case still failing does (measured after the issue 9 fixes so far).
 RIG_XFAIL: dict[tuple[str, str], str] = {
-    ("lamp", "rolls"): "2/8, e.g. lamp:rollx2: +828°/2 loop (back 22°, unwinds 0°)",
-    ("worm", "rolls"): "3/8, e.g. worm:roll: +484°/1 loop (back 26°, unwinds 0°)",
     ("worm", "scale"): "1/8, e.g. worm:bounce+rollx3: 0.011 body lengths",
-    ("humanoid", "rolls"): "2/8, e.g. humanoid:roll: +456°/1 loop (back 32°, unwinds 0°)",
-    ("dragon", "rolls"): "2/8, e.g. dragon:bounce+rollx3: +1178°/3 loop (back 1°, unwinds 0°)",
+    ("cesium", "scale"): "1/8, e.g. cesium:bounce+rollx3: 0.032 body lengths",
 }
 
 
@@ -160,8 +158,8 @@ def test_hand_timed_motion_quality(name, prop):
 def test_the_sample_covers_what_the_issue_asks_for():
     """Bounces and rolls on every rig; hops 1.2–3 bodies long, unequal within a stroke;
     take-offs down to 30°; several loops in a hop; dwells of 0–0.15 s; 60–240 Hz."""
-    strokes = [s for rig in RIGS for s in generated(rig)]
-    assert {s.rig for s in strokes} == set(RIGS)
+    strokes = [s for rig in FIXTURE_RIGS for s in generated(rig)]
+    assert {s.rig for s in strokes} == set(FIXTURE_RIGS)
     spans = [x for s in strokes for x in s.spans]
     assert 1.2 <= min(spans) and max(spans) <= 3.0
     assert all(len(set(s.spans)) == len(s.spans) for s in strokes)
