@@ -41,7 +41,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import PchipInterpolator
 
 from .analysis import ROLL, Hop, Loop, StrokeAnalysis
 from .body_line import BodyLine
@@ -373,6 +372,8 @@ def _interpolate(key_times: FloatArray, values: FloatArray, times: FloatArray) -
     query = np.clip(np.asarray(times, dtype=np.float64), t[0], t[-1])
     if len(t) == 1:
         return np.broadcast_to(values[0], (len(query), values.shape[1])).copy()
+    from scipy.interpolate import PchipInterpolator  # 90 ms to import: bounces only
+
     return np.asarray(PchipInterpolator(t, values, axis=0)(query))
 
 
@@ -471,6 +472,8 @@ def _roll_path(
     t1w, t2w = _spread_roll(t_up, t1, t2, t_down, len(loops))
     # The pen's time for each time of the roll: the loops' stretch of the drawing played
     # over [t1w, t2w] (monotone and C1), the rest of the hop squeezed round it.
+    from scipy.interpolate import PchipInterpolator
+
     warp = PchipInterpolator([t_up, t1w, t2w, t_down], [t_up, t1, t2, t_down])
     u_pen = curve.u_at(warp(grid_t))
     a_pen = arc.at_u(u_pen)
