@@ -105,7 +105,7 @@ def hop_line(
     s_tip = s if tip_from else 1.0 - s  # distance from the lower tip along the line
     tip_index = 0 if tip_from else len(s) - 1
 
-    contacts = _contacts(curve, analysis, hops)
+    contacts = _contacts(curve, analysis)
     if len(contacts) + 1 != len(hops):
         raise ValueError("hops and cusps disagree")
     # Each hop runs from the contact before it to the contact after it (or an end): its
@@ -250,9 +250,7 @@ class _Contact:
     point: FloatArray
 
 
-def _contacts(
-    curve: SpaceTimeCurve, analysis: StrokeAnalysis, hops: Sequence[Hop]
-) -> list[_Contact]:
+def _contacts(curve: SpaceTimeCurve, analysis: StrokeAnalysis) -> list[_Contact]:
     """The contacts, each lasting at least :data:`MIN_CONTACT_FRACTION` of the shorter
     flight beside it (widened evenly round the cusp, never past a neighbour's middle)."""
     cusps = analysis.cusps
