@@ -63,6 +63,8 @@ FloatArray = NDArray[np.float64]
 MIN_CONTACT_FRACTION = 0.2
 #: The most a contact squashes the body (a sharp cusp the pen dwelt on): lengths × (1 − this).
 MAX_SQUASH = 0.35
+#: A cusp's sharpness is read over this many of the analysis's chord scales either side.
+SHARPNESS_SCALES = 2.0
 #: A dwell this fraction of the flights' mean duration counts as a full stop.
 FULL_DWELL_FRACTION = 0.25
 #: A roll's path-following window spans at most this fraction of a loop's arc length.
@@ -75,6 +77,9 @@ ROLL_SPREAD = 0.3
 ROLL_SPREAD_PER_LOOP = 0.25
 #: ...leaving this fraction of the hop at each end to blend from and to the keys.
 ROLL_EDGE = 0.1
+#: The slope (a fraction of the total per sample count) that makes arc length strictly
+#: increasing through a contact where the pen rests.
+ARC_SLOPE = 1e-9
 #: Samples of the dense time grid a roll's winding is unwrapped on.
 ROLL_GRID = 721
 
@@ -105,7 +110,7 @@ def hop_line(
     s_tip = s if tip_from else 1.0 - s  # distance from the lower tip along the line
     tip_index = 0 if tip_from else len(s) - 1
 
-    contacts = _contacts(curve, analysis)
+    contacts = _contacts(curve, analysis, arc)
     if len(contacts) + 1 != len(hops):
         raise ValueError("hops and cusps disagree")
     # Each hop runs from the contact before it to the contact after it (or an end): its
@@ -250,7 +255,7 @@ class _Contact:
     point: FloatArray
 
 
-def _contacts(curve: SpaceTimeCurve, analysis: StrokeAnalysis) -> list[_Contact]:
+def _contacts(curve: SpaceTimeCurve, analysis: StrokeAnalysis, arc: _ArcLength) -> list[_Contact]:
     """The contacts, each lasting at least :data:`MIN_CONTACT_FRACTION` of the shorter
     flight beside it (widened evenly round the cusp, never past a neighbour's middle)."""
     cusps = analysis.cusps
@@ -274,18 +279,19 @@ def _contacts(curve: SpaceTimeCurve, analysis: StrokeAnalysis) -> list[_Contact]
                 u_in=u_in,
                 u_out=u_out,
                 dwell_fraction=c.dwell / duration,
-                sharpness=_sharpness(curve, c.u, u_in, u_out),
+                sharpness=_sharpness(arc, c.u, SHARPNESS_SCALES * analysis.scale_px),
                 point=np.asarray(c.point, dtype=np.float64),
             )
         )
     return out
 
 
-def _sharpness(curve: SpaceTimeCurve, u: float, u_in: float, u_out: float) -> float:
+def _sharpness(arc: _ArcLength, u: float, reach_px: float) -> float:
     """How far the pen reverses at a cusp: ``(1 − cos turn) / 2`` between the directions it
-    arrives and leaves in (read a little beyond the contact)."""
-    span = max(u_out - u_in, 0.02)
-    a, m, z = curve.at(np.array([max(u_in - span, 0.0), u, min(u_out + span, 1.0)]))
+    arrives and leaves in, read over ``reach_px`` of arc either side of it (a few of the
+    analysis's chord scales: the cusp's own turn, not the hop's)."""
+    a_cusp = float(arc.at_u(u))
+    a, m, z = arc.points_at_arc(np.array([a_cusp - reach_px, a_cusp, a_cusp + reach_px]))
     d_in, d_out = m - a, z - m
     n_in, n_out = np.linalg.norm(d_in), np.linalg.norm(d_out)
     if n_in < TINY or n_out < TINY:
@@ -308,15 +314,26 @@ def contact_squash(contact: _Contact, flight_before: float, flight_after: float)
 
 
 class _ArcLength:
-    """Arc length along a curve, with the pen's jitter where it is slow left out: a step
-    shorter than twice the jitter (the analysis's smoothing scale, relative to the stroke's
-    size) counts only for what exceeds it, so a pen resting in a contact adds no length."""
+    """Arc length along a curve, with the pen's jitter where it is slow left out: walking
+    the samples, distance counts from the last counted sample once the pen is twice the
+    jitter (the analysis's smoothing scale, relative to the stroke's size) away from it,
+    so a pen resting in a contact adds no length while a pen moving slowly still does.
+    Samples within that radius share its arc length, plus a vanishing slope (a billionth
+    of the total per sample) that keeps the map from arc to ``u`` well defined."""
 
     def __init__(self, curve: SpaceTimeCurve, jitter_px: float) -> None:
-        steps = np.linalg.norm(np.diff(curve.points, axis=0), axis=1)
-        counted = np.maximum(steps - jitter_px * (steps < 2 * jitter_px), 0.0)
+        points = curve.points
+        radius = 2.0 * jitter_px
+        arc = np.zeros(len(points))
+        anchor, anchor_arc = points[0], 0.0
+        for i in range(1, len(points)):
+            gap = float(np.hypot(*(points[i] - anchor)))
+            if gap >= radius:
+                anchor, anchor_arc = points[i], anchor_arc + gap
+            arc[i] = anchor_arc
+        total = max(float(arc[-1]), ZERO_LENGTH_PX)
         self.u = curve.u
-        self.arc = np.concatenate([[0.0], np.cumsum(counted)])
+        self.arc = arc + ARC_SLOPE * total * np.arange(len(points)) / max(len(points) - 1, 1)
         self.curve = curve
 
     def at_u(self, u: FloatArray | float) -> FloatArray:

@@ -124,12 +124,10 @@ def rig_problems(rig: str) -> dict[str, str]:
 
 PROPERTIES = ("turns", "fast", "length", "rolls", "timing", "scale")
 
+#: Cases that fail today, each with its measured number (none: every property holds on the
+#: fixtures and the generated sample).
 FIXTURE_XFAIL: dict[tuple[str, str], str] = {}
-#: What each case still failing does (measured after the issue 9 fixes so far).
-RIG_XFAIL: dict[tuple[str, str], str] = {
-    ("worm", "scale"): "1/8, e.g. worm:bounce+rollx3: 0.011 body lengths",
-    ("cesium", "scale"): "1/8, e.g. cesium:bounce+rollx3: 0.032 body lengths",
-}
+RIG_XFAIL: dict[tuple[str, str], str] = {}
 
 
 def cases(names, properties, known) -> list:
