@@ -137,6 +137,7 @@ def hop_line(
     upright = -np.pi / 2 if tip_from else np.pi / 2  # canvas y is down
 
     rolls: dict[int, tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray]] = {}
+    holds: list[tuple[float, int]] = []  # (time, key): a roll's keys held through its loops
     for h, hop in enumerate(hops):
         i_up, i_down = 2 * h, 2 * h + 1
         if h > 0:  # the take-off after a contact: the short way from the landing before it
@@ -144,18 +145,17 @@ def hop_line(
         loops = _hop_loops(analysis, hop)
         if hop.behaviour == ROLL and loops:
             between = (key_u[i_up], key_u[i_down])  # the hop between its contacts
-            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, angles[i_up],
-                                times, keys[i_up].time, keys[i_down].time)  # fmt: skip
-            rolls[h] = rolled[:4]
-            # The landing after a roll: one revolution per loop from the take-off, the way
-            # the loops turn (canvas y is down: a counter-clockwise loop turns the angles
-            # negatively), never turning back from where the path through them ends.
+            # The way the loops turn (canvas y is down: a counter-clockwise loop turns the
+            # angles negatively).
             turning = sum(loop.turn for loop in loops)
-            spin = (
-                -float(np.sign(turning))
-                if turning
-                else float(np.sign(np.mean(rolled[4]) - np.mean(angles[i_up])) or -1.0)
-            )
+            spin = -float(np.sign(turning)) if turning else -1.0
+            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, angles[i_up],
+                                times, keys[i_up].time, keys[i_down].time, spin)  # fmt: skip
+            rolls[h] = rolled[:4]
+            holds.append((rolled[5], i_up))  # the keys wait for the loops: no dip before
+            holds.append((rolled[6], i_down))
+            # The landing after a roll: one revolution per loop from the take-off, never
+            # turning back from where the path through them ends.
             angles[i_down] = _landing_winding(
                 angles[i_down], angles[i_up], rolled[4], spin, max(abs(turning), 1)
             )
@@ -179,6 +179,9 @@ def hop_line(
         origin = 0.5 * (origins[landing] + origins[take_off])
         extra_times.append(0.5 * (key_times[landing] + key_times[take_off]))
         extra_values.append(np.concatenate([middle, length, origin]))
+    for time, index in holds:
+        extra_times.append(time)
+        extra_values.append(stacked[index])
     all_times = np.array(key_times + extra_times)
     all_values = np.stack(stacked + extra_values)
     order = np.argsort(all_times, kind="stable")
@@ -423,6 +426,8 @@ def _through_up(before: FloatArray, after: FloatArray, upright: float) -> FloatA
 # rolls ------------------------------------------------------------------------------------
 
 
+#: Before and through its loops a rolling body leans back at most this far (anticipation).
+MAX_LEAN_BACK_RAD = np.radians(60.0)
 #: After a roll a landing may sit this far back against the roll's turn from where the path
 #: through the loops ends (a settle, not an unwinding).
 SETTLE_BACK_RAD = np.pi / 3
@@ -471,11 +476,13 @@ def _roll_path(
     times: FloatArray,
     t_up: float,
     t_down: float,
-) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray, FloatArray]:
+    spin: float,
+) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray, FloatArray, float, float]:
     """The path-following line through a hop's loops at the output times of the hop: which
     times ``sel``, the keys' blending weight there (eq 5.8), and the line's segment angles
     and lengths — its winding continuous in time from ``start_angles`` (the take-off key),
-    scaled to the body's length — and its angles at landing.
+    scaled to the body's length — its angles at landing, and when the body turns through
+    the loops (see :func:`_spread_roll`).
 
     The window is centred on the pen and spans the body's length, but at most
     :data:`LOOP_WINDOW_FRACTION` of the loop the pen is in, so it always travels round a
@@ -520,13 +527,31 @@ def _roll_path(
     slips = np.round(np.diff(means) / (2 * np.pi))
     angles -= 2 * np.pi * np.concatenate([[0.0], np.cumsum(slips)])[:, None]
     angles -= 2 * np.pi * np.round(np.mean(angles[0] - start_angles) / (2 * np.pi))
+    angles += _held_back(angles.mean(axis=1), spin)[:, None]
     scale = body_px / np.maximum(lengths.sum(axis=1, keepdims=True), ZERO_LENGTH_PX)
     lengths = lengths * scale
     t_sel = times[sel]
     theta = np.stack([np.interp(t_sel, grid_t, angles[:, i]) for i in range(angles.shape[1])], 1)
     length = np.stack([np.interp(t_sel, grid_t, lengths[:, i]) for i in range(lengths.shape[1])], 1)
     weight = _roll_key_weight(t_sel, t_up, t1w, t2w, t_down)
-    return sel, weight, theta, length, angles[-1]
+    return sel, weight, theta, length, angles[-1], t1w, t2w
+
+
+def _held_back(heading: FloatArray, spin: float) -> FloatArray:
+    """What to add to a roll path's heading ``(G,)`` so that it never falls more than
+    :data:`MAX_LEAN_BACK_RAD` behind the furthest it has turned the roll's way (``spin``):
+    a curve that bends back before its loop leans the body back in anticipation, not
+    round the wrong way. The correction is smoothed along the grid so no kink shows."""
+    q = spin * (heading - heading[0])
+    floor = np.maximum.accumulate(q) - MAX_LEAN_BACK_RAD
+    lift = np.maximum(floor - q, 0.0)
+    if not np.any(lift > 0):
+        return np.zeros_like(heading)
+    width = max(len(q) // 40, 1)  # a fortieth of the hop either way
+    kernel = np.exp(-0.5 * (np.arange(-3 * width, 3 * width + 1) / width) ** 2)
+    padded = np.pad(lift, 3 * width, mode="edge")
+    smooth = np.convolve(padded, kernel / kernel.sum(), mode="valid")
+    return spin * np.maximum(smooth, lift)
 
 
 def _spread_roll(
