@@ -72,6 +72,8 @@ RIGS: dict[str, Rig] = {
     # third-party rigs of ../shared/characters (``shared:`` files)
     "cesium": Rig("shared:CesiumMan.glb", "leg_joint_L_5", "Skeleton_neck_joint_2"),
     "robot": Rig("shared:RobotExpressive.glb", "Foot.L", "Head"),
+    "figure": Rig("shared:RiggedFigure.glb", "leg_joint_L_5", "neck_joint_2"),
+    "fox": Rig("shared:Fox.glb", "b_LeftFoot02_018", "b_Head_05", view="right"),
 }
 #: The rigs whose files come from ../shared/characters.
 SHARED_RIGS = tuple(name for name, rig in RIGS.items() if rig.file.startswith("shared:"))
