@@ -24,6 +24,7 @@ at the hips and all secondary lines work as for any other rest pose.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from .body_line import BodyLine
 from .skeleton import Skeleton
+from .sketch import Stroke
 from .view import View
 
 FloatArray = NDArray[np.float64]
@@ -81,3 +83,34 @@ def turned_around(skeleton: Skeleton, pivot: FloatArray) -> Skeleton:
     rotations[roots] = (yaw * Rotation.from_quat(rotations[roots])).as_quat()
     translations[roots] = pivot + yaw.apply(translations[roots] - pivot)
     return dataclasses.replace(skeleton, rotations=rotations, translations=translations)
+
+
+def yawed_strokes(
+    strokes: Sequence[Stroke],
+    keep: Sequence[Stroke],
+    views: dict[str, View],
+    default_view: str,
+    pivot: FloatArray,
+) -> tuple[Stroke, ...]:
+    """``strokes`` as drawn over the turned character: every stroke but those of ``keep``
+    (the primary path, which says where the character travels) turned with it — each
+    point unprojected onto the plane through ``pivot`` facing its view, yawed 180° about
+    +Y through ``pivot``, projected back — so that a wing drawn over the unturned dragon
+    stays on that wing. In an orthographic view whose up is +Y that is a mirror about the
+    pivot's pixel column; in a top view a half turn about its pixel."""
+    kept = {s.where for s in keep}
+    yaw = Rotation.from_rotvec(np.pi * UP)
+    out = []
+    for stroke in strokes:
+        view = views.get(stroke.view or default_view)
+        if stroke.where in kept or view is None:
+            out.append(stroke)
+            continue
+        world = view.unproject(np.asarray(stroke.points, dtype=np.float64), pivot)
+        turned = yaw.apply(world - pivot) + pivot
+        pixels = view.project(turned)
+        if not np.all(np.isfinite(pixels)):  # behind a perspective eye: leave it as drawn
+            out.append(stroke)
+            continue
+        out.append(dataclasses.replace(stroke, points=pixels))
+    return tuple(out)

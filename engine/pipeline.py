@@ -25,7 +25,7 @@ from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
-from .facing import front_end, looks_along_up, turned_around
+from .facing import front_end, looks_along_up, turned_around, yawed_strokes
 from .hop_motion import hop_line
 from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
@@ -175,8 +175,9 @@ def classify_strokes(
     if skeleton is not None:
         rest = face_travel(skeleton, planned)
         if rest is not skeleton:  # planned as convert plans it: on the turned character
+            strokes = _turned_with(sketch.strokes, planned[0], skeleton, views, view)
             plans, _, warnings = _plan(
-                sketch, sketch.strokes, rest, views, view, default_body_line, list_unsupported=True
+                sketch, strokes, rest, views, view, default_body_line, list_unsupported=True
             )
     return plans, warnings
 
@@ -576,6 +577,7 @@ def convert_sketch(
     rest = face_travel(skeleton, lines)
     turned = rest is not skeleton
     if turned:
+        strokes = _turned_with(strokes, lines[0], skeleton, views, default_view)
         lines, warnings = plan_lines(
             sketch, strokes, rest, views, default_view, options.default_body_line
         )
@@ -658,6 +660,20 @@ def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:
     points = line_curve(planned).points
     to_leads = float((points[-1] - points[0]) @ planned.line.rest_chord) >= 0
     return to_leads != (front > 0)
+
+
+def _turned_with(
+    strokes: Sequence[Stroke],
+    primary: PlannedLine,
+    skeleton: Skeleton,
+    views: dict[str, View],
+    default_view: str,
+) -> tuple[Stroke, ...]:
+    """The strokes of every line but the primary path turned with the character
+    (:func:`~sketchanim.engine.facing.yawed_strokes`), about the primary line's root."""
+    keep = [primary.curve.stroke] if primary.curve is not None else list(primary.keys)
+    pivot = skeleton.rest_positions()[primary.line.root]
+    return yawed_strokes(strokes, keep, views, default_view, pivot)
 
 
 def face_travel(skeleton: Skeleton, lines: Sequence[PlannedLine]) -> Skeleton:

@@ -178,3 +178,26 @@ def test_a_key_turned_end_for_end_is_said_by_name():
         sketch, strokes=tuple(dataclasses.replace(s, orient="as-drawn") for s in sketch.strokes)
     )
     assert convert_sketch(kept, lamp).warnings == ()
+
+
+def test_the_wing_keys_turn_with_the_dragon(dragon):
+    """Keys of other lines drawn over the unturned character turn with it (mirrored in the
+    orthographic front view about one pixel column, the pivot's): the wing keys are
+    planned mirrored and none is turned end for end (8 were, before)."""
+    sketch = read_sketch_json(STROKES / "dragon_flight.json")
+    path, *flaps = sketch.strokes
+    turned = convert_sketch(
+        dataclasses.replace(sketch, strokes=(drawn_backwards(path), *flaps)), dragon
+    )
+    assert turned.turned
+    assert not [w for w in turned.warnings if "turned end for end" in w]
+    wing = turned.lines[1]
+    assert wing.line.label == "Spine3:LeftWingTip"
+    # the planned keys are the drawn strokes mirrored about a vertical line of the canvas
+    drawn = {s.where: np.asarray(s.points) for s in flaps}
+    for key in wing.keys:
+        original = drawn[key.where]
+        mirrored = np.asarray(key.points)
+        np.testing.assert_allclose(mirrored[:, 1], original[:, 1], atol=1e-9)
+        column = mirrored[:, 0] + original[:, 0]
+        np.testing.assert_allclose(column, column[0], atol=1e-9)
