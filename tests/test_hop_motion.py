@@ -54,7 +54,7 @@ def test_the_lamp_squashes_at_its_contacts_more_than_in_flight():
     result = convert_sketch(read_sketch(FIXTURES / "strokes" / "lamp_hops.json"), lamp)
     at_contacts, flights = contact_and_flight_ratios(lamp, result)
     assert len(at_contacts) == 2
-    assert np.all(at_contacts < 0.9)  # measured 0.77 and 0.80
+    assert np.all(at_contacts < 0.9)  # measured 0.70 and 0.70
     assert np.all(at_contacts < flights.min() - 0.1)
 
 
