@@ -74,6 +74,8 @@ RIGS: dict[str, Rig] = {
     "robot": Rig("shared:RobotExpressive.glb", "Foot.L", "Head"),
     "figure": Rig("shared:RiggedFigure.glb", "leg_joint_L_5", "neck_joint_2"),
     "fox": Rig("shared:Fox.glb", "b_LeftFoot02_018", "b_Head_05", view="right"),
+    "cesium-usd": Rig("shared:CesiumMan.usdz", "leg_joint_L_5", "Skeleton_neck_joint_2"),
+    "cmu-bvh": Rig("shared:cmu_walk_cgspeed.bvh", "LeftToeBase_End", "Head_End"),
 }
 #: The rigs whose files come from ../shared/characters.
 SHARED_RIGS = tuple(name for name, rig in RIGS.items() if rig.file.startswith("shared:"))
@@ -86,7 +88,9 @@ def character(name: str) -> Character:
     if name.startswith("shared:"):
         from conftest import SHARED
 
-        return read_character_gltf(SHARED / "characters" / name.removeprefix("shared:"))
+        from sketchanim.formats.registry import read_character
+
+        return read_character(SHARED / "characters" / name.removeprefix("shared:"))
     return read_character_gltf(FIXTURES / "characters" / name)
 
 
