@@ -24,7 +24,9 @@ How:
   ``O(n log n)``) and an exact segment test; a crossing closes a loop when the sub-curve
   between its two passes encloses a real area (not a thin there-and-back), whatever its
   size against the stroke; round a sharp reversal it must be rounder, as noise crossing a
-  hairpin's two passes closes only a sliver, which is the cusp;
+  hairpin's two passes closes only a sliver, which is the cusp; a loop so small and fast
+  that it is shorter than the chord scale turns like a cusp pointing up, and is found on
+  the pen's own samples round it (a contact's cusp points down);
 - the dwell at a cusp is the time the pen spends within a small radius of it, read from
   the timestamps.
 
@@ -56,6 +58,7 @@ from .tolerances import (
     SCALE_FRACTION,
     SCALE_MAX_FRACTION,
     SCALE_MIN_JITTERS,
+    SMALL_LOOP_SIGMAS,
     TINY,
 )
 
@@ -291,6 +294,11 @@ def analyse_stroke(
     )
     kept = [i for i in kept if not any(a <= i <= b for a, b, _, _ in loop_spans)]
     kept = _merge_close(kept, smooth, 2.0 * delta, arc, 3.0 * delta)
+    # A loop drawn so small and fast that the smoothing closes it shows as a cusp; where
+    # the pen's own path loops round a cusp whose tip points up (a contact's tip points
+    # down, onto the ground), that cusp is the loop.
+    raw_loops = _small_loops(pts, t, kept, smooth, time_at_arc, m, sigma, options)
+    kept = [i for i in kept if i not in raw_loops]
 
     cusps = []
     for i in kept:
@@ -301,9 +309,12 @@ def analyse_stroke(
         )
 
     loops = []
-    for i_a, i_b, point, area in loop_spans:
-        t1 = float(np.interp(i_a, np.arange(n), time_at_arc))
-        t2 = float(np.interp(i_b, np.arange(n), time_at_arc))
+    spans = [
+        (float(np.interp(i_a, np.arange(n), time_at_arc)),
+         float(np.interp(i_b, np.arange(n), time_at_arc)), point, area)
+        for i_a, i_b, point, area in loop_spans
+    ]  # fmt: skip
+    for t1, t2, point, area in [*spans, *raw_loops.values()]:
         loops.append(
             Loop(
                 u1=u_of(t1),
@@ -503,6 +514,46 @@ def _contact_interval(
     if rest is None:
         return float(times[lo]), float(times[hi])
     return float(times[lo] - 0.5 * rest[lo]), float(times[hi] + 0.5 * rest[hi])
+
+
+def _small_loops(
+    pts: FloatArray,
+    times: FloatArray,
+    cusps: list[int],
+    smooth: FloatArray,
+    time_at_arc: FloatArray,
+    m: int,
+    sigma: float,
+    options: AnalysisOptions,
+) -> dict[int, tuple[float, float, FloatArray, float]]:
+    """The cusps (indices of the smoothed curve) that are loops too small for the
+    smoothing: the tip points up the canvas (both sides ``m`` samples away lie lower) and
+    a round loop of the raw samples spans the cusp's time. Each maps to that loop as
+    ``(t1, t2, point, signed area)``."""
+    n = len(smooth)
+    up = [
+        i
+        for i in cusps
+        if smooth[i, 1] < min(smooth[max(i - m, 0), 1], smooth[min(i + m, n - 1), 1])
+    ]
+    if not up:
+        return {}
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    raw_arc = np.concatenate([[0.0], np.cumsum(seg)])
+    rule = _LoopRule(
+        options.hairpin_loop_efficiency,
+        SMALL_LOOP_SIGMAS * sigma,
+        np.zeros(len(pts), dtype=bool),
+        options.hairpin_loop_efficiency,
+    )
+    index = np.arange(len(pts))
+    found = {}
+    for i_a, i_b, point, area in _loops(pts, raw_arc, (0, len(pts) - 1), rule):
+        t1, t2 = float(np.interp(i_a, index, times)), float(np.interp(i_b, index, times))
+        for i in up:
+            if i not in found and t1 <= float(time_at_arc[i]) <= t2:
+                found[i] = (t1, t2, point, area)
+    return found
 
 
 def _merge_close(

@@ -265,3 +265,9 @@ BVH_GRID_TOLERANCE = 1e-6
 LOOP_MIN_SCALES = 2.0
 """A loop's arc is at least this many chord scales ``δ`` (``δ`` is a fraction of the whole
 stroke, so a long stroke of many hops would otherwise lose its small loops)."""
+
+SMALL_LOOP_SIGMAS = 8.0
+"""A loop shorter than :data:`LOOP_MIN_SCALES` chord scales (drawn small and fast: a few
+samples at 60 Hz) turns like a cusp; where that cusp's tip points up the canvas and the
+pen's own samples close a round loop at least this many smoothing widths ``σ`` long round
+it (jitter cannot close one that long), it is the loop."""

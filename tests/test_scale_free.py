@@ -250,6 +250,57 @@ def test_a_loop_smaller_than_the_body_makes_a_curve_that_rolls():
     assert c.reason == "it holds cusps or loops"
 
 
+def hops_with_a_small_loop(at_contact: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Three parabolic hops of 1000 px drawn at 60 Hz, with a loop of about 60 px (a
+    twentieth of a hop, shorter than two chord scales δ) drawn in four samples, at the
+    first hop's apex or (``at_contact``) round the first contact."""
+
+    def hop(x0: float) -> np.ndarray:
+        s = np.linspace(0.0, 1.0, 40)
+        return np.stack([x0 + 1000.0 * s, 800.0 - 2000.0 * s * (1.0 - s)], axis=1)
+
+    first, *rest = (hop(1000.0 * k) for k in range(3))
+    if at_contact:  # down past the contact, round below it, back up across the way in
+        ring = np.array([[35.0, 22.0], [22.0, 60.0], [-13.0, 52.0], [0.0, -25.0]])
+        pts = np.vstack([first[:-1], first[-1] + ring, *(h[1:] for h in rest)])
+    else:  # on over the apex, up and back over the top, down across the way in
+        ring = np.array([[35.0, -22.0], [22.0, -60.0], [-13.0, -52.0], [0.0, 8.0]])
+        pts = np.vstack([first[:20], first[19] + ring, first[21:], *(h[1:] for h in rest)])
+    return pts, np.arange(len(pts)) / 60.0
+
+
+@pytest.mark.parametrize("factor", [0.25, 1.0, 4.0])
+def test_a_small_loop_drawn_in_a_few_samples_at_an_apex_is_a_roll(factor):
+    """A loop shorter than two chord scales, drawn fast in four samples, turns like a cusp
+    pointing up; the pen's own path loops round it: a roll, not one more hop (a humanoid's
+    hand-timed roll+roll at 60 Hz read roll+bounce+bounce)."""
+    pts, t = hops_with_a_small_loop(at_contact=False)
+    a = analyse_stroke(pts * factor, t)
+    assert len(a.cusps) == 2 and len(a.loops) == 1
+    assert tuple(h.behaviour for h in split_hops(a)) == ("roll", "bounce", "bounce")
+    assert a.loops[0].t1 < 21.5 / 60.0 < a.loops[0].t2
+
+
+def test_a_small_loop_round_a_contact_stays_the_contact():
+    """The same loop round a contact (its tip pointing down, onto the ground) is the pen
+    fumbling the reversal: the contact stays, the hop is a bounce."""
+    pts, t = hops_with_a_small_loop(at_contact=True)
+    a = analyse_stroke(pts, t)
+    assert len(a.cusps) == 2 and not a.loops
+    assert tuple(h.behaviour for h in split_hops(a)) == ("bounce", "bounce", "bounce")
+
+
+def test_the_humanoids_hand_timed_roll_and_roll_at_60_hz_reads_as_drawn():
+    """The measured case: the first loop, drawn fast at 60 Hz, spans three samples."""
+    import hand_timed
+
+    stroke = hand_timed.sample(90, seed=9)[65]
+    assert stroke.label == ("roll", "roll") and stroke.rate_hz == 60.0
+    pts = np.asarray(stroke.sketch().strokes[0].points)
+    a = analyse_stroke(pts, np.asarray(stroke.sketch().strokes[0].times))
+    assert tuple(h.behaviour for h in split_hops(a)) == ("roll", "roll")
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_six_hops_in_a_row_keep_every_contact(seed):
     """Two contacts a short hop apart are close on the canvas, not along the stroke: both
