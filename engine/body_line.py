@@ -441,3 +441,16 @@ def _mean_distance_to_polyline(points: FloatArray, polyline: FloatArray) -> floa
     t = np.clip(np.sum(rel * d, axis=-1) / length2, 0.0, 1.0)
     nearest = a + t[..., None] * d
     return float(np.mean(np.min(np.linalg.norm(points[:, None] - nearest, axis=-1), axis=1)))
+
+
+def joint_samples(line: BodyLine, s: FloatArray) -> NDArray[np.intp]:
+    """The indices of line parameters ``s (S,)`` (which hold the line's joint parameters,
+    see :func:`sketchanim.engine.pipeline.line_parameters`) nearest its joint groups."""
+    return np.abs(s[:, None] - line.s[None, :]).argmin(axis=0)
+
+
+def bone_length(points: FloatArray, joints: NDArray[np.intp]) -> FloatArray:
+    """The length of lines ``(..., S, 2)`` as the body's bones see it: the polyline through
+    the samples ``joints`` (a one-bone body bent along a curve is as long as its chord)."""
+    at = points[..., joints, :]
+    return np.linalg.norm(np.diff(at, axis=-2), axis=-1).sum(axis=-1)

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .analysis import ROLL, Hop, Loop, StrokeAnalysis
-from .body_line import BodyLine
+from .body_line import BodyLine, bone_length, joint_samples
 from .keyframes import hermite_basis
 from .polar import decompose_polar, reconstruct_polar
 from .space_time import SpaceTimeCurve, lower_tip_is_from, window_scale
@@ -109,6 +109,9 @@ def hop_line(
     tip_from = lower_tip_is_from(line)
     s_tip = s if tip_from else 1.0 - s  # distance from the lower tip along the line
     tip_index = 0 if tip_from else len(s) - 1
+    # the samples at the body's joints: its length is its bones' (a curled window of a
+    # one-bone body is as long as its chord, not its arc)
+    joints = joint_samples(line, s)
 
     contacts = _contacts(curve, analysis, arc)
     if len(contacts) + 1 != len(hops):
@@ -149,8 +152,9 @@ def hop_line(
             # angles negatively).
             turning = sum(loop.turn for loop in loops)
             spin = -float(np.sign(turning)) if turning else -1.0
-            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, angles[i_up],
-                                times, keys[i_up].time, keys[i_down].time, spin)  # fmt: skip
+            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, joints,
+                                angles[i_up], times, keys[i_up].time, keys[i_down].time,
+                                spin)  # fmt: skip
             rolls[h] = rolled[:4]
             holds.append((rolled[5], i_up))  # the keys wait for the loops: no dip before
             holds.append((rolled[6], i_down))
@@ -175,8 +179,9 @@ def hop_line(
         # the shape between the landing's and the take-off's, its length the body's rest
         # length squashed (however fast the pen came in and left)
         length = 0.5 * (lengths[landing] + lengths[take_off])
-        length *= squash * body_px / max(float(length.sum()), ZERO_LENGTH_PX)
         origin = 0.5 * (origins[landing] + origins[take_off])
+        shape = reconstruct_polar(middle[None], length[None], origin[None])
+        length *= squash * body_px / max(float(bone_length(shape, joints)[0]), ZERO_LENGTH_PX)
         extra_times.append(0.5 * (key_times[landing] + key_times[take_off]))
         extra_values.append(np.concatenate([middle, length, origin]))
     for time, index in holds:
@@ -472,6 +477,7 @@ def _roll_path(
     between: tuple[float, float],
     body_px: float,
     s_tip: FloatArray,
+    joints: NDArray[np.intp],
     start_angles: FloatArray,
     times: FloatArray,
     t_up: float,
@@ -528,7 +534,7 @@ def _roll_path(
     angles -= 2 * np.pi * np.concatenate([[0.0], np.cumsum(slips)])[:, None]
     angles -= 2 * np.pi * np.round(np.mean(angles[0] - start_angles) / (2 * np.pi))
     angles += _held_back(angles.mean(axis=1), spin)[:, None]
-    scale = body_px / np.maximum(lengths.sum(axis=1, keepdims=True), ZERO_LENGTH_PX)
+    scale = body_px / np.maximum(bone_length(window, joints)[:, None], ZERO_LENGTH_PX)
     lengths = lengths * scale
     t_sel = times[sel]
     theta = np.stack([np.interp(t_sel, grid_t, angles[:, i]) for i in range(angles.shape[1])], 1)

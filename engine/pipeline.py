@@ -17,6 +17,7 @@ from .body_line import (
     AUTO_LINE,
     BodyLine,
     is_automatic,
+    joint_samples,
     nearest_chain,
     plan_body_line,
     resolve_path,
@@ -489,7 +490,11 @@ def build_dynamic_lines(
             points = interpolate_key_lines(key_times, key_points, times)
         if stretch_limits is not None:
             points, low, high = limit_stretch(
-                points, planned.line.projected_length, stretch_limits, anchor
+                points,
+                planned.line.projected_length,
+                stretch_limits,
+                anchor,
+                joint_samples(planned.line, s),
             )
             lo, hi = stretch_limits
             if (low < lo or high > hi) and warnings is not None:

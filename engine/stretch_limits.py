@@ -42,12 +42,20 @@ def soft_limit(ratio: FloatArray, lo: float, hi: float) -> FloatArray:
 
 
 def limit_stretch(
-    points: FloatArray, rest_px: float, limits: tuple[float, float], anchor: int
+    points: FloatArray,
+    rest_px: float,
+    limits: tuple[float, float],
+    anchor: int,
+    joints: NDArray[np.intp] | None = None,
 ) -> tuple[FloatArray, float, float]:
     """Lines ``(T, S, 2)`` scaled about their point ``anchor`` so that each frame's length
     over ``rest_px`` lies within ``limits`` (see :func:`soft_limit`). Returns the lines and
-    the smallest and largest ratio asked for."""
-    lengths = np.linalg.norm(np.diff(points, axis=1), axis=-1).sum(axis=1)
+    the smallest and largest ratio asked for.
+
+    The length is the polyline's through the samples ``joints`` (the body's bones: a
+    one-bone body bent along a curve is as long as its chord), or through every sample."""
+    at = points if joints is None else points[:, joints]
+    lengths = np.linalg.norm(np.diff(at, axis=1), axis=-1).sum(axis=1)
     rest = max(rest_px, ZERO_LENGTH_PX)
     ratio = lengths / rest
     lo, hi = limits
@@ -58,6 +66,8 @@ def limit_stretch(
         wanted / np.maximum(ratio, 1e-12),
         1.0,
     )
-    pivot = points[:, anchor : anchor + 1, :]
-    limited = pivot + (points - pivot) * scale[:, None, None]
+    limited = points.copy()  # frames between the knees keep their points bit for bit
+    bent = scale != 1.0
+    pivot = points[bent, anchor : anchor + 1, :]
+    limited[bent] = pivot + (points[bent] - pivot) * scale[bent, None, None]
     return limited, float(ratio.min()), float(ratio.max())

@@ -76,6 +76,16 @@ RIGS: dict[str, Rig] = {
     "fox": Rig("shared:Fox.glb", "b_LeftFoot02_018", "b_Head_05", view="right"),
     "cesium-usd": Rig("shared:CesiumMan.usdz", "leg_joint_L_5", "Skeleton_neck_joint_2"),
     "cmu-bvh": Rig("shared:cmu_walk_cgspeed.bvh", "LeftToeBase_End", "Head_End"),
+    "figure-usd": Rig("shared:RiggedFigure.usdz", "leg_joint_L_5", "neck_joint_2"),
+    # the Khronos and OpenUSD sample rigs: one bone, or a short chain lying along the
+    # view's horizontal (or, for the arm, pointing at the front camera: drawn from the side)
+    "simple": Rig("shared:RiggedSimple.glb", "node_2", "node_3"),
+    "simple-usd": Rig("shared:RiggedSimple.usdz", "Bone", "Bone_001"),
+    "simple-skin": Rig("shared:SimpleSkin.gltf", "node_1", "node_2"),
+    "arm": Rig("shared:openusd_skinnedArm.usda", "Shoulder", "Hand", view="right"),
+    "two-bends": Rig("shared:openusd_twoBends.usda", "joint1", "joint4", view="top"),
+    "bake-lbs": Rig("shared:openusd_bakeSkinning_lbs.usda", "joint1", "joint3"),
+    "test-lbs": Rig("shared:openusd_skinning_test_lbs.usda", "joint1", "joint3"),
 }
 #: The rigs whose files come from ../shared/characters.
 SHARED_RIGS = tuple(name for name, rig in RIGS.items() if rig.file.startswith("shared:"))

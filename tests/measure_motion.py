@@ -118,7 +118,8 @@ def report(title: str, rows: list[Measured]) -> None:
     print(
         f"  roll hops turning once per loop, loop's way:   "
         f"{sum(r.rolls_once for r in rows)}/{roll_hops} "
-        f"(within 360°·loops ± 90°: {sum(r.in_band for r in rows)}/{roll_hops})"
+        f"(of them, heading change itself within 360°·loops ± 90°, i.e. the hop's own "
+        f"change of pose under 90°: {sum(r.in_band for r in rows)}/{roll_hops})"
     )
     refused = [r for r in rows if r.error]
     if refused:

@@ -17,7 +17,7 @@ from sketchanim.engine.pipeline import (
     convert_sketch,
     line_curve,
 )
-from sketchanim.engine.stretch_limits import soft_limit
+from sketchanim.engine.stretch_limits import limit_stretch, soft_limit
 from sketchanim.formats.registry import read_sketch
 
 
@@ -111,3 +111,22 @@ def test_the_stretch_limits_are_smooth_and_hold():
     x, y = np.log(r), np.log(limited)
     slope = np.diff(y) / np.diff(x)
     assert np.abs(np.diff(slope)).max() < 1e-2
+
+
+def test_the_stretch_limits_measure_the_bones_not_the_arc():
+    """A one-bone body drawn along a half circle of 0.8 of its length has a chord of
+    0.51 of it: the bone, not the arc, is what the matcher poses, so that is what the
+    limits hold (measured along the arc the line would pass untouched)."""
+    phi = np.linspace(0.0, np.pi, 129)
+    radius = 0.8 * 100.0 / np.pi
+    line = np.stack([radius * np.cos(phi), radius * np.sin(phi)], axis=1)[None]
+    ends = np.array([0, 128])
+    chord = float(np.linalg.norm(line[0, -1] - line[0, 0]))
+    assert chord / 100.0 == pytest.approx(1.6 / np.pi)
+    along_arc, low, _ = limit_stretch(line, 100.0, (0.5, 2.0), 0)
+    assert np.array_equal(along_arc, line) and low == pytest.approx(0.8, rel=1e-4)
+    limited, low, _ = limit_stretch(line, 100.0, (0.5, 2.0), 0, ends)
+    assert low == pytest.approx(1.6 / np.pi)
+    bone = float(np.linalg.norm(limited[0, -1] - limited[0, 0]))
+    assert 0.5 * 100.0 < bone < 0.6 * 100.0 and bone > chord
+    assert np.allclose(limited[0, 0], line[0, 0])  # scaled about the anchor, shape kept
