@@ -500,10 +500,7 @@ def _roll_path(
     t1w, t2w = _spread_roll(t_up, t1, t2, t_down, len(loops))
     # The pen's time for each time of the roll: the loops' stretch of the drawing played
     # over [t1w, t2w] (monotone and C1), the rest of the hop squeezed round it.
-    from scipy.interpolate import PchipInterpolator
-
-    warp = PchipInterpolator([t_up, t1w, t2w, t_down], [t_up, t1, t2, t_down])
-    u_pen = curve.u_at(warp(grid_t))
+    u_pen = curve.u_at(_time_warp([t_up, t1w, t2w, t_down], [t_up, t1, t2, t_down], grid_t))
     a_pen = arc.at_u(u_pen)
     # The window stays off the contacts' cusps, where the pen turns back on itself.
     a_lo, a_hi = float(arc.at_u(between[0])), float(arc.at_u(between[1]))
@@ -541,6 +538,22 @@ def _roll_path(
     length = np.stack([np.interp(t_sel, grid_t, lengths[:, i]) for i in range(lengths.shape[1])], 1)
     weight = _roll_key_weight(t_sel, t_up, t1w, t2w, t_down)
     return sel, weight, theta, length, angles[-1], t1w, t2w
+
+
+def _time_warp(knots: list[float], values: list[float], at: FloatArray) -> FloatArray:
+    """The monotone, C1 warp (PCHIP, scipy) through ``knots → values`` at ``at``; knots that
+    coincide (a loop drawn in no time, a hop of one instant) are merged, and with fewer than
+    two left the warp is the constant ``values[0]``."""
+    xs, ys = [knots[0]], [values[0]]
+    for x, y in zip(knots[1:], values[1:], strict=True):
+        if x > xs[-1]:
+            xs.append(x)
+            ys.append(max(y, ys[-1]))
+    if len(xs) < 2:
+        return np.full_like(at, ys[0])
+    from scipy.interpolate import PchipInterpolator
+
+    return np.asarray(PchipInterpolator(xs, ys)(at), dtype=np.float64)
 
 
 def _held_back(heading: FloatArray, spin: float) -> FloatArray:

@@ -279,7 +279,8 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "ValueError at engine/hop_motion.py:499 -> scipy/interpolate/_cubic.py:65",
+        "",  # was ValueError at engine/hop_motion.py:499 (a roll's loop drawn in no time)
+        may_convert=True,
     ),
     "fuzz_svg_LookupError_strokes_svg_92.svg": Case(
         "sketch",
