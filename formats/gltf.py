@@ -22,6 +22,7 @@ any, skinned with their joint weights.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import json
 import struct
@@ -35,6 +36,8 @@ from numpy.typing import NDArray
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
+from sketchanim.engine.mesh import MeshSet
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.tolerances import CHANNEL_TOLERANCE
 from sketchanim.engine.transforms import (
@@ -44,19 +47,25 @@ from sketchanim.engine.transforms import (
 )
 
 from .files import read_input, write_atomically
+from .gltf_checks import MAX_MAGNITUDE, check_document, singular_linear_parts
 from .gltf_document import (
     FLOAT,
     GLB_BIN,
     GLB_JSON,
     GLB_MAGIC,
     GltfDocument,
-    index_in,
     parse_gltf,
 )
 
 FloatArray = NDArray[np.float64]
 
 DATA_URI_HEADER = "data:application/octet-stream;base64,"
+#: The smallest and largest scale a joint's rest world transform may have: far beyond any
+#: real rig (a centimetre armature is 0.01), near enough 1 that the matcher's inverses and
+#: products stay well inside float64.
+WORLD_SCALE_RANGE = (1e-12, 1e12)
+#: The largest magnitude a float32 holds: a value beyond it cannot be written to glTF.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 #: Extensions whose data sketchanim cannot move when it re-packs the buffers.
 UNPACKABLE_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
@@ -94,20 +103,39 @@ def generator() -> str:
 # reading ------------------------------------------------------------------------------------
 
 
-def read_character_gltf(path: str | Path) -> Character:
-    """Read a skinned glTF/GLB file into a :class:`Character` (InputError naming the file)."""
+def read_character_gltf(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Character:
+    """Read a skinned glTF/GLB file into a :class:`Character`; every InputError (exit
+    status 3), its meshes' included when they are decoded later, names the file."""
     path = Path(path)
-    return read_input(
-        path, lambda data: decode_character_gltf(data, name=path.stem, folder=path.parent)
+    character = read_input(
+        path,
+        lambda data: decode_character_gltf(data, name=path.stem, folder=path.parent, limits=limits),
     )
+    loader = character.mesh_loader
+    assert loader is not None
+
+    def located_meshes() -> MeshSet:
+        try:
+            return loader()
+        except InputError as err:
+            raise err.located(file=str(path)) from None
+
+    return dataclasses.replace(character, mesh_loader=functools.cache(located_meshes))
 
 
 def decode_character_gltf(
-    data: bytes, *, name: str = "character", folder: Path | None = None
+    data: bytes,
+    *,
+    name: str = "character",
+    folder: Path | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> Character:
     """A :class:`Character` from the bytes of a ``.gltf`` or ``.glb`` file (external
-    resources resolved in ``folder``)."""
-    document = parse_gltf(data, folder=folder)
+    resources resolved in ``folder``), the document checked first (:mod:`.gltf_checks`)
+    and the joints' rest transforms after: invertible, and their world scales within
+    :data:`WORLD_SCALE_RANGE`."""
+    document = parse_gltf(data, folder=folder, limits=limits)
+    check_document(document, limits)
     skins = document.objects("skins")
     if not skins:
         raise InputError(
@@ -115,28 +143,25 @@ def decode_character_gltf(
         )
     nodes = document.objects("nodes")
     parent_of = node_parents(document)
-    joint_set: set[int] = set()
-    for skin_index, skin in enumerate(skins):
-        joints = skin.get("joints")
-        if not isinstance(joints, list) or not joints:
-            raise InputError(f"skin {skin_index} has no joints")
-        for j in joints:
-            joint_set.add(index_in(j, len(nodes), f"a joint of skin {skin_index}"))
+    joint_set = {int(j) for skin in skins for j in skin["joints"]}
     local = node_local_matrices(document)
     order = [n for n in depth_first(document, parent_of) if n in joint_set]
 
     index_of = {node: j for j, node in enumerate(order)}
     parents = np.full(len(order), -1, dtype=np.int64)
     pre = np.tile(np.eye(4), (len(order), 1, 1))
+    folded: dict[int, int] = {}  # a non-joint node above joints -> the first joint below it
     for j, node in enumerate(order):
         chain = np.eye(4)
         up = parent_of.get(node)
         while up is not None and up not in joint_set:
-            chain = local[up] @ chain
+            folded.setdefault(up, node)
+            chain = compose_bounded(local[up], chain, up)
             up = parent_of.get(up)
         pre[j] = chain
         if up is not None:
             parents[j] = index_of[up]
+    _check_rest_invertible(nodes, local, order, folded)
 
     translations = np.zeros((len(order), 3))
     rotations = np.zeros((len(order), 4))
@@ -144,7 +169,7 @@ def decode_character_gltf(
     for j, node_index in enumerate(order):
         node = nodes[node_index]
         if "matrix" not in node and np.array_equal(pre[j], np.eye(4)):
-            t, r, s = _node_trs(node, node_index)
+            t, r, s = _node_trs(node)
             translations[j], rotations[j], scales[j] = t, r / np.linalg.norm(r), s
         else:
             t, r, s = decompose_matrices(pre[j] @ local[node_index])
@@ -157,6 +182,7 @@ def decode_character_gltf(
         rotations=rotations,
         scales=scales,
     )
+    _check_world_scales(skeleton, order)
     source = GltfSource(document=document, joint_nodes=np.array(order, dtype=np.int64), pre=pre)
     from .gltf_mesh import read_gltf_meshes
 
@@ -170,67 +196,89 @@ def decode_character_gltf(
     )
 
 
+def _check_rest_invertible(
+    nodes: list[dict[str, Any]], local: FloatArray, order: list[int], folded: dict[int, int]
+) -> None:
+    """Refuse a joint, or a node folded into joints, whose rest transform is singular (a
+    zero scale, a flattened matrix): the matcher and every writer invert it."""
+    relevant = [*order, *sorted(folded)]
+    for k in np.flatnonzero(singular_linear_parts(local[relevant]))[:1]:
+        index = relevant[k]
+        node = nodes[index]
+        if index in folded:
+            role = f"a node above the joint nodes[{folded[index]}] (folded into it)"
+        else:
+            role = "a joint"
+        field = "matrix" if "matrix" in node else f"scale {node.get('scale')}"
+        raise InputError(
+            f"{field} is singular; {role} must have an invertible rest transform",
+            where=f"nodes[{index}]",
+        )
+
+
+def _check_world_scales(skeleton: Skeleton, order: list[int]) -> None:
+    """Refuse a joint whose rest world transform scales by less or more than
+    :data:`WORLD_SCALE_RANGE`, or moves it beyond ±:data:`MAX_MAGNITUDE` (products of
+    locals that each pass the checks but compound over a chain). Walks the joints
+    parents first, so every product is of checked factors and cannot overflow."""
+    lo, hi = WORLD_SCALE_RANGE
+    local = skeleton.rest_local_matrices()
+    world = np.empty_like(local)
+    for j, p in enumerate(skeleton.parents):
+        world[j] = local[j] if p < 0 else world[p] @ local[j]
+        s = np.linalg.svd(world[j, :3, :3], compute_uv=False)
+        far = float(np.max(np.abs(world[j, :3, 3])))
+        if not (lo <= s[-1] and s[0] <= hi and far <= MAX_MAGNITUDE):
+            if far > MAX_MAGNITUDE:
+                what = f"moves it {far:.3g} away"
+            else:
+                what = f"scales it by {s[-1]:.3g} to {s[0]:.3g}"
+            raise InputError(
+                f"joint {skeleton.names[j]!r}: its rest world transform {what}; sketchanim "
+                f"reads scales from {lo:g} to {hi:g} and distances up to {MAX_MAGNITUDE:g}",
+                where=f"nodes[{order[j]}]",
+            )
+
+
 def node_parents(document: GltfDocument) -> dict[int, int]:
-    """Node index -> its parent's index, checked to be a forest."""
-    nodes = document.objects("nodes")
-    parent_of: dict[int, int] = {}
-    for index, node in enumerate(nodes):
-        children = node.get("children", [])
-        if not isinstance(children, list):
-            raise InputError(f"node {index} has children that are not an array")
-        for child in children:
-            child = index_in(child, len(nodes), f"a child of node {index}")
-            if child in parent_of:
-                raise InputError(f"node {child} has two parents; glTF nodes form trees")
-            parent_of[child] = index
-    return parent_of
+    """Node index -> its parent's index (the document is checked to be a forest)."""
+    return {
+        int(child): index
+        for index, node in enumerate(document.objects("nodes"))
+        for child in node.get("children", [])
+    }
 
 
 def depth_first(document: GltfDocument, parent_of: dict[int, int]) -> list[int]:
-    """Every node once, parents before children: the scene's roots first, in order."""
+    """Every node once, parents before children: the scene's roots first, in order
+    (iterative: a chain of any length is walked without recursion)."""
     nodes = document.objects("nodes")
     roots: list[int] = []
     scenes = document.objects("scenes")
     if scenes:
-        scene = scenes[index_in(document.json.get("scene", 0), len(scenes), "'scene'")]
+        scene = scenes[document.json.get("scene", 0)]
         for n in scene.get("nodes", []):
-            n = index_in(n, len(nodes), "a scene's node")
             if n not in parent_of and n not in roots:
                 roots.append(n)
     listed = set(roots)
     roots.extend(i for i in range(len(nodes)) if i not in parent_of and i not in listed)
-    seen: set[int] = set()
     out: list[int] = []
     stack = list(reversed(roots))
     while stack:
         node = stack.pop()
-        seen.add(node)
         out.append(node)
         stack.extend(reversed(nodes[node].get("children", [])))
-    if len(out) != len(nodes):
-        cycle = min(set(range(len(nodes))) - seen)
-        raise InputError(f"node {cycle} is part of a cycle; glTF nodes form trees")
     return out
 
 
-def _node_trs(node: dict[str, Any], index: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    out = []
-    for key, default in (
-        ("translation", (0.0, 0.0, 0.0)),
-        ("rotation", (0.0, 0.0, 0.0, 1.0)),
-        ("scale", (1.0, 1.0, 1.0)),
-    ):
-        value = node.get(key, default)
-        try:
-            array = np.array(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            array = np.zeros(0)
-        if array.shape != (len(default),) or not np.all(np.isfinite(array)):
-            raise InputError(f"node {index} has a malformed {key}")
-        out.append(array)
-    if not np.linalg.norm(out[1]) > 0:
-        raise InputError(f"node {index} has a zero rotation quaternion")
-    return out[0], out[1], out[2]
+def _node_trs(node: dict[str, Any]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A node's translation, xyzw rotation (as stored) and scale, glTF's defaults where
+    absent (their types and ranges are checked by :mod:`.gltf_checks`)."""
+    return (
+        np.array(node.get("translation", (0.0, 0.0, 0.0)), dtype=np.float64),
+        np.array(node.get("rotation", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64),
+        np.array(node.get("scale", (1.0, 1.0, 1.0)), dtype=np.float64),
+    )
 
 
 def node_local_matrices(document: GltfDocument) -> FloatArray:
@@ -239,61 +287,74 @@ def node_local_matrices(document: GltfDocument) -> FloatArray:
     out = np.empty((len(nodes), 4, 4))
     for index, node in enumerate(nodes):
         if "matrix" in node:
-            try:
-                m = np.array(node["matrix"], dtype=np.float64)
-            except (TypeError, ValueError):
-                m = np.zeros(0)
-            if m.shape != (16,) or not np.all(np.isfinite(m)):
-                raise InputError(f"node {index} has a malformed matrix")
-            out[index] = m.reshape(4, 4).T  # glTF stores column-major
+            out[index] = np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T  # column-major
         else:
-            t, r, s = _node_trs(node, index)
+            t, r, s = _node_trs(node)
             out[index] = trs_to_matrices(t, r / np.linalg.norm(r), s)
     return out
 
 
 def node_world_matrices(document: GltfDocument) -> FloatArray:
-    """Rest world matrices of every node of the asset, ``(N, 4, 4)``."""
+    """Rest world matrices of every node of the asset, ``(N, 4, 4)``; an InputError names
+    a node whose products of transforms leave ±:data:`MAX_MAGNITUDE` (a chain of large
+    scales), before any overflow reaches a mesh."""
     local = node_local_matrices(document)
     parent_of = node_parents(document)
     world = np.empty_like(local)
     for node in depth_first(document, parent_of):
         up = parent_of.get(node)
-        world[node] = local[node] if up is None else world[up] @ local[node]
+        world[node] = local[node] if up is None else compose_bounded(world[up], local[node], node)
     return world
+
+
+def compose_bounded(parent: FloatArray, child: FloatArray, node: int) -> FloatArray:
+    """``parent @ child``, refused (an InputError naming ``nodes[node]``) when an entry
+    leaves ±:data:`MAX_MAGNITUDE` — a chain of large scales — before an overflow or a
+    numpy warning can happen downstream."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = parent @ child
+    if not np.all(np.abs(out) <= MAX_MAGNITUDE):  # NaN fails too
+        raise InputError(
+            f"its transform composed with the nodes above it leaves ±{MAX_MAGNITUDE:g}",
+            where=f"nodes[{node}]",
+        )
+    return out
 
 
 def _joint_names(nodes: list[dict[str, Any]], order: list[int]) -> list[str]:
     """A joint is its node's name; an unnamed node is ``node_<index>``; a name that several
-    joints share gets ``_node<index>`` appended on each of them."""
+    joints share gets ``_node<index>`` appended on each of them (and, should that name be
+    taken too, ``_2``, ``_3``, … after it), so the names are unique."""
     raw = []
     for n in order:
         name = nodes[n].get("name")
-        raw.append(name if isinstance(name, str) and name else f"node_{n}")
+        raw.append(name if name else f"node_{n}")
     counts: dict[str, int] = {}
     for name in raw:
         counts[name] = counts.get(name, 0) + 1
-    return [
-        name if counts[name] == 1 else f"{name}_node{n}" for name, n in zip(raw, order, strict=True)
-    ]
+    taken = {name for name in raw if counts[name] == 1}
+    out = []
+    for name, n in zip(raw, order, strict=True):
+        if counts[name] > 1:
+            base = candidate = f"{name}_node{n}"
+            k = 2
+            while candidate in taken:
+                candidate, k = f"{base}_{k}", k + 1
+            name = candidate
+            taken.add(name)
+        out.append(name)
+    return out
 
 
-def inverse_bind_matrices(source: GltfSource, skin_index: int) -> FloatArray:
+def inverse_bind_matrices(document: GltfDocument, skin_index: int) -> FloatArray:
     """A skin's inverse bind matrices ``(joints, 4, 4)`` (column vectors); identity when the
-    skin has none."""
-    skin = source.document.objects("skins")[skin_index]
+    skin has none (their type, count and invertibility are checked by :mod:`.gltf_checks`)."""
+    skin = document.objects("skins")[skin_index]
     n = len(skin["joints"])
     if skin.get("inverseBindMatrices") is None:
         return np.tile(np.eye(4), (n, 1, 1))
-    flat = source.document.accessor(
-        skin["inverseBindMatrices"], f"skin {skin_index}'s inverseBindMatrices"
-    )
-    if flat.shape[1] != 16 or flat.shape[0] < n:
-        raise InputError(f"skin {skin_index} has fewer inverse bind matrices than joints")
-    matrices = flat[:n].astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
-    if not np.all(np.isfinite(matrices)):
-        raise InputError(f"skin {skin_index} has a non-finite inverse bind matrix")
-    return matrices
+    flat = document.accessor(skin["inverseBindMatrices"])
+    return flat[:n].astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
 
 
 # writing ------------------------------------------------------------------------------------
@@ -337,7 +398,7 @@ def encode_clip_gltf(
     and warnings."""
     if clip.joint_names != character.skeleton.names:
         raise ValueError("the clip is not for this character's skeleton")
-    times = clip.times.astype(np.float32)
+    times = float32_values(clip.times, "the clip's times")
     if len(times) > 1 and np.any(np.diff(times) <= 0):
         raise OutputError("clip times are too close together to be told apart in float32")
     source = character.source
@@ -364,7 +425,7 @@ def encode_clip_gltf(
 
 def pack_gltf(document: dict[str, Any], blob: bytes, *, binary: bool) -> bytes:
     """A GLB (JSON chunk padded with spaces, BIN chunk with zeros) or a ``.gltf`` whose one
-    buffer is a data URI. Raises OutputError for a non-finite number."""
+    buffer is a data URI. Raises RuntimeError (an internal error) for a non-finite number."""
     import base64
 
     document["buffers"] = [{"byteLength": len(blob)}] if blob else []
@@ -375,7 +436,11 @@ def pack_gltf(document: dict[str, Any], blob: bytes, *, binary: bool) -> bytes:
     try:
         text = json.dumps(document, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
     except ValueError:
-        raise OutputError("the animation holds a non-finite number; nothing was written") from None
+        # The readers refuse non-finite input and the engine keeps its values finite, so
+        # this is a bug: say so (exit status 1) rather than write a file no client reads.
+        raise RuntimeError(
+            "the glTF document holds a non-finite number; nothing was written"
+        ) from None
     if not binary:
         return text.encode("utf-8")
     json_chunk = text.encode("utf-8")
@@ -579,6 +644,7 @@ def _node_channels(
             ("rotation", rot, rest_q),
             ("scale", scales[:, j], rest_s[j]),
         ):
+            check_float32(values, f"the {gltf_path} of nodes[{node}] ({skeleton.names[j]!r})")
             if np.max(np.abs(values - rest)) > CHANNEL_TOLERANCE:
                 if gltf_path == "rotation":
                     values = values / np.linalg.norm(values, axis=1, keepdims=True)
@@ -590,6 +656,23 @@ def _node_channels(
             (int(joint_nodes[root]), "translation", translations[:, root].astype(np.float32))
         )
     return out
+
+
+def check_float32(values: NDArray[Any], what: str) -> None:
+    """Refuse ``values`` bound for a glTF accessor that hold a NaN, an infinity or a value
+    beyond float32 (which the cast would make infinite) with a RuntimeError — an internal
+    error, exit status 1, since the readers refuse such inputs — so that no glTF file ever
+    holds one."""
+    if not np.all(np.abs(np.asarray(values, dtype=np.float64)) <= FLOAT32_MAX):  # NaN fails
+        raise RuntimeError(
+            f"{what} holds a non-finite value or one beyond float32; nothing was written"
+        )
+
+
+def float32_values(values: NDArray[Any], what: str) -> NDArray[np.float32]:
+    """``values`` as float32, checked by :func:`check_float32` first."""
+    check_float32(values, what)
+    return np.asarray(values, dtype=np.float32)
 
 
 def _clear_matrices(document: dict[str, Any], animated: list[int]) -> None:

@@ -30,15 +30,19 @@ from scipy.spatial.transform import Rotation, Slerp
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
+from sketchanim.engine.skeleton import Skeleton, forward_kinematics
 from sketchanim.engine.tolerances import TIME_TOLERANCE
 from sketchanim.engine.transforms import (
     decompose_matrices,
     make_hemisphere_continuous,
+    quaternions_to_matrices,
     trs_to_matrices,
 )
 
 from .gltf import GltfSource, node_local_matrices, node_parents
-from .gltf_document import index_in, objects_of
+from .gltf_checks import MAX_MAGNITUDE
+from .gltf_document import objects_of
 
 FloatArray = NDArray[np.float64]
 
@@ -62,16 +66,12 @@ class _Sampler:
                 where=where,
             )
         self.interpolation: str = interpolation
-        try:
-            times = np.asarray(document.accessor(sampler.get("input"), "its input"), np.float64)
-            values = np.asarray(document.accessor(sampler.get("output"), "its output"), np.float64)
-        except InputError as err:
-            raise err.located(where=where) from None
-        if times.ndim != 2 or times.shape[1] != 1 or times.shape[0] == 0:
+        # The indices are in range and float data finite (checked with the document).
+        times = np.asarray(document.accessor(sampler["input"]), np.float64)
+        values = np.asarray(document.accessor(sampler["output"]), np.float64)
+        if times.shape[1] != 1 or times.shape[0] == 0:
             raise InputError("input must be a non-empty SCALAR accessor", where=where)
         self.times: FloatArray = times[:, 0]
-        if not np.all(np.isfinite(self.times)):
-            raise InputError("input holds a non-finite time", where=where)
         if np.any(np.diff(self.times) <= 0):
             raise InputError("input times do not increase strictly", where=where)
         n = len(self.times)
@@ -87,8 +87,6 @@ class _Sampler:
                 + (" (CUBICSPLINE needs 3 per time)" if per_key == 3 else ""),
                 where=where,
             )
-        if not np.all(np.isfinite(values)):
-            raise InputError("output holds a non-finite value", where=where)
         if per_key == 3:
             triples = values.reshape(n, 3, width)
             self.inside: FloatArray = triples[:, 0]
@@ -104,7 +102,8 @@ class _Sampler:
         keys, values = self.times, self.values
         clamped = np.clip(at, keys[0], keys[-1])
         if len(keys) == 1:
-            return np.repeat(values[:1], len(at), axis=0) / self._norms(values[:1], rotation)
+            out = np.repeat(values[:1], len(at), axis=0)
+            return self._unit(out, np.zeros(len(at), dtype=np.int64)) if rotation else out
         # Times on a key take it as it is (every interpolation passes through its keys):
         # a clip sampled at its own keys, the usual case, interpolates nothing.
         k = np.minimum(np.searchsorted(keys, clamped), len(keys) - 1)
@@ -114,11 +113,17 @@ class _Sampler:
         between = ~on_key
         if np.any(between):
             out[between] = self._between(clamped[between], rotation=rotation)
-        return out / self._norms(out, rotation)
+        return self._unit(out, k) if rotation else out
 
-    @staticmethod
-    def _norms(values: FloatArray, rotation: bool) -> FloatArray | float:
-        return np.linalg.norm(values, axis=1, keepdims=True) if rotation else 1.0
+    def _unit(self, quaternions: FloatArray, k: NDArray[np.int64]) -> FloatArray:
+        """``quaternions (T, 4)`` normalised. A cubic spline between opposite keys can pass
+        through zero, which is no rotation: such a sample takes key ``k``'s value."""
+        norms = np.linalg.norm(quaternions, axis=1, keepdims=True)
+        flat = ~(norms[:, 0] > 0)
+        if np.any(flat):
+            quaternions[flat] = self.values[k[flat]]
+            norms[flat] = np.linalg.norm(quaternions[flat], axis=1, keepdims=True)
+        return quaternions / norms
 
     def _between(self, clamped: FloatArray, *, rotation: bool) -> FloatArray:
         """Values at times strictly between keys."""
@@ -149,15 +154,21 @@ class _Sampler:
         )
 
 
-def animation_clip_gltf(character: Character, index: int = 0) -> Clip | None:
+def animation_clip_gltf(
+    character: Character, index: int = 0, *, limits: Limits = DEFAULT_LIMITS
+) -> Clip | None:
     """The clip animation ``index`` of the character's glTF file holds (sketchanim writes
     its own at index 0), on ``character.skeleton`` in the engine's frame; None when the file
     has no animation.
 
     Raises :class:`InputError` (``where`` ``animations[i].channels[k]`` or
-    ``animations[i].samplers[k]``) for an index out of range, a sampler or node index that
-    names nothing, input times that do not increase strictly, output counts that do not
-    match the input's, and non-finite values.
+    ``animations[i].samplers[k]``) for an index out of range, a path glTF does not have, a
+    node animated twice, input times that do not increase strictly, output counts that do
+    not match the input's, a zero rotation; (``where`` ``animations[i]``) for more frames
+    than ``limits.max_frames`` (the union of the key times, counted before the clip's
+    arrays are allocated) and for motion that carries a joint beyond ±1e30 (where the
+    world transforms of ``diff`` and ``render`` would overflow). The document's indices
+    and the finiteness of its data are checked when the character is read.
     """
     source = character.source
     if character.source_format != "gltf" or not isinstance(source, GltfSource):
@@ -172,13 +183,9 @@ def animation_clip_gltf(character: Character, index: int = 0) -> Clip | None:
         )
     label = f"animations[{index}]"
     animation = animations[index]
-    try:
-        channels = objects_of(animation, "channels")
-        samplers = objects_of(animation, "samplers")
-    except InputError as err:
-        raise err.located(where=label) from None
+    channels = objects_of(animation, "channels", label)
+    samplers = objects_of(animation, "samplers", label)
 
-    nodes = document.objects("nodes")
     parent_of = node_parents(document)
     joint_nodes = [int(n) for n in source.joint_nodes]
     joint_set = set(joint_nodes)
@@ -196,9 +203,7 @@ def animation_clip_gltf(character: Character, index: int = 0) -> Clip | None:
     used: dict[tuple[int, str], _Sampler] = {}
     for k, channel in enumerate(channels):
         where = f"{label}.channels[{k}]"
-        target = channel.get("target")
-        if not isinstance(target, dict):
-            raise InputError("has no target object", where=where)
+        target = channel["target"]
         path = target.get("path")
         if path == "weights":
             continue  # morph target weights move no joint
@@ -206,11 +211,7 @@ def animation_clip_gltf(character: Character, index: int = 0) -> Clip | None:
             raise InputError(f"targets the path {path!r}, which glTF does not have", where=where)
         if target.get("node") is None:
             continue  # an extension's target (KHR_animation_pointer), not a node
-        try:
-            node = index_in(target["node"], len(nodes), "its target node")
-            sampler_index = index_in(channel.get("sampler"), len(samplers), "its sampler")
-        except InputError as err:
-            raise err.located(where=where) from None
+        node, sampler_index = target["node"], channel["sampler"]
         if node not in relevant:
             continue
         if (node, path) in used:
@@ -223,7 +224,32 @@ def animation_clip_gltf(character: Character, index: int = 0) -> Clip | None:
         )
 
     times = _union_times([s.times for s in used.values()])
-    return _clip_at(character, source, times, used, folds)
+    check_limit(limits, "max_frames", len(times), where=label)
+    clip = _clip_at(character, source, times, used, folds, label)
+    _check_reach(character.skeleton, clip, label)
+    return clip
+
+
+def _check_reach(skeleton: Skeleton, clip: Clip, where: str) -> None:
+    """Refuse a clip whose world transforms leave ±:data:`MAX_MAGNITUDE` (animated scales
+    and translations, each within float32, compound along a chain): ``diff`` and
+    ``render`` would overflow into infinities and NaN."""
+    linear = quaternions_to_matrices(clip.rotations) * clip.scales[..., None, :]
+    with np.errstate(over="ignore", invalid="ignore"):
+        world_linear, positions = forward_kinematics(skeleton.parents, linear, clip.translations)
+        reach = np.maximum(
+            np.abs(world_linear).max(axis=(2, 3), initial=0.0),
+            np.abs(positions).max(axis=2, initial=0.0),
+        )
+    bad = ~(reach <= MAX_MAGNITUDE)  # NaN is bad too
+    if np.any(bad):
+        frame, joint = (int(k[0]) for k in np.nonzero(bad))
+        raise InputError(
+            f"carries joint {skeleton.names[joint]!r} beyond ±{MAX_MAGNITUDE:g} at "
+            f"t = {clip.times[frame]:.6g} s (its scales and translations compound along the "
+            "chain)",
+            where=where,
+        )
 
 
 def _union_times(key_times: list[FloatArray]) -> FloatArray:
@@ -244,8 +270,10 @@ def _clip_at(
     times: FloatArray,
     used: dict[tuple[int, str], _Sampler],
     folds: list[list[int]],
+    where: str,
 ) -> Clip:
-    """Sample every used channel at ``times`` and fold the non-joint nodes into the joints."""
+    """Sample every used channel at ``times`` and fold the non-joint nodes into the joints
+    (an InputError at ``where`` when a fold carries a joint beyond ±1e30)."""
     document = source.document
     local = node_local_matrices(document)
     n_frames = len(times)
@@ -278,14 +306,21 @@ def _clip_at(
             translations[:, j], rotations[:, j], scales[:, j] = t, r, s
             continue
         matrices = trs_to_matrices(t, r, s)
-        if moving_fold:
-            for up in folds[j]:  # nearest first: each ancestor multiplies from the left
-                ancestor = (
-                    trs_to_matrices(*node_trs(up)) if up in animated_nodes else local[up][None]
-                )
-                matrices = ancestor @ matrices
-        else:
-            matrices = source.pre[j] @ matrices
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            if moving_fold:
+                for up in folds[j]:  # nearest first: each ancestor multiplies from the left
+                    ancestor = (
+                        trs_to_matrices(*node_trs(up)) if up in animated_nodes else local[up][None]
+                    )
+                    matrices = ancestor @ matrices
+            else:
+                matrices = source.pre[j] @ matrices
+        if not np.all(np.abs(matrices) <= MAX_MAGNITUDE):
+            raise InputError(
+                f"moves joint {skeleton.names[j]!r} with the nodes folded into it beyond "
+                f"±{MAX_MAGNITUDE:g}",
+                where=where,
+            )
         translations[:, j], rotations[:, j], scales[:, j] = decompose_matrices(matrices)
     return Clip(
         fps=infer_fps(times),

@@ -4,11 +4,18 @@ the spec's own model) with its buffers resolved, and accessors read as numpy vie
 Reading is proportional to what is used: ``json.loads`` of the JSON chunk (a few ms for a
 real rig, where a dataclass decoder takes hundreds) and accessors decoded only when asked.
 
-Resources are untrusted (DESIGN.md "Readers validate before they trust"): a buffer or image
-URI is either a ``data:`` URI or a relative reference to a regular file inside the asset's
-own folder — no absolute path, no scheme (``file:``, ``http:``), no ``..`` or symlink that
-leaves the folder, no device or FIFO — and no resource larger than
-:data:`MAX_RESOURCE_BYTES`. Anything else is an :class:`InputError` naming the URI.
+Everything is untrusted (DESIGN.md "Readers validate before they trust"). The container: a
+GLB's declared length must be the file's and its chunks must lie inside it; the JSON may
+nest at most :data:`MAX_JSON_DEPTH` levels (checked on the bytes before parsing, so no
+parser recursion runs away) and holds no ``NaN``/``Infinity`` and no number beyond a
+double. Resources: a buffer or image URI is either a base64 ``data:`` URI or a relative
+reference to a regular file inside the asset's own folder — no absolute path, no scheme
+(``file:``, ``http:``), no ``..`` or symlink that leaves the folder, no device or FIFO —
+and no resource larger than the file size limit (:class:`~sketchanim.engine.limits.Limits`).
+Accessors: every offset, stride and count is checked against the buffer view and the view
+against its buffer before a byte is read. Each failure is an :class:`InputError` whose
+``where`` names the element as a JSON path (``accessors[3]``, ``buffers[0]``,
+``GLB chunk 1``). The checks of the rest of the document are :mod:`.gltf_checks`'.
 """
 
 from __future__ import annotations
@@ -29,12 +36,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 
-#: The largest buffer or image sketchanim reads (bytes); glTF's own limit is 2³² − 1.
+#: The largest texture the USD material reader reads (bytes); glTF resources are bounded
+#: by ``Limits.max_file_bytes`` instead.
 MAX_RESOURCE_BYTES = 1 << 30
+#: The deepest nesting of arrays and objects a glTF JSON may have. The schema itself needs
+#: about eight levels (``materials[0].extensions.KHR_x.texture.extensions.KHR_y.offset``);
+#: the rest is for ``extras``.
+MAX_JSON_DEPTH = 100
 GLB_MAGIC = b"glTF"
 GLB_JSON = b"JSON"
 GLB_BIN = b"BIN\x00"
+GLB_HEADER = 12  # magic, version, length
+CHUNK_HEADER = 8  # length, type
 
 COMPONENT_DTYPES = {
     5120: np.dtype("<i1"),
@@ -51,6 +66,10 @@ UNSIGNED_SHORT = 5123
 UNSIGNED_INT = 5125
 
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.\-]*):")
+#: A JSON string (escapes included), whose brackets do not nest.
+_JSON_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
+#: Digits of the longest integer a JSON document may hold (10³⁰⁸ is beyond a double).
+_MAX_INT_DIGITS = 308
 
 
 @dataclass
@@ -87,47 +106,84 @@ class GltfDocument:
         return read_accessor(self, index, what)
 
 
-def objects_of(document: dict[str, Any], key: str) -> list[dict[str, Any]]:
+def objects_of(document: dict[str, Any], key: str, where: str = "") -> list[dict[str, Any]]:
+    """``document[key]``, an array of objects (empty when absent); ``where`` is the path of
+    ``document`` (``animations[0]``), empty for the top level."""
     value = document.get(key, [])
-    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-        raise InputError(f"'{key}' must be an array of objects")
+    path = f"{where}.{key}" if where else key
+    if not isinstance(value, list):
+        raise InputError(f"is {json_kind(value)}, not an array of objects", where=path)
+    for i, item in enumerate(value):
+        if not isinstance(item, dict):
+            raise InputError(f"is {json_kind(item)}, not an object", where=f"{path}[{i}]")
     return value
 
 
-def index_in(value: Any, count: int, what: str) -> int:
+def index_in(value: Any, count: int, what: str, *, where: str | None = None) -> int:
     """``value`` as an index into an array of ``count`` elements, or an InputError."""
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < count:
-        raise InputError(f"{what} is {value!r}, which names nothing (there are {count})")
+        raise InputError(
+            f"{what} is {json_shown(value)}, which names nothing (there are {count})", where=where
+        )
     return value
+
+
+def json_kind(value: Any) -> str:
+    """What a JSON value is, for a message: ``a string``, ``the number 3``, ``null``."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"{str(value).lower()}"
+    if isinstance(value, (int, float)):
+        return f"the number {value!r}"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    return "an object"
+
+
+def json_shown(value: Any) -> str:
+    """A JSON value in a message: numbers and short strings as they are, else their kind."""
+    if isinstance(value, (int, float)) or value is None:
+        return repr(value)
+    if isinstance(value, str) and len(value) <= 40:
+        return repr(value)
+    return json_kind(value)
 
 
 # parsing ----------------------------------------------------------------------------------
 
 
-def parse_gltf(data: bytes, *, folder: Path | None = None) -> GltfDocument:
+def parse_gltf(
+    data: bytes, *, folder: Path | None = None, limits: Limits = DEFAULT_LIMITS
+) -> GltfDocument:
     """A :class:`GltfDocument` from the bytes of a ``.gltf`` or ``.glb`` file, its external
-    resources read from ``folder`` under the rules of the module docstring."""
+    resources read from ``folder`` under the rules of the module docstring (the rest of the
+    document is checked by :func:`.gltf_checks.check_document`)."""
     document, bin_chunk = _split_container(data)
-    version = (
-        document.get("asset", {}).get("version")
-        if isinstance(document.get("asset"), dict)
-        else None
-    )
+    asset = document.get("asset")
+    if asset is not None and not isinstance(asset, dict):
+        raise InputError(f"is {json_kind(asset)}, not an object", where="asset")
+    version = asset.get("version") if isinstance(asset, dict) else None
+    if version is not None and not isinstance(version, str):
+        raise InputError(f"is {json_kind(version)}, not a string", where="asset.version")
     if isinstance(version, str) and not version.startswith("2"):
         raise InputError(f"is glTF {version}; sketchanim reads glTF 2.0")
     files: list[str] = []
-    buffers = _read_buffers(document, bin_chunk, folder, files)
-    for i, view in enumerate(objects_of(document, "bufferViews")):
-        _check_view(view, i, buffers)
+    buffers = _read_buffers(document, bin_chunk, folder, files, limits)
     images: dict[int, bytes] = {}
     for i, image in enumerate(objects_of(document, "images")):
+        where = f"images[{i}]"
         uri = image.get("uri")
         if uri is None:
             continue
         if not isinstance(uri, str):
-            raise InputError(f"image {i} has a uri that is not a string")
-        if not uri.startswith("data:"):
-            images[i] = read_resource(uri, folder, f"image {i}", files)
+            raise InputError(f"uri is {json_kind(uri)}, not a string", where=where)
+        if uri.startswith("data:"):
+            decode_data_uri(uri, where, limits)  # checked now, decoded again if drawn
+        else:
+            images[i] = read_resource(uri, folder, where, files, limits)
     return GltfDocument(document, buffers, images, folder, files)
 
 
@@ -135,118 +191,224 @@ def _split_container(data: bytes) -> tuple[dict[str, Any], bytes | None]:
     """The JSON document and the GLB binary chunk (None for a ``.gltf``)."""
     bin_chunk = None
     if data[:4] == GLB_MAGIC:
-        if len(data) < 12:
-            raise InputError("is not a valid GLB file: truncated header")
-        _, version, total = struct.unpack_from("<4sII", data, 0)
-        if version != 2:
-            raise InputError(f"is a GLB file of version {version}; sketchanim reads version 2")
-        if total > len(data):
-            raise InputError(f"is a truncated GLB file ({len(data)} of {total} bytes)")
-        chunks: list[tuple[bytes, bytes]] = []
-        offset = 12
-        while offset + 8 <= total:
-            length, kind = struct.unpack_from("<I4s", data, offset)
-            start, end = offset + 8, offset + 8 + length
-            if end > total:
-                raise InputError(f"is a truncated GLB file: its {kind!r} chunk runs past the end")
-            chunks.append((kind, data[start:end]))
-            offset = end
-        if not chunks or chunks[0][0] != GLB_JSON:
-            raise InputError("is not a valid GLB file: its first chunk is not JSON")
-        text = chunks[0][1]
-        bin_chunk = next((c for k, c in chunks[1:] if k == GLB_BIN), None)
+        text, bin_chunk = _glb_chunks(data)
     else:
         text = data
+    return parse_json(text), bin_chunk
+
+
+def _glb_chunks(data: bytes) -> tuple[bytes, bytes | None]:
+    """The JSON chunk and the BIN chunk (None when absent) of a GLB's bytes, every length
+    checked against the file's."""
+    if len(data) < GLB_HEADER:
+        raise InputError(
+            f"is not a valid GLB file: truncated header ({len(data)} of {GLB_HEADER} bytes)",
+            where="GLB header",
+        )
+    _, version, total = struct.unpack_from("<4sII", data, 0)
+    if version != 2:
+        raise InputError(f"is a GLB file of version {version}; sketchanim reads version 2")
+    if total > len(data):
+        raise InputError(
+            f"declares {total} bytes, but the file holds {len(data)}: a truncated GLB file",
+            where="GLB header",
+        )
+    if total < GLB_HEADER + CHUNK_HEADER:
+        raise InputError(
+            f"declares {total} bytes, too few for a JSON chunk (the file holds {len(data)})",
+            where="GLB header",
+        )
+    if total < len(data):
+        raise InputError(
+            f"declares {total} bytes, but the file holds {len(data)}", where="GLB header"
+        )
+    chunks: list[tuple[bytes, bytes]] = []
+    offset = GLB_HEADER
+    while offset < total:
+        where = f"GLB chunk {len(chunks)}"
+        if offset + CHUNK_HEADER > total:
+            raise InputError(
+                f"starts at byte {offset} but its 8-byte header runs past the end "
+                f"({total} bytes): a truncated GLB file",
+                where=where,
+            )
+        length, kind = struct.unpack_from("<I4s", data, offset)
+        start = offset + CHUNK_HEADER
+        if length > total - start:
+            raise InputError(
+                f"({_chunk_name(kind)}) declares {length} bytes, but only {total - start} "
+                "remain in the file: a truncated GLB file",
+                where=where,
+            )
+        chunks.append((kind, data[start : start + length]))
+        offset = start + length
+    if chunks[0][0] != GLB_JSON:
+        raise InputError(
+            f"is {_chunk_name(chunks[0][0])}; a GLB file starts with its JSON chunk",
+            where="GLB chunk 0",
+        )
+    binary = [c for k, c in chunks[1:] if k == GLB_BIN]
+    if len(binary) > 1:
+        raise InputError("has two BIN chunks; a GLB file has at most one")
+    return chunks[0][1], binary[0] if binary else None
+
+
+def _chunk_name(kind: bytes) -> str:
+    return repr(kind.decode("latin-1").rstrip("\x00")) + " chunk"
+
+
+def parse_json(text: bytes) -> dict[str, Any]:
+    """The JSON object of a glTF document: UTF-8 (a BOM allowed), nested at most
+    :data:`MAX_JSON_DEPTH` levels, with no ``NaN``/``Infinity`` and no number too large
+    for a double."""
+    _check_depth(text)
     try:
-        document = json.loads(text.decode("utf-8-sig"))
+        document = json.loads(
+            text.decode("utf-8-sig"),
+            parse_constant=_refuse_constant,
+            parse_float=_finite_float,
+            parse_int=_bounded_int,
+        )
     except UnicodeDecodeError as err:
-        raise InputError(f"is not a valid glTF file: not UTF-8 ({err.reason})") from None
+        raise InputError(
+            f"is not a valid glTF file: not UTF-8 ({err.reason} at byte {err.start})"
+        ) from None
     except json.JSONDecodeError as err:
         raise InputError(f"is not a valid glTF file: {err}") from None
-    except RecursionError:
+    except RecursionError:  # _check_depth keeps this from happening; a last guard
         raise InputError("is not a valid glTF file: its JSON nests too deeply") from None
     if not isinstance(document, dict):
-        raise InputError("is not a valid glTF file: its JSON is not an object")
-    return document, bin_chunk
+        kind = json_kind(document)
+        raise InputError(f"is not a valid glTF file: its JSON is {kind}, not an object")
+    return document
+
+
+def _check_depth(text: bytes) -> None:
+    """Refuse JSON nested deeper than :data:`MAX_JSON_DEPTH`, from its bytes (strings
+    blanked, brackets counted with numpy), before any parser recurses into it."""
+    if text.count(b"[") + text.count(b"{") <= MAX_JSON_DEPTH:
+        return  # too few brackets to nest that deep
+    blanked = _JSON_STRING.sub(lambda m: b" " * len(m.group()), text)
+    raw = np.frombuffer(blanked, dtype=np.uint8)
+    where = np.flatnonzero((raw == 0x5B) | (raw == 0x7B) | (raw == 0x5D) | (raw == 0x7D))
+    step = np.where((raw[where] == 0x5B) | (raw[where] == 0x7B), 1, -1).astype(np.int32)
+    depth = np.cumsum(step)
+    too_deep = np.flatnonzero(depth > MAX_JSON_DEPTH)
+    if len(too_deep):
+        raise InputError(
+            f"is not a valid glTF file: its JSON nests deeper than {MAX_JSON_DEPTH} levels "
+            f"(at byte {int(where[too_deep[0]])})"
+        )
+
+
+def _refuse_constant(name: str) -> float:
+    raise InputError(f"is not a valid glTF file: its JSON holds {name}, which JSON does not have")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not np.isfinite(value):
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise InputError(f"is not a valid glTF file: its JSON number {shown} is beyond a double")
+    return value
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > _MAX_INT_DIGITS:
+        raise InputError(
+            f"is not a valid glTF file: its JSON holds an integer of {len(text.lstrip('-'))} "
+            "digits, beyond a double"
+        )
+    return int(text)
 
 
 def _read_buffers(
-    document: dict[str, Any], bin_chunk: bytes | None, folder: Path | None, files: list[str]
+    document: dict[str, Any],
+    bin_chunk: bytes | None,
+    folder: Path | None,
+    files: list[str],
+    limits: Limits,
 ) -> list[bytes]:
     out = []
     for i, buffer in enumerate(objects_of(document, "buffers")):
-        what = f"buffer {i}"
+        where = f"buffers[{i}]"
         length = buffer.get("byteLength")
         if isinstance(length, bool) or not isinstance(length, int) or length < 0:
-            raise InputError(f"{what} has no valid byteLength")
-        if length > MAX_RESOURCE_BYTES:
-            raise InputError(f"{what} declares {length} bytes, over the limit")
+            raise InputError(
+                f"byteLength is {json_shown(length)}, not a non-negative integer", where=where
+            )
+        check_limit(limits, "max_file_bytes", length, what="its byteLength", where=where)
         uri = buffer.get("uri")
         if uri is None:
             if i != 0 or bin_chunk is None:
-                raise InputError(f"{what} has no uri and is not the GLB binary chunk")
+                raise InputError("has no uri and is not the GLB binary chunk", where=where)
             raw = bin_chunk
         elif not isinstance(uri, str):
-            raise InputError(f"{what} has a uri that is not a string")
+            raise InputError(f"uri is {json_kind(uri)}, not a string", where=where)
         elif uri.startswith("data:"):
-            raw = decode_data_uri(uri, what)
+            raw = decode_data_uri(uri, where, limits)
         else:
-            raw = read_resource(uri, folder, what, files)
+            raw = read_resource(uri, folder, where, files, limits)
         if len(raw) < length:
-            raise InputError(f"{what} holds {len(raw)} bytes, fewer than its byteLength {length}")
+            raise InputError(
+                f"holds {len(raw)} bytes, fewer than its byteLength {length}", where=where
+            )
         out.append(raw)
     return out
 
 
-def decode_data_uri(uri: str, what: str) -> bytes:
-    """The bytes of a base64 ``data:`` URI."""
+def decode_data_uri(uri: str, where: str, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """The bytes of a base64 ``data:`` URI (``where`` names its buffer or image)."""
     header, comma, payload = uri.partition(",")
     if not comma or not header.endswith(";base64"):
-        raise InputError(f"{what} has a data URI that is not base64")
-    if len(payload) // 4 * 3 > MAX_RESOURCE_BYTES:
-        raise InputError(f"{what} has a data URI over the size limit")
+        raise InputError("has a data URI that is not base64", where=where)
+    check_limit(limits, "max_file_bytes", len(payload) // 4 * 3, what="its data URI", where=where)
     try:
         return base64.b64decode(payload, validate=True)
-    except (binascii.Error, ValueError):
-        raise InputError(f"{what} has a malformed base64 data URI") from None
+    except (binascii.Error, ValueError) as err:
+        raise InputError(f"has a malformed base64 data URI ({err})", where=where) from None
 
 
-def read_resource(uri: str, folder: Path | None, what: str, files: list[str]) -> bytes:
+def read_resource(
+    uri: str, folder: Path | None, where: str, files: list[str], limits: Limits = DEFAULT_LIMITS
+) -> bytes:
     """The bytes of the file a relative ``uri`` names inside ``folder``, under the rules of
-    the module docstring; its resolved path is appended to ``files``."""
+    the module docstring (``where`` names the buffer or image); its resolved path is
+    appended to ``files``."""
     shown = uri if len(uri) <= 80 else uri[:77] + "..."
+    label = f"URI {shown!r}"
     scheme = _SCHEME.match(uri)
     if scheme:
         raise InputError(
-            f"{what} URI {shown!r} uses the '{scheme.group(1)}:' scheme; sketchanim reads "
-            "only data: URIs and files inside the asset's folder"
+            f"{label} uses the '{scheme.group(1)}:' scheme; sketchanim reads "
+            "only data: URIs and files inside the asset's folder",
+            where=where,
         )
     relative = urllib.parse.unquote(uri)
     if "\x00" in relative or relative.startswith(("/", "\\")):
         raise InputError(
-            f"{what} URI {shown!r} is an absolute path; sketchanim reads only files inside "
-            "the asset's folder"
+            f"{label} is an absolute path; sketchanim reads only files inside the asset's folder",
+            where=where,
         )
     if folder is None:
-        raise InputError(f"{what} URI {shown!r} names a file, but the asset was read from memory")
+        raise InputError(f"{label} names a file, but the asset was read from memory", where=where)
     root = Path(os.path.realpath(folder))
     target = Path(os.path.realpath(root / relative))
     if target != root and root not in target.parents:
-        raise InputError(f"{what} URI {shown!r} points outside the asset's folder")
+        raise InputError(f"{label} points outside the asset's folder", where=where)
     try:
         # Non-blocking, so a FIFO planted in the folder cannot hang the open.
         fd = os.open(target, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except FileNotFoundError:
-        raise InputError(f"{what} URI {shown!r}: no such file") from None
+        raise InputError(f"{label}: no such file", where=where) from None
     except OSError as err:
-        raise InputError(f"{what} URI {shown!r}: cannot read: {err.strerror}") from None
+        raise InputError(f"{label}: cannot read: {err.strerror}", where=where) from None
     info = os.fstat(fd)
-    if not stat.S_ISREG(info.st_mode):
+    if not stat.S_ISREG(info.st_mode) or info.st_size > limits.max_file_bytes:
         os.close(fd)
-        raise InputError(f"{what} URI {shown!r} is not a regular file")
-    if info.st_size > MAX_RESOURCE_BYTES:
-        os.close(fd)
-        raise InputError(f"{what} URI {shown!r} is {info.st_size} bytes, over the limit")
+        if not stat.S_ISREG(info.st_mode):
+            raise InputError(f"{label} is not a regular file", where=where)
+        check_limit(limits, "max_file_bytes", info.st_size, what=f"its file {shown!r}", where=where)
     with os.fdopen(fd, "rb") as handle:
         data = handle.read(info.st_size)
     files.append(str(target))
@@ -256,109 +418,212 @@ def read_resource(uri: str, folder: Path | None, what: str, files: list[str]) ->
 # accessors --------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class AccessorLayout:
+    """Where an accessor's elements lie, checked: ``count`` elements of ``width``
+    components of ``dtype``, element ``k`` at byte ``start + k * stride`` of ``data``
+    (None: the accessor has no bufferView, its elements are zeros)."""
+
+    dtype: np.dtype[Any]
+    width: int
+    count: int
+    element: int  # bytes of one element, the column padding of small matrices included
+    data: bytes | None
+    start: int
+    stride: int
+
+    def rows(self) -> NDArray[Any]:
+        """The elements ``(count, width)`` as a read-only view of the buffer (zeros when
+        there is no buffer view). Only for layouts whose elements are unpadded."""
+        if self.data is None:
+            return np.zeros((self.count, self.width), dtype=self.dtype)
+        return np.ndarray(
+            shape=(self.count, self.width),
+            dtype=self.dtype,
+            buffer=self.data,
+            offset=self.start,
+            strides=(self.stride, self.dtype.itemsize),
+        )
+
+
+def accessor_layout(document: GltfDocument, index: int) -> AccessorLayout:
+    """The checked layout of accessor ``index`` (an index in range): its componentType and
+    type known, its count and byteOffset non-negative integers, and ``byteOffset + stride ×
+    (count − 1) + element size`` within its buffer view (itself within its buffer)."""
+    accessor = document.objects("accessors")[index]
+    where = f"accessors[{index}]"
+    component = accessor.get("componentType")
+    dtype = component_dtype(component)
+    if dtype is None:
+        known = ", ".join(str(c) for c in COMPONENT_DTYPES)
+        raise InputError(
+            f"componentType is {json_shown(component)}, not one of glTF's ({known})", where=where
+        )
+    kind = accessor.get("type")
+    width = TYPE_WIDTHS.get(kind) if isinstance(kind, str) else None
+    if width is None:
+        raise InputError(
+            f"type is {json_shown(kind)}, not one of glTF's ({', '.join(TYPE_WIDTHS)})", where=where
+        )
+    count = accessor.get("count")
+    if isinstance(count, bool) or not isinstance(count, int):
+        raise InputError(f"count is {json_shown(count)}, not an integer", where=where)
+    if count < 0:
+        raise InputError(f"count is {count}; a count cannot be negative", where=where)
+    offset = _non_negative(accessor.get("byteOffset", 0), "byteOffset", where)
+    element = _element_bytes(kind, dtype)
+    view_index = accessor.get("bufferView")
+    if view_index is None:
+        return AccessorLayout(dtype, width, count, element, None, 0, element)
+    data, view_offset, view_length, view_stride = _view(
+        document, view_index, "bufferView", where=where
+    )
+    if view_stride and view_stride < element:
+        raise InputError(
+            f"its buffer view's byteStride {view_stride} is shorter than its {element}-byte "
+            "elements",
+            where=where,
+        )
+    stride = view_stride or element
+    end = offset + stride * (count - 1) + element if count else offset
+    if end > view_length:
+        raise InputError(
+            f"count {count} × stride {stride} from byteOffset {offset} reaches byte {end} of "
+            f"bufferViews[{view_index}], which holds {view_length}",
+            where=where,
+        )
+    return AccessorLayout(dtype, width, count, element, data, view_offset + offset, stride)
+
+
+def component_dtype(value: Any) -> np.dtype[Any] | None:
+    """The numpy type of a glTF ``componentType`` (None for anything else)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        return None
+    return COMPONENT_DTYPES.get(value)
+
+
+def _element_bytes(kind: str, dtype: np.dtype[Any]) -> int:
+    """Bytes of one element: matrix columns start on 4-byte boundaries (glTF 2.0 §3.6.2.4),
+    so a MAT2 of bytes and a MAT3 of bytes or shorts carry padding."""
+    size = dtype.itemsize
+    if kind == "MAT2" and size == 1:
+        return 8
+    if kind == "MAT3" and size < 4:
+        return 3 * (-(-3 * size // 4) * 4)
+    return TYPE_WIDTHS[kind] * size
+
+
 def read_accessor(document: GltfDocument, index: Any, what: str = "") -> NDArray[Any]:
     """Accessor ``index`` as a ``(count, width)`` array of its component type (normalised
     integers as floats in [0, 1] or [−1, 1]), sparse substitution applied; every offset and
-    length checked against its buffer view and buffer."""
+    length checked against its buffer view and buffer (see :func:`accessor_layout`).
+    ``what`` names the reference for an index out of range (``its input``)."""
     accessors = document.objects("accessors")
     index = index_in(index, len(accessors), what or "an accessor index")
+    layout = accessor_layout(document, index)
+    where = f"accessors[{index}]"
     accessor = accessors[index]
-    label = f"accessor {index}"
-    dtype = COMPONENT_DTYPES.get(accessor.get("componentType"))  # type: ignore[arg-type]
-    if dtype is None:
-        raise InputError(f"{label} has an unknown componentType {accessor.get('componentType')!r}")
-    width = TYPE_WIDTHS.get(accessor.get("type"))  # type: ignore[arg-type]
-    if width is None:
-        raise InputError(f"{label} has an unknown type {accessor.get('type')!r}")
-    if accessor.get("type") in ("MAT2", "MAT3") and dtype.itemsize < 4:
-        raise InputError(f"{label}: {accessor['type']} of 8- or 16-bit components is not read")
-    count = accessor.get("count")
-    if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-        raise InputError(f"{label} has no valid count")
-    offset = _non_negative(accessor.get("byteOffset", 0), f"{label} byteOffset")
-    view_index = accessor.get("bufferView")
-    if view_index is None:
-        rows = np.zeros((count, width), dtype=dtype)
-    else:
-        data, view_offset, view_length, stride = _view(document, view_index, label)
-        element = dtype.itemsize * width
-        stride = stride or element
-        if stride < element:
-            raise InputError(f"{label}: its buffer view's byteStride is shorter than an element")
-        if count and offset + stride * (count - 1) + element > view_length:
-            raise InputError(f"{label} reaches past the end of its buffer view")
-        if count * element > MAX_RESOURCE_BYTES:
-            raise InputError(f"{label} is over the size limit")
-        rows = np.ndarray(
-            shape=(count, width),
-            dtype=dtype,
-            buffer=data,
-            offset=view_offset + offset,
-            strides=(stride, dtype.itemsize),
-        ).copy()
+    if layout.element != layout.width * layout.dtype.itemsize:
+        raise InputError(
+            f"a {accessor['type']} of {8 * layout.dtype.itemsize}-bit components is not read",
+            where=where,
+        )
+    rows = layout.rows().copy()
     sparse = accessor.get("sparse")
     if sparse is not None:
-        rows = _apply_sparse(document, rows, sparse, label)
-    if accessor.get("normalized") and dtype.kind in "iu":
-        scaled = rows.astype(np.float64) / np.iinfo(dtype).max
+        where_at, values = sparse_parts(document, layout, sparse, where)
+        rows[where_at] = values
+    if accessor.get("normalized") is True and layout.dtype.kind in "iu":
+        scaled = rows.astype(np.float64) / np.iinfo(layout.dtype).max
         return np.maximum(scaled, -1.0)
     return rows
 
 
-def _non_negative(value: Any, what: str) -> int:
+def _non_negative(value: Any, name: str, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InputError(f"{what} must be a non-negative integer")
+        raise InputError(f"{name} is {json_shown(value)}, not a non-negative integer", where=where)
     return value
 
 
-def _check_view(
-    view: dict[str, Any], index: int, buffers: list[bytes]
-) -> tuple[int, int, int, int]:
-    """A buffer view's buffer, offset, length and stride, checked against its buffer."""
-    buffer = index_in(view.get("buffer"), len(buffers), f"buffer view {index}'s buffer")
-    offset = _non_negative(view.get("byteOffset", 0), f"buffer view {index} byteOffset")
-    length = _non_negative(view.get("byteLength"), f"buffer view {index} byteLength")
-    stride = _non_negative(view.get("byteStride", 0), f"buffer view {index} byteStride")
+def check_view(view: dict[str, Any], index: int, buffers: list[bytes]) -> tuple[int, int, int, int]:
+    """A buffer view's buffer, offset, length and stride (0 when tightly packed), checked:
+    the stride 4 to 252 bytes, the view within its buffer."""
+    where = f"bufferViews[{index}]"
+    buffer = index_in(view.get("buffer"), len(buffers), "buffer", where=where)
+    offset = _non_negative(view.get("byteOffset", 0), "byteOffset", where)
+    length = _non_negative(view.get("byteLength"), "byteLength", where)
+    stride = view.get("byteStride")
+    if stride is not None:
+        stride = _non_negative(stride, "byteStride", where)
+        if not 4 <= stride <= 252:
+            raise InputError(f"byteStride is {stride}; glTF allows 4 to 252", where=where)
     if offset + length > len(buffers[buffer]):
-        raise InputError(f"buffer view {index} reaches past the end of buffer {buffer}")
-    return buffer, offset, length, stride
+        raise InputError(
+            f"byteOffset {offset} + byteLength {length} reaches past the end of "
+            f"buffers[{buffer}] ({len(buffers[buffer])} bytes)",
+            where=where,
+        )
+    return buffer, offset, length, stride or 0
 
 
-def _view(document: GltfDocument, view_index: Any, label: str) -> tuple[bytes, int, int, int]:
-    """The buffer, offset, length and stride of a buffer view."""
+def _view(
+    document: GltfDocument, view_index: Any, what: str, *, where: str
+) -> tuple[bytes, int, int, int]:
+    """The buffer, offset, length and stride of the buffer view that ``where``'s ``what``
+    names."""
     views = document.objects("bufferViews")
-    index = index_in(view_index, len(views), f"{label}'s bufferView")
-    buffer, offset, length, stride = _check_view(views[index], index, document.buffers)
+    index = index_in(view_index, len(views), what, where=where)
+    buffer, offset, length, stride = check_view(views[index], index, document.buffers)
     return document.buffers[buffer], offset, length, stride
 
 
-def _apply_sparse(
-    document: GltfDocument, rows: NDArray[Any], sparse: Any, label: str
-) -> NDArray[Any]:
+def sparse_parts(
+    document: GltfDocument, layout: AccessorLayout, sparse: Any, where: str
+) -> tuple[NDArray[np.int64], NDArray[Any]]:
+    """The indices ``(n,)`` and values ``(n, width)`` of an accessor's sparse substitution,
+    every count, index and offset checked."""
+    where = f"{where}.sparse"
     if not isinstance(sparse, dict):
-        raise InputError(f"{label} has a malformed sparse object")
+        raise InputError(f"is {json_kind(sparse)}, not an object", where=where)
     n = sparse.get("count")
-    if isinstance(n, bool) or not isinstance(n, int) or not 0 < n <= len(rows):
-        raise InputError(f"{label} has a sparse count out of range")
+    if isinstance(n, bool) or not isinstance(n, int) or not 0 < n <= layout.count:
+        raise InputError(
+            f"count is {json_shown(n)}; it must be 1 to the accessor's count {layout.count}",
+            where=where,
+        )
     indices, values = sparse.get("indices"), sparse.get("values")
-    if not isinstance(indices, dict) or not isinstance(values, dict):
-        raise InputError(f"{label} has malformed sparse indices or values")
-    index_type = COMPONENT_DTYPES.get(indices.get("componentType"))  # type: ignore[arg-type]
+    for part, name in ((indices, "indices"), (values, "values")):
+        if not isinstance(part, dict):
+            raise InputError(f"is {json_kind(part)}, not an object", where=f"{where}.{name}")
+    assert isinstance(indices, dict) and isinstance(values, dict)
+    component = indices.get("componentType")
+    index_type = component_dtype(component)
     if index_type is None or index_type.kind != "u":
-        raise InputError(f"{label} has sparse indices of an invalid componentType")
+        raise InputError(
+            f"componentType is {json_shown(component)}, not 5121, 5123 or 5125",
+            where=f"{where}.indices",
+        )
 
     def read(part: dict[str, Any], dtype: np.dtype[Any], width: int, name: str) -> NDArray[Any]:
-        data, view_offset, view_length, _ = _view(document, part.get("bufferView"), label)
-        offset = _non_negative(part.get("byteOffset", 0), f"{label} sparse {name} byteOffset")
+        at = f"{where}.{name}"
+        data, view_offset, view_length, _ = _view(
+            document, part.get("bufferView"), "bufferView", where=at
+        )
+        offset = _non_negative(part.get("byteOffset", 0), "byteOffset", at)
         size = n * width * dtype.itemsize
         if offset + size > view_length:
-            raise InputError(f"{label}: its sparse {name} reach past their buffer view")
+            raise InputError(
+                f"{n} elements of {width * dtype.itemsize} bytes from byteOffset {offset} "
+                f"reach past the end of their buffer view ({view_length} bytes)",
+                where=at,
+            )
         start = view_offset + offset
-        return np.frombuffer(data[start : start + size], dtype=dtype).reshape(n, width)
+        return np.frombuffer(data, dtype=dtype, count=n * width, offset=start).reshape(n, width)
 
-    where = read(indices, index_type, 1, "indices")[:, 0].astype(np.int64)
-    if np.any(where >= len(rows)):
-        raise InputError(f"{label} has a sparse index past its count")
-    out = rows.copy()
-    out[where] = read(values, rows.dtype, rows.shape[1], "values")
-    return out
+    where_at = read(indices, index_type, 1, "indices")[:, 0].astype(np.int64)
+    if np.any(where_at >= layout.count):
+        raise InputError(
+            f"holds index {int(where_at.max())}, past the accessor's count {layout.count}",
+            where=f"{where}.indices",
+        )
+    return where_at, read(values, layout.dtype, layout.width, "values")

@@ -29,7 +29,15 @@ from sketchanim.engine.errors import InputError
 from sketchanim.engine.mesh import Material, MeshSet, SkinnedMesh, Texture
 from sketchanim.engine.skeleton import Skeleton
 
-from .gltf import GltfSource, depth_first, inverse_bind_matrices, node_parents, node_world_matrices
+from .gltf import (
+    GltfSource,
+    depth_first,
+    float32_values,
+    inverse_bind_matrices,
+    node_parents,
+    node_world_matrices,
+)
+from .gltf_checks import MAX_MAGNITUDE, singular_linear_parts
 from .gltf_document import (
     FLOAT,
     UNSIGNED_BYTE,
@@ -37,7 +45,6 @@ from .gltf_document import (
     UNSIGNED_SHORT,
     GltfDocument,
     decode_data_uri,
-    index_in,
 )
 
 FloatArray = NDArray[np.float64]
@@ -53,7 +60,9 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]")
 
 
 def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
-    """The meshes of a character read from glTF (see the module docstring)."""
+    """The meshes of a character read from glTF (see the module docstring). The document
+    is checked already (:mod:`.gltf_checks`); what depends on the data is checked here:
+    vertex indices, joint indices, attribute counts, integer types."""
     document = source.document
     nodes = document.objects("nodes")
     meshes = document.objects("meshes")
@@ -67,21 +76,25 @@ def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
     out: list[SkinnedMesh] = []
     for node_index in depth_first(document, parent_of):
         node = nodes[node_index]
-        if "mesh" not in node:
+        if node.get("mesh") is None:
             continue
-        mesh_index = index_in(node["mesh"], len(meshes), f"node {node_index}'s mesh")
+        mesh_index = node["mesh"]
         mesh = meshes[mesh_index]
         label = mesh.get("name") or node.get("name") or f"mesh{mesh_index}"
+        world = worlds[node_index]
+        # A node that flattens its mesh (a zero scale, often how a part is hidden) has no
+        # inverse; its points are placed in the world and its normals, meaningless, dropped.
+        flattened = bool(singular_linear_parts(world)) and node.get("skin") is None
         skin_remap = None
         inverse_binds = None
         rigid_joint = None
         if node.get("skin") is not None:
-            skin_index = index_in(node["skin"], len(skins), f"node {node_index}'s skin")
+            skin_index = node["skin"]
             skin_remap = np.array(
                 [joint_of_node[int(n)] for n in skins[skin_index]["joints"]], dtype=np.int64
             )
             inverse_binds = np.tile(np.eye(4), (skeleton.n_joints, 1, 1))
-            ibm = inverse_bind_matrices(source, skin_index)
+            ibm = inverse_bind_matrices(document, skin_index)
             for k in range(len(skin_remap) - 1, -1, -1):  # the first listing of a joint wins
                 inverse_binds[skin_remap[k]] = ibm[k]
         else:
@@ -91,15 +104,14 @@ def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
             if up is not None:
                 rigid_joint = joint_of_node[up]
                 inverse_binds = np.tile(np.eye(4), (skeleton.n_joints, 1, 1))
-                inverse_binds[rigid_joint] = (
-                    np.linalg.inv(rest_world[rigid_joint]) @ worlds[node_index]
+                inverse_binds[rigid_joint] = np.linalg.inv(rest_world[rigid_joint]) @ (
+                    np.eye(4) if flattened else world
                 )
-        primitives = mesh.get("primitives", [])
+        primitives = mesh["primitives"]
         for p_index, primitive in enumerate(primitives):
             where = f"mesh {label!r} primitive {p_index}"
-            if not isinstance(primitive, dict):
-                raise InputError(f"{where} is not an object")
-            attributes = primitive.get("attributes", {})
+            at = f"meshes[{mesh_index}].primitives[{p_index}]"
+            attributes = primitive["attributes"]
             mode = primitive.get("mode", TRIANGLES)
             if (
                 mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN)
@@ -107,29 +119,19 @@ def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
             ):
                 dropped.append(f"{where}: points or lines (only triangles are carried)")
                 continue
-            points = _vectors(document, attributes["POSITION"], 3, f"{where} POSITION")
+            points = _vectors(document, attributes, "POSITION", 3, at)
             n = len(points)
             if primitive.get("indices") is not None:
-                indices = document.accessor(primitive["indices"], f"{where} indices")
-                flat = indices.reshape(-1).astype(np.int64)
+                flat = _unsigned(document, primitive["indices"], "indices", at)[:, 0]
             else:
                 flat = np.arange(n, dtype=np.int64)
-            if len(flat) and (flat.min() < 0 or flat.max() >= n):
-                raise InputError(f"{where} has an index past its {n} vertices")
+            if len(flat) and flat.max() >= n:
+                raise InputError(
+                    f"indices hold vertex {int(flat.max())}, past its {n} vertices", where=at
+                )
             faces = _triangles(flat, mode)
-            normals = (
-                _vectors(document, attributes["NORMAL"], 3, f"{where} NORMAL")
-                if "NORMAL" in attributes
-                else None
-            )
-            uvs = (
-                _vectors(document, attributes["TEXCOORD_0"], 2, f"{where} TEXCOORD_0")
-                if "TEXCOORD_0" in attributes
-                else None
-            )
-            for array, name in ((normals, "NORMAL"), (uvs, "TEXCOORD_0")):
-                if array is not None and len(array) != n:
-                    raise InputError(f"{where}: {name} has {len(array)} values for {n} vertices")
+            normals = _vectors(document, attributes, "NORMAL", 3, at, n)
+            uvs = _vectors(document, attributes, "TEXCOORD_0", 2, at, n)
             if primitive.get("targets"):
                 dropped.append(f"{where}: {len(primitive['targets'])} morph targets")
             if "COLOR_0" in attributes:
@@ -139,19 +141,19 @@ def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
                 if "JOINTS_0" not in attributes or "WEIGHTS_0" not in attributes:
                     dropped.append(f"{where}: a skinned primitive without JOINTS_0/WEIGHTS_0")
                     continue
-                joints, weights = _influences(document, attributes, skin_remap, n, where)
-            elif rigid_joint is not None:
-                joints = np.full((n, 1), rigid_joint, dtype=np.int64)
-                weights = np.ones((n, 1))
+                joints, weights = _influences(document, attributes, skin_remap, n, at)
             else:
-                world = worlds[node_index]
-                points = points @ world[:3, :3].T + world[:3, 3]
-                if normals is not None:
+                if rigid_joint is not None:
+                    joints = np.full((n, 1), rigid_joint, dtype=np.int64)
+                    weights = np.ones((n, 1))
+                if rigid_joint is None or flattened:
+                    points = _placed(points, world, node_index)
+                if normals is not None and flattened:
+                    dropped.append(f"{where}: its normals (its node's transform flattens it)")
+                    normals = None
+                elif normals is not None and rigid_joint is None:
                     normals = normals @ np.linalg.inv(world[:3, :3])
                     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
-            material = primitive.get("material")
-            if material is not None:
-                material = index_in(material, len(materials), f"{where}'s material")
             out.append(
                 SkinnedMesh(
                     name=names.make(f"{label}_{p_index}" if len(primitives) > 1 else label),
@@ -162,20 +164,59 @@ def read_gltf_meshes(source: GltfSource, skeleton: Skeleton) -> MeshSet:
                     joints=joints,
                     weights=weights,
                     inverse_binds=inverse_binds if joints is not None else None,
-                    material=material,
+                    material=primitive.get("material"),
                 )
             )
     return MeshSet(tuple(out), tuple(materials), tuple(textures), tuple(dropped))
 
 
-def _vectors(document: GltfDocument, index: Any, width: int, what: str) -> FloatArray:
-    values = document.accessor(index, what)
+def _placed(points: FloatArray, world: FloatArray, node: int) -> FloatArray:
+    """``points (V, 3)`` moved by a node's world transform, refused beyond
+    ±:data:`MAX_MAGNITUDE` (a large scale on large coordinates), where outputs overflow."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        placed = points @ world[:3, :3].T + world[:3, 3]
+    if not np.all(np.abs(placed) <= MAX_MAGNITUDE):
+        raise InputError(
+            f"places its mesh's points beyond ±{MAX_MAGNITUDE:g}", where=f"nodes[{node}]"
+        )
+    return placed
+
+
+def _vectors(
+    document: GltfDocument,
+    attributes: dict[str, Any],
+    name: str,
+    width: int,
+    where: str,
+    n: int | None = None,
+) -> FloatArray | None:
+    """Attribute ``name`` as float vectors ``(n, width)`` (None when absent), checked to
+    be VEC``width`` with ``n`` elements when ``n`` is given."""
+    if name not in attributes:
+        return None
+    index = attributes[name]
+    values = document.accessor(index)
     if values.shape[1] != width:
-        raise InputError(f"{what} is not a VEC{width} accessor")
-    values = values.astype(np.float64)
-    if not np.all(np.isfinite(values)):
-        raise InputError(f"{what} holds a non-finite value")
-    return values
+        raise InputError(
+            f"{name} is accessors[{index}], not a VEC{width} accessor", where=f"{where}.attributes"
+        )
+    if n is not None and len(values) != n:
+        raise InputError(
+            f"{name} is accessors[{index}], of {len(values)} values for {n} vertices",
+            where=f"{where}.attributes",
+        )
+    return values.astype(np.float64)
+
+
+def _unsigned(document: GltfDocument, index: int, name: str, where: str) -> NDArray[np.int64]:
+    """An accessor of unsigned integers (vertex or joint indices), as int64 ``(count, width)``."""
+    values = document.accessor(index)
+    if values.dtype.kind != "u":
+        raise InputError(
+            f"{name} is accessors[{index}], not of unsigned integers (normalized: false)",
+            where=where,
+        )
+    return values.astype(np.int64)
 
 
 def _triangles(indices: NDArray[np.int64], mode: int) -> NDArray[np.int64]:
@@ -204,26 +245,27 @@ def _influences(
     normalised per vertex (a vertex without weight is bound to the skin's first joint)."""
     joint_sets, weight_sets = [], []
     k = 0
+    at = f"{where}.attributes"
     while f"JOINTS_{k}" in attributes and f"WEIGHTS_{k}" in attributes:
-        j = document.accessor(attributes[f"JOINTS_{k}"], f"{where} JOINTS_{k}")
-        w = document.accessor(attributes[f"WEIGHTS_{k}"], f"{where} WEIGHTS_{k}")
+        j = _unsigned(document, attributes[f"JOINTS_{k}"], f"JOINTS_{k}", at)
+        w = document.accessor(attributes[f"WEIGHTS_{k}"])
         if j.shape != (n, 4) or w.shape != (n, 4):
-            raise InputError(f"{where}: JOINTS_{k}/WEIGHTS_{k} are not VEC4 per vertex")
-        joint_sets.append(j.astype(np.int64))
+            raise InputError(f"JOINTS_{k}/WEIGHTS_{k} are not VEC4 per vertex", where=at)
+        joint_sets.append(j)
         weight_sets.append(w.astype(np.float64))
         k += 1
     joints = np.concatenate(joint_sets, axis=1)
     weights = np.clip(np.concatenate(weight_sets, axis=1), 0.0, None)
-    if not np.all(np.isfinite(weights)):
-        raise InputError(f"{where}: WEIGHTS hold a non-finite value")
-    weights[joints < 0] = 0.0
     if np.any(joints >= len(remap)):
-        raise InputError(f"{where}: a JOINTS index is past the skin's {len(remap)} joints")
+        raise InputError(
+            f"a JOINTS index is {int(joints.max())}, past the skin's {len(remap)} joints",
+            where=at,
+        )
     total = weights.sum(axis=1, keepdims=True)
     empty = total[:, 0] <= 0
     weights = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
     weights[empty, 0] = 1.0
-    return remap[np.clip(joints, 0, None)], weights
+    return remap[joints], weights
 
 
 def _read_materials(
@@ -239,14 +281,13 @@ def _read_materials(
     for i, m in enumerate(document.objects("materials")):
         name = m.get("name") if isinstance(m.get("name"), str) and m.get("name") else f"material{i}"
         where = f"material {name!r}"
+        at = f"materials[{i}]"
         pbr = m.get("pbrMetallicRoughness", {})
-        factor = _floats(
-            pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0]), 4, f"{where} baseColorFactor"
-        )
+        factor = _floats(pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0]), 4, "baseColorFactor", at)
         texture = None
         info = pbr.get("baseColorTexture")
-        if isinstance(info, dict):
-            t = index_in(info.get("index"), len(gltf_textures), f"{where}'s baseColorTexture")
+        if info is not None:
+            t = info["index"]
             image_index = gltf_textures[t].get("source")
             if info.get("texCoord", 0) != 0 or "KHR_texture_transform" in info.get(
                 "extensions", {}
@@ -255,7 +296,6 @@ def _read_materials(
             if image_index is None:
                 dropped.append(f"{where}: a base colour texture in an extension image format")
             else:
-                image_index = index_in(image_index, len(images), f"texture {t}'s source")
                 if image_index not in texture_of_image:
                     data, mime = _image_bytes(document, image_index)
                     if mime in ("image/png", "image/jpeg"):
@@ -273,7 +313,7 @@ def _read_materials(
                 dropped.append(f"{where}: its {key}")
         if "metallicRoughnessTexture" in pbr:
             dropped.append(f"{where}: its metallicRoughnessTexture")
-        emissive = _floats(m.get("emissiveFactor", [0.0, 0.0, 0.0]), 3, f"{where} emissiveFactor")
+        emissive = _floats(m.get("emissiveFactor", [0.0, 0.0, 0.0]), 3, "emissiveFactor", at)
         if any(emissive):
             dropped.append(f"{where}: its emissive colour")
         for extension in m.get("extensions", {}):
@@ -284,26 +324,24 @@ def _read_materials(
                 name=name,
                 base_color=(factor[0], factor[1], factor[2], factor[3]),
                 base_color_texture=texture,
-                metallic=_floats([pbr.get("metallicFactor", 1.0)], 1, f"{where} metallicFactor")[0],
-                roughness=_floats([pbr.get("roughnessFactor", 1.0)], 1, f"{where} roughnessFactor")[
-                    0
-                ],
+                metallic=_floats([pbr.get("metallicFactor", 1.0)], 1, "metallicFactor", at)[0],
+                roughness=_floats([pbr.get("roughnessFactor", 1.0)], 1, "roughnessFactor", at)[0],
                 double_sided=bool(m.get("doubleSided", False)),
                 alpha_mode=alpha_mode if alpha_mode in ("OPAQUE", "MASK", "BLEND") else "OPAQUE",
-                alpha_cutoff=_floats([m.get("alphaCutoff", 0.5)], 1, f"{where} alphaCutoff")[0],
+                alpha_cutoff=_floats([m.get("alphaCutoff", 0.5)], 1, "alphaCutoff", at)[0],
             )
         )
     return materials, textures, dropped
 
 
-def _floats(value: Any, n: int, what: str) -> list[float]:
+def _floats(value: Any, n: int, name: str, where: str) -> list[float]:
+    """``n`` numbers of a material (JSON numbers are finite: the parser refuses others)."""
     if (
         not isinstance(value, list)
         or len(value) != n
         or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        or not all(np.isfinite(value))
     ):
-        raise InputError(f"{what} must be {n} finite numbers")
+        raise InputError(f"{name} must be {'a number' if n == 1 else f'{n} numbers'}", where=where)
     return [float(v) for v in value]
 
 
@@ -313,10 +351,9 @@ def _image_bytes(document: GltfDocument, index: int) -> tuple[bytes, str]:
     if index in document.images:
         data = document.images[index]
     elif isinstance(image.get("uri"), str):
-        data = decode_data_uri(image["uri"], f"image {index}")
+        data = decode_data_uri(image["uri"], f"images[{index}]")
     else:
-        views = document.objects("bufferViews")
-        view = views[index_in(image.get("bufferView"), len(views), f"image {index}'s bufferView")]
+        view = document.objects("bufferViews")[image["bufferView"]]
         start = view.get("byteOffset", 0)
         data = document.buffers[view["buffer"]][start : start + view["byteLength"]]
     if data[:8] == b"\x89PNG\r\n\x1a\n":
@@ -375,7 +412,7 @@ def skeleton_document(character: Character) -> tuple[dict[str, Any], bytearray, 
         key = np.ascontiguousarray(inverse_binds, dtype="<f4").tobytes()
         if key not in skin_of:
             flat = np.transpose(inverse_binds, (0, 2, 1)).reshape(-1, 16)  # column-major
-            accessor = writer.add(flat.astype(np.float32), FLOAT, "MAT4")
+            accessor = writer.add(float32_values(flat, "inverse bind matrices"), FLOAT, "MAT4")
             skin: dict[str, Any] = {
                 "joints": list(range(skeleton.n_joints)),
                 "inverseBindMatrices": accessor,
@@ -424,7 +461,7 @@ def skeleton_document(character: Character) -> tuple[dict[str, Any], bytearray, 
 def _primitive(
     writer: _BinaryWriter, mesh: SkinnedMesh, n_joints: int
 ) -> tuple[dict[str, Any], int]:
-    points = mesh.points.astype(np.float32)
+    points = float32_values(mesh.points, f"the points of mesh {mesh.name!r}")
     attributes = {
         "POSITION": writer.add(
             points,
@@ -440,11 +477,17 @@ def _primitive(
         normals = np.where(length > 0, mesh.normals / np.where(length > 0, length, 1.0), 0.0)
         normals[length[:, 0] <= 0] = (0.0, 1.0, 0.0)  # glTF normals must be unit
         attributes["NORMAL"] = writer.add(
-            normals.astype(np.float32), FLOAT, "VEC3", target=ARRAY_BUFFER
+            float32_values(normals, f"the normals of mesh {mesh.name!r}"),
+            FLOAT,
+            "VEC3",
+            target=ARRAY_BUFFER,
         )
     if mesh.uvs is not None:
         attributes["TEXCOORD_0"] = writer.add(
-            mesh.uvs.astype(np.float32), FLOAT, "VEC2", target=ARRAY_BUFFER
+            float32_values(mesh.uvs, f"the uvs of mesh {mesh.name!r}"),
+            FLOAT,
+            "VEC2",
+            target=ARRAY_BUFFER,
         )
     over = 0
     if mesh.joints is not None and mesh.weights is not None:
@@ -457,7 +500,10 @@ def _primitive(
             target=ARRAY_BUFFER,
         )
         attributes["WEIGHTS_0"] = writer.add(
-            weights.astype(np.float32), FLOAT, "VEC4", target=ARRAY_BUFFER
+            float32_values(weights, f"the weights of mesh {mesh.name!r}"),
+            FLOAT,
+            "VEC4",
+            target=ARRAY_BUFFER,
         )
     primitive: dict[str, Any] = {"attributes": attributes, "mode": TRIANGLES}
     faces = mesh.faces.reshape(-1)

@@ -13,7 +13,9 @@ from conftest import FIXTURES
 from gltf_eval import glb_chunks
 
 from sketchanim.cli.main import cli
-from sketchanim.formats import gltf_document
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import Limits
+from sketchanim.formats.gltf import read_character_gltf
 
 WORM = FIXTURES / "characters" / "worm.glb"
 STROKES = FIXTURES / "strokes" / "worm_stretch.json"
@@ -102,7 +104,7 @@ def test_uris_that_leave_the_folder_are_refused(rig, tmp_path, make_uri, message
     out = tmp_path / "out.glb"
     result = convert(character, out)
     assert result.exit_code == 3, result.output
-    assert result.output.strip().startswith(f"sketchanim: error: {character}: buffer 0 URI ")
+    assert result.output.strip().startswith(f"sketchanim: error: {character}: buffers[0]: URI ")
     assert repr(uri) in result.output and message in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not out.exists()
@@ -130,7 +132,7 @@ def test_files_inside_the_folder_that_are_not_its_own_regular_files_are_refused(
     out = tmp_path / "out.glb"
     result = convert(save(folder, document), out)
     assert result.exit_code == 3, result.output
-    assert "buffer 0 URI 'planted.bin'" in result.output and message in result.output
+    assert "buffers[0]: URI 'planted.bin'" in result.output and message in result.output
     assert not out.exists()
 
 
@@ -141,7 +143,7 @@ def test_image_uris_follow_the_same_rules_and_no_canary_byte_reaches_an_output(r
     out = tmp_path / "out.glb"
     result = convert(save(folder, document), out)
     assert result.exit_code == 3
-    assert "image 0 URI '../secret.bin' points outside the asset's folder" in result.output
+    assert "images[0]: URI '../secret.bin' points outside the asset's folder" in result.output
     assert not out.exists()
     # An image inside the folder is embedded as a buffer view, its bytes unchanged.
     png = b"\x89PNG\r\n\x1a\n" + b"\x00" * 64
@@ -157,16 +159,16 @@ def test_image_uris_follow_the_same_rules_and_no_canary_byte_reaches_an_output(r
     assert CANARY not in out.read_bytes()
 
 
-def test_resources_are_bounded_in_size(rig, tmp_path, monkeypatch):
+def test_resources_are_bounded_in_size(rig):
     folder, document, blob = rig
-    monkeypatch.setattr(gltf_document, "MAX_RESOURCE_BYTES", len(blob) - 1)
-    result = convert(save(folder, document), tmp_path / "out.glb")
-    assert result.exit_code == 3
-    assert "buffer 0 declares" in result.output and "over the limit" in result.output
-    document["buffers"][0]["byteLength"] = 16  # a small declared length, a large file
-    result = convert(save(folder, document), tmp_path / "out.glb")
-    assert result.exit_code == 3
-    assert f"buffer 0 URI 'worm.bin' is {len(blob)} bytes, over the limit" in result.output
+    limits = Limits(max_file_bytes=len(blob) - 1)
+    refusal = f"asks for {len(blob)} bytes; the limit is {len(blob) - 1}, set by --max-file-size"
+    for declared, what in ((len(blob), "its byteLength"), (16, "its file 'worm.bin'")):
+        document["buffers"][0]["byteLength"] = declared  # 16: a small declared length, a large file
+        path = save(folder, document)
+        with pytest.raises(InputError) as err:
+            read_character_gltf(path, limits=limits)
+        assert str(err.value) == f"{path}: buffers[0]: {what} {refusal}"
 
 
 def test_a_buffer_shorter_than_it_declares_is_an_input_error(rig, tmp_path):
@@ -174,7 +176,7 @@ def test_a_buffer_shorter_than_it_declares_is_an_input_error(rig, tmp_path):
     document["buffers"][0]["byteLength"] = len(blob) + 100
     result = convert(save(folder, document), tmp_path / "out.glb")
     assert result.exit_code == 3
-    assert f"buffer 0 holds {len(blob)} bytes, fewer than its byteLength {len(blob) + 100}" in (
+    assert f"buffers[0]: holds {len(blob)} bytes, fewer than its byteLength {len(blob) + 100}" in (
         result.output
     )
 
