@@ -375,13 +375,16 @@ def write_clip_gltf(
     path = Path(path)
     if binary is None:
         binary = path.suffix.lower() == ".glb"
-    data, warnings = encode_clip_gltf(
-        character,
-        clip,
-        binary=binary,
-        animation_name=animation_name,
-        keep_animations=keep_animations,
-    )
+    try:
+        data, warnings = encode_clip_gltf(
+            character,
+            clip,
+            binary=binary,
+            animation_name=animation_name,
+            keep_animations=keep_animations,
+        )
+    except OutputError as err:
+        raise err.located(file=str(path)) from None
     write_atomically(path, data)
     return warnings
 
@@ -659,14 +662,20 @@ def _node_channels(
 
 
 def check_float32(values: NDArray[Any], what: str) -> None:
-    """Refuse ``values`` bound for a glTF accessor that hold a NaN, an infinity or a value
-    beyond float32 (which the cast would make infinite) with a RuntimeError — an internal
-    error, exit status 1, since the readers refuse such inputs — so that no glTF file ever
-    holds one."""
-    if not np.all(np.abs(np.asarray(values, dtype=np.float64)) <= FLOAT32_MAX):  # NaN fails
-        raise RuntimeError(
-            f"{what} holds a non-finite value or one beyond float32; nothing was written"
-        )
+    """Refuse ``values`` bound for a glTF accessor that a float32 cannot hold, so that no
+    glTF file ever holds a NaN or an infinity. A NaN or an infinity is a bug (the readers
+    refuse them, the engine keeps its values finite): RuntimeError, an internal error with
+    exit status 1. A finite value beyond float32 (a rig of absurd proportions stretched
+    further) is :class:`OutputError`, exit status 4: glTF cannot hold it."""
+    array = np.asarray(values, dtype=np.float64)
+    if np.all(np.abs(array) <= FLOAT32_MAX):  # NaN fails
+        return
+    if not np.all(np.isfinite(array)):
+        raise RuntimeError(f"{what} holds a non-finite value; nothing was written")
+    raise OutputError(
+        f"cannot write glTF: {what} reaches {np.max(np.abs(array)):.3g}, beyond the float32 "
+        "numbers glTF stores; nothing was written"
+    )
 
 
 def float32_values(values: NDArray[Any], what: str) -> NDArray[np.float32]:

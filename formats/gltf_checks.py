@@ -158,6 +158,8 @@ def _accessor_users(doc: dict[str, Any], counts: dict[str, int]) -> dict[int, st
             use(value, name, where)
 
     for m, mesh in enumerate(objects_of(doc, "meshes")):
+        if not mesh.get("primitives"):
+            raise InputError("primitives must be a non-empty array", where=f"meshes[{m}]")
         for p, primitive in enumerate(objects_of(mesh, "primitives", f"meshes[{m}]")):
             where = f"meshes[{m}].primitives[{p}]"
             attributes(primitive.get("attributes"), f"{where}.attributes")
@@ -180,6 +182,8 @@ def _accessor_users(doc: dict[str, Any], counts: dict[str, int]) -> dict[int, st
             target = channel.get("target")
             if not isinstance(target, dict):
                 raise InputError("has no target object", where=at)
+            if not isinstance(target.get("path"), str):
+                raise InputError("its target's path must be a string", where=at)
             if target.get("node") is not None:
                 index_in(target["node"], counts["nodes"], "its target node", where=at)
         for k, sampler in enumerate(samplers):

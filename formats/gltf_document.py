@@ -68,6 +68,8 @@ UNSIGNED_INT = 5125
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.\-]*):")
 #: A JSON string (escapes included), whose brackets do not nest.
 _JSON_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
+#: A character that cannot be in base64 data, or padding before its end.
+_NOT_BASE64 = re.compile(r"[^A-Za-z0-9+/=]|=+(?=[^=])")
 #: Digits of the longest integer a JSON document may hold (10³⁰⁸ is beyond a double).
 _MAX_INT_DIGITS = 308
 
@@ -202,8 +204,7 @@ def _glb_chunks(data: bytes) -> tuple[bytes, bytes | None]:
     checked against the file's."""
     if len(data) < GLB_HEADER:
         raise InputError(
-            f"is not a valid GLB file: truncated header ({len(data)} of {GLB_HEADER} bytes)",
-            where="GLB header",
+            f"is not a valid GLB file: truncated header ({len(data)} of {GLB_HEADER} bytes)"
         )
     _, version, total = struct.unpack_from("<4sII", data, 0)
     if version != 2:
@@ -363,10 +364,17 @@ def decode_data_uri(uri: str, where: str, limits: Limits = DEFAULT_LIMITS) -> by
     if not comma or not header.endswith(";base64"):
         raise InputError("has a data URI that is not base64", where=where)
     check_limit(limits, "max_file_bytes", len(payload) // 4 * 3, what="its data URI", where=where)
-    try:
-        return base64.b64decode(payload, validate=True)
-    except (binascii.Error, ValueError) as err:
-        raise InputError(f"has a malformed base64 data URI ({err})", where=where) from None
+    bad = _NOT_BASE64.search(payload)
+    if bad:
+        reason = f"{bad.group()!r} at character {bad.start()} of its data is not base64"
+    elif len(payload) % 4:
+        reason = f"its data is {len(payload)} characters, not a multiple of 4"
+    else:
+        try:
+            return base64.b64decode(payload, validate=True)
+        except (binascii.Error, ValueError):
+            reason = "its padding is misplaced"
+    raise InputError(f"has a malformed base64 data URI: {reason}", where=where)
 
 
 def read_resource(
