@@ -36,12 +36,13 @@ from sketchanim.engine.tolerances import TIME_TOLERANCE
 from sketchanim.engine.transforms import (
     decompose_matrices,
     make_hemisphere_continuous,
+    matrices_to_quaternions,
     quaternions_to_matrices,
     trs_to_matrices,
 )
 
 from .gltf import GltfSource, node_local_matrices, node_parents
-from .gltf_checks import MAX_MAGNITUDE
+from .gltf_checks import MAX_MAGNITUDE, singular_linear_parts
 from .gltf_document import objects_of
 
 FloatArray = NDArray[np.float64]
@@ -321,7 +322,7 @@ def _clip_at(
                 f"±{MAX_MAGNITUDE:g}",
                 where=where,
             )
-        translations[:, j], rotations[:, j], scales[:, j] = decompose_matrices(matrices)
+        translations[:, j], rotations[:, j], scales[:, j] = decompose_flattened(matrices)
     return Clip(
         fps=infer_fps(times),
         times=times,
@@ -330,6 +331,32 @@ def _clip_at(
         scales=scales,
         joint_names=skeleton.names,
     )
+
+
+def decompose_flattened(matrices: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`decompose_matrices` of ``(T, 4, 4)`` affine matrices, frames whose linear part
+    is singular included: an animated zero scale (a part hidden for a while) flattens the
+    matrix, which has no rotation of its own. Such a frame takes the rotation nearest to
+    its linear part (the orthonormal polar factor ``U Vᵀ`` of its SVD, turned proper) and
+    the scales that rotation leaves on the diagonal, so a ``(1, 0, 1)`` scale stays one."""
+    translations, rotations, scales = (
+        np.empty((len(matrices), 3)),
+        np.empty((len(matrices), 4)),
+        np.empty((len(matrices), 3)),
+    )
+    flat = singular_linear_parts(matrices)
+    if not np.all(flat):
+        solid = ~flat
+        translations[solid], rotations[solid], scales[solid] = decompose_matrices(matrices[solid])
+    if np.any(flat):
+        linear = matrices[flat, :3, :3]
+        u, _, vt = np.linalg.svd(linear)
+        u[:, :, 2] *= np.linalg.det(u @ vt)[:, None]  # ±1: make the rotation proper
+        nearest = u @ vt
+        translations[flat] = matrices[flat, :3, 3]
+        rotations[flat] = matrices_to_quaternions(nearest)
+        scales[flat] = np.einsum("tji,tjk->tik", nearest, linear).diagonal(axis1=1, axis2=2)
+    return translations, rotations, scales
 
 
 def infer_fps(times: FloatArray) -> float:

@@ -27,6 +27,7 @@ from test_read_animation import Doc, quat_y
 
 from sketchanim.cli.main import cli
 from sketchanim.engine.clip import Clip
+from sketchanim.engine.comparison import joint_world_positions
 from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.limits import Limits
 from sketchanim.formats.gltf import (
@@ -731,6 +732,22 @@ def test_a_cubic_spline_through_zero_is_no_warning(tmp_path):
     path = doc.write(tmp_path / "a.gltf")
     character = read_character_gltf(path)
     clip = animation_clip_gltf(character)
+    assert np.allclose(np.linalg.norm(clip.rotations, axis=2), 1.0)
+    result = run("diff", path, path)
+    assert result.exit_code == 0, result.output
+
+
+def test_an_animated_zero_scale_above_the_joints_reads(tmp_path):
+    """A hidden armature (its scale animated to zero on y, then on every axis) flattens the
+    joints folded under it; the clip reproduces the flattened positions exactly."""
+    scales = [[1.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 0.0]]
+    doc = Doc().channel(0, "scale", [0.0, 1.0, 2.0], scales)
+    path = doc.write(tmp_path / "a.gltf")
+    character = read_character_gltf(path)
+    clip = animation_clip_gltf(character)
+    positions = joint_world_positions(character.skeleton, clip, clip.times)
+    assert np.allclose(positions[:, :, 1], [[1.0, 2.0], [0.0, 0.0], [0.0, 0.0]])
+    assert np.allclose(positions[:, :, [0, 2]], 0.0)
     assert np.allclose(np.linalg.norm(clip.rotations, axis=2), 1.0)
     result = run("diff", path, path)
     assert result.exit_code == 0, result.output
