@@ -539,21 +539,17 @@ def _view_references(document: dict[str, Any]) -> list[tuple[Any, Any]]:
     """Every (container, key) holding a buffer view index: accessors (and their sparse
     parts), images, and any extension object (Draco, …) with a ``bufferView``."""
     refs: list[tuple[Any, Any]] = []
-
-    def walk(value: Any) -> None:
+    stack = [value for key, value in document.items() if key != "bufferViews"]
+    while stack:  # iterative: no recursion however deep the document nests
+        value = stack.pop()
         if isinstance(value, dict):
             for key, item in value.items():
                 if key == "bufferView" and isinstance(item, int) and not isinstance(item, bool):
                     refs.append((value, key))
                 else:
-                    walk(item)
+                    stack.append(item)
         elif isinstance(value, list):
-            for item in value:
-                walk(item)
-
-    for key, value in document.items():
-        if key != "bufferViews":
-            walk(value)
+            stack.extend(value)
     return refs
 
 
