@@ -66,12 +66,10 @@ UNSIGNED_SHORT = 5123
 UNSIGNED_INT = 5125
 
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.\-]*):")
-#: A JSON string (escapes included), whose brackets do not nest.
-_JSON_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
 #: A character that cannot be in base64 data, or padding before its end.
 _NOT_BASE64 = re.compile(r"[^A-Za-z0-9+/=]|=+(?=[^=])")
-#: Digits of the longest integer a JSON document may hold (10³⁰⁸ is beyond a double).
-_MAX_INT_DIGITS = 308
+#: Digits in a row of a JSON number beyond a double (10³⁰⁸ is the largest one).
+_MAX_DIGITS = 309
 
 
 @dataclass
@@ -261,22 +259,18 @@ def _chunk_name(kind: bytes) -> str:
 def parse_json(text: bytes) -> dict[str, Any]:
     """The JSON object of a glTF document: UTF-8 (a BOM allowed), nested at most
     :data:`MAX_JSON_DEPTH` levels, with no ``NaN``/``Infinity`` and no number too large
-    for a double."""
-    _check_depth(text)
+    for a double (both checked on the bytes first, so the parser neither recurses nor
+    calls back per number)."""
+    _check_numbers_and_depth(text)
     try:
-        document = json.loads(
-            text.decode("utf-8-sig"),
-            parse_constant=_refuse_constant,
-            parse_float=_finite_float,
-            parse_int=_bounded_int,
-        )
+        document = json.loads(text.decode("utf-8-sig"), parse_constant=_refuse_constant)
     except UnicodeDecodeError as err:
         raise InputError(
             f"is not a valid glTF file: not UTF-8 ({err.reason} at byte {err.start})"
         ) from None
     except json.JSONDecodeError as err:
         raise InputError(f"is not a valid glTF file: {err}") from None
-    except RecursionError:  # _check_depth keeps this from happening; a last guard
+    except RecursionError:  # the depth check keeps this from happening; a last guard
         raise InputError("is not a valid glTF file: its JSON nests too deeply") from None
     if not isinstance(document, dict):
         kind = json_kind(document)
@@ -284,43 +278,101 @@ def parse_json(text: bytes) -> dict[str, Any]:
     return document
 
 
-def _check_depth(text: bytes) -> None:
-    """Refuse JSON nested deeper than :data:`MAX_JSON_DEPTH`, from its bytes (strings
-    blanked, brackets counted with numpy), before any parser recurses into it."""
-    if text.count(b"[") + text.count(b"{") <= MAX_JSON_DEPTH:
+def _check_numbers_and_depth(text: bytes) -> None:
+    """Refuse JSON nested deeper than :data:`MAX_JSON_DEPTH` and numbers beyond a double,
+    from its bytes, in linear time with numpy (a regex over strings can take quadratic
+    time on a hostile run of escaped quotes): strings found from their unescaped quotes,
+    then digit runs and brackets counted outside them; only the rare number with a large
+    exponent is parsed."""
+    raw = np.frombuffer(text, dtype=np.uint8)
+    outside = _outside_strings(raw)
+    _check_numbers(text, raw, outside)
+    where = np.flatnonzero(
+        ((raw == 0x5B) | (raw == 0x7B) | (raw == 0x5D) | (raw == 0x7D)) & outside
+    )
+    if len(where) <= MAX_JSON_DEPTH:
         return  # too few brackets to nest that deep
-    blanked = _JSON_STRING.sub(lambda m: b" " * len(m.group()), text)
-    raw = np.frombuffer(blanked, dtype=np.uint8)
-    where = np.flatnonzero((raw == 0x5B) | (raw == 0x7B) | (raw == 0x5D) | (raw == 0x7D))
     step = np.where((raw[where] == 0x5B) | (raw[where] == 0x7B), 1, -1).astype(np.int32)
-    depth = np.cumsum(step)
-    too_deep = np.flatnonzero(depth > MAX_JSON_DEPTH)
-    if len(too_deep):
+    deep = np.flatnonzero(np.cumsum(step) > MAX_JSON_DEPTH)
+    if len(deep):
         raise InputError(
             f"is not a valid glTF file: its JSON nests deeper than {MAX_JSON_DEPTH} levels "
-            f"(at byte {int(where[too_deep[0]])})"
+            f"(at byte {int(where[deep[0]])})"
         )
+
+
+def _runs(mask: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The starts and ends (exclusive) of the runs of True in ``mask``."""
+    edges = np.diff(mask.astype(np.int8), prepend=np.int8(0), append=np.int8(0))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
+def _outside_strings(raw: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Which bytes of JSON lie outside its strings (a string's quotes are inside): a quote
+    is escaped when an odd run of backslashes ends just before it."""
+    quotes = np.flatnonzero(raw == 0x22)
+    slash_starts, slash_ends = _runs(raw == 0x5C)
+    k = np.minimum(np.searchsorted(slash_ends, quotes), max(len(slash_ends) - 1, 0))
+    if len(slash_ends):
+        escaped = (slash_ends[k] == quotes) & ((slash_ends[k] - slash_starts[k]) % 2 == 1)
+        quotes = quotes[~escaped]
+    toggles = np.zeros(len(raw) + 1, dtype=np.int8)
+    toggles[quotes[0::2]] = 1  # opening quotes
+    toggles[quotes[1::2] + 1] = -1  # just after closing quotes
+    return np.cumsum(toggles[:-1], dtype=np.int8) == 0
+
+
+def _check_numbers(text: bytes, raw: NDArray[np.uint8], outside: NDArray[np.bool_]) -> None:
+    """Refuse a number of 309 or more digits in a row, or one whose positive exponent makes
+    it infinite (``1e400``, ``123456789012e299``). Each number's decimal magnitude is
+    worked out from its digit runs with numpy; only one of magnitude 308 or more (at the
+    edge of a double) is parsed."""
+    starts, ends = _runs((raw >= 0x30) & (raw <= 0x39) & outside)
+    lengths = ends - starts
+    if len(lengths) and lengths.max() >= _MAX_DIGITS:
+        raise InputError(
+            f"is not a valid glTF file: its JSON holds a number of {int(lengths.max())} digits, "
+            "beyond a double"
+        )
+    # Runs of digits that are positive exponents: after 'e', 'E', 'e+' or 'E+', with a
+    # mantissa run just before the mark.
+    plus = (starts >= 2) & (raw[np.maximum(starts - 1, 0)] == 0x2B)
+    mark_at = starts - 1 - plus
+    mark = raw[np.maximum(mark_at, 0)]
+    exponents = np.flatnonzero(
+        (starts >= 2) & ((mark == 0x65) | (mark == 0x45)) & (np.arange(len(starts)) >= 1)
+    )
+    exponents = exponents[ends[exponents - 1] == mark_at[exponents]]
+    if not len(exponents):
+        return
+    # The exponent's value (a long run, leading zeros or not, is taken as large).
+    first = starts[exponents]
+    size = lengths[exponents]
+    value = np.zeros(len(exponents), dtype=np.int64)
+    for i in range(3):
+        digit = raw[np.minimum(first + i, len(raw) - 1)].astype(np.int64) - 0x30
+        value = np.where(size > i, value * 10 + digit, value)
+    value = np.where(size > 3, 10_000, value)
+    # The mantissa: its integer run (the run before a '.', or the run before the mark).
+    last = exponents - 1
+    fraction = (starts[last] >= 1) & (raw[np.maximum(starts[last] - 1, 0)] == 0x2E) & (last >= 1)
+    whole = np.where(fraction, last - 1, last)
+    zero = (lengths[whole] == 1) & (raw[starts[whole]] == 0x30)
+    magnitude = np.where(zero, value - 1, value + lengths[whole] - 1)
+    edge = magnitude >= 308
+    begins = starts[whole[edge]]
+    begins = begins - ((begins >= 1) & (raw[np.maximum(begins - 1, 0)] == 0x2D))
+    for begin, stop in zip(begins.tolist(), ends[exponents[edge]].tolist(), strict=True):
+        if not np.isfinite(float(text[begin:stop])):
+            number = text[begin:stop]
+            shown = number.decode() if len(number) <= 40 else number[:37].decode() + "..."
+            raise InputError(
+                f"is not a valid glTF file: its JSON number {shown} is beyond a double"
+            )
 
 
 def _refuse_constant(name: str) -> float:
     raise InputError(f"is not a valid glTF file: its JSON holds {name}, which JSON does not have")
-
-
-def _finite_float(text: str) -> float:
-    value = float(text)
-    if not np.isfinite(value):
-        shown = text if len(text) <= 40 else text[:37] + "..."
-        raise InputError(f"is not a valid glTF file: its JSON number {shown} is beyond a double")
-    return value
-
-
-def _bounded_int(text: str) -> int:
-    if len(text.lstrip("-")) > _MAX_INT_DIGITS:
-        raise InputError(
-            f"is not a valid glTF file: its JSON holds an integer of {len(text.lstrip('-'))} "
-            "digits, beyond a double"
-        )
-    return int(text)
 
 
 def _read_buffers(

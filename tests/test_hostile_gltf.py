@@ -426,9 +426,17 @@ CONTAINER_CASES = {
         glb_of(b'{"asset": {"version": "2.0"}, "extras": 1e400}', b""),
         "is not a valid glTF file: its JSON number 1e400 is beyond a double",
     ),
+    "a mantissa that takes an exponent beyond a double": (
+        glb_of(b'{"asset": {"version": "2.0"}, "extras": [1, 123456789012e299]}', b""),
+        "is not a valid glTF file: its JSON number 123456789012e299 is beyond a double",
+    ),
+    "an unterminated string of escaped quotes": (  # quadratic for a regex over strings
+        glb_of(b'{"asset": {"version": "2.0"}, "extras": "' + b'\\"' * 200_000, b""),
+        "is not a valid glTF file: Unterminated string starting at: line 1 column 41 (char 40)",
+    ),
     "an integer of 400 digits": (
         glb_of(b'{"asset": {"version": "2.0"}, "extras": 1' + b"0" * 399 + b"}", b""),
-        "is not a valid glTF file: its JSON holds an integer of 400 digits, beyond a double",
+        "is not a valid glTF file: its JSON holds a number of 400 digits, beyond a double",
     ),
     "JSON that is not an object": (
         glb_of(b"[1, 2]  ", b""),
@@ -443,6 +451,15 @@ def test_a_malformed_container_is_one_located_line(case, tmp_path):
     rig = tmp_path / "rig.glb"
     rig.write_bytes(data)
     assert_refused(convert(tmp_path, rig), tmp_path, f"{rig}: {message}")
+
+
+def test_numbers_near_the_limits_of_a_double_are_read(tmp_path):
+    document, blob = humanoid()
+    document["extras"] = "NUMBERS"
+    numbers = b'[1.7976931348623157e308, 0.00001e310, 1e-400, "1e400", 1234567e299, 7E+99]'
+    rig = tmp_path / "rig.gltf"
+    rig.write_bytes(as_gltf(document, blob).replace(b'"NUMBERS"', numbers))
+    assert read_character_gltf(rig).skeleton.n_joints == 27
 
 
 @pytest.mark.parametrize(
