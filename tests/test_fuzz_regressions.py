@@ -119,7 +119,7 @@ CASES: dict[str, Case] = {
         "animation",
         "shared/SimpleSkin.gltf",
         ".usda",
-        "TypeError at formats/gltf_animation.py:205",
+        "",  # was TypeError at formats/gltf_animation.py:205
     ),
     "fuzz_animation_TypeError_usd_712.usda": Case(
         "animation",
@@ -161,62 +161,62 @@ CASES: dict[str, Case] = {
         "character",
         "",
         ".gltf",
-        "IndexError at formats/gltf.py:442",
+        "",  # was IndexError at formats/gltf.py:442
     ),
     "fuzz_glb_LinAlgError_usd_mesh_140.glb": Case(
         "character",
         "",
         ".usda",
-        "LinAlgError at formats/usd_mesh.py:140 -> numpy/linalg/_linalg.py:144",
+        "",  # was LinAlgError at formats/usd_mesh.py:140 -> numpy/linalg/_linalg.py:144
     ),
     "fuzz_glb_NaN_or_infinity_in_a_gltf_output.glb": Case(
         "character",
         "",
         ".gltf",
-        "NaN or infinity in a .gltf output",
+        "",  # was NaN or infinity in a .gltf output
         may_convert=True,
     ),
     "fuzz_glb_OutputError_gltf_378.glb": Case(
         "character",
         "",
         ".gltf",
-        "OutputError at formats/gltf.py:378",
+        "",  # was OutputError at formats/gltf.py:378
     ),
     "fuzz_glb_RuntimeWarning_gltf_231.glb": Case(
         "character",
         "",
         ".bvh",
-        "RuntimeWarning at formats/gltf.py:231 -> numpy/linalg/_linalg.py:2768",
+        "",  # was RuntimeWarning at formats/gltf.py:231 -> numpy/linalg/_linalg.py:2768
     ),
     "fuzz_glb_RuntimeWarning_gltf_293.glb": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at formats/gltf.py:293",
+        "",  # was RuntimeWarning at formats/gltf.py:293
     ),
     "fuzz_glb_RuntimeWarning_gltf_mesh_175.glb": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at formats/gltf_mesh.py:175",
+        "",  # was RuntimeWarning at formats/gltf_mesh.py:175
     ),
     "fuzz_glb_RuntimeWarning_gltf_mesh_213.glb": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at formats/gltf_mesh.py:213",
+        "",  # was RuntimeWarning at formats/gltf_mesh.py:213
     ),
     "fuzz_glb_RuntimeWarning_matcher_513.glb": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at engine/matcher.py:513",
+        "",  # was RuntimeWarning at engine/matcher.py:513
     ),
     "fuzz_gltf_TypeError_gltf_document_270.gltf": Case(
         "character",
         "",
         ".usda",
-        "TypeError at formats/gltf_document.py:270",
+        "",  # was TypeError at formats/gltf_document.py:270
     ),
     "fuzz_gltf_UnicodeEncodeError_gltf_380.gltf": Case(
         "character",
