@@ -23,9 +23,10 @@ class Limits:
     Attributes
     ----------
     max_samples : int
-        Samples in one stroke (``--max-samples``).
+        Samples in one stroke file, each stroke and all its strokes together (an SVG's
+        curves as sampled, its ``<use>`` copies included) (``--max-samples``).
     max_strokes : int
-        Strokes in one stroke file (``--max-strokes``).
+        Strokes in one stroke file, an SVG's ``<use>`` copies included (``--max-strokes``).
     max_frames : int
         Frames of one clip, duration × fps (``--max-frames``).
     max_joints : int

@@ -32,18 +32,27 @@ from pathlib import Path
 from typing import BinaryIO, TypeVar
 
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.limits import DEFAULT_LIMITS
+from sketchanim.engine.limits import OPTIONS as LIMIT_OPTIONS
 
 T = TypeVar("T")
 
 STDOUT_NAME = "<stdout>"  # how errors name standard output
 
 
-def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
+def read_input(
+    path: str | os.PathLike[str],
+    decode: Callable[[bytes], T],
+    *,
+    limit: int = DEFAULT_LIMITS.max_file_bytes,
+) -> T:
     """Read ``path`` and decode its bytes; every InputError (exit status 3) names the file:
-    ``no such file``, ``cannot read: …``, or whatever ``decode`` finds wrong."""
+    ``no such file``, ``cannot read: …``, a file of more than ``limit`` bytes (its size is
+    checked before reading; a device or a pipe, ``/dev/zero``, is read for at most
+    ``limit + 1`` bytes), or whatever ``decode`` finds wrong."""
     where = str(path)
     try:
-        data = Path(path).read_bytes()
+        data = _read_at_most(path, limit)
     except FileNotFoundError:
         raise InputError("no such file", file=where) from None
     except IsADirectoryError:
@@ -54,6 +63,35 @@ def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
         return decode(data)
     except InputError as err:
         raise err.located(file=where) from None
+
+
+#: Bytes read at a time from a file whose size is not known in advance (a device, a pipe).
+_READ_CHUNK = 1 << 24
+
+
+def _read_at_most(path: str | os.PathLike[str], limit: int) -> bytes:
+    """The bytes of ``path``, refused (InputError) beyond ``limit``: a regular file by its
+    size before anything is read, anything else once ``limit + 1`` bytes have come."""
+    option = f"the limit is {limit}, set by {LIMIT_OPTIONS['max_file_bytes']}"
+    with open(path, "rb") as handle:
+        info = os.fstat(handle.fileno())
+        regular = stat.S_ISREG(info.st_mode)
+        if regular and info.st_size > limit:
+            raise InputError(f"the file is {info.st_size} bytes; {option}", file=str(path))
+        chunks = []
+        total = 0
+        # A regular file is read in one call (its size is a hint: /proc files say 0).
+        size = info.st_size + 1 if regular else _READ_CHUNK
+        while total <= limit:
+            chunk = handle.read(min(max(size, 1), limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            size = _READ_CHUNK
+    if total > limit:
+        raise InputError(f"the file holds more than {limit} bytes; {option}", file=str(path))
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
