@@ -8,13 +8,46 @@ rules and the messages are the same, so they live here. Each reader says where a
 
 from __future__ import annotations
 
+import json
 import math
+import re
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from sketchanim.engine.analysis import BEHAVIOURS
 from sketchanim.engine.errors import InputError
-from sketchanim.engine.sketch import AUTO, KINDS, ORIENT_AS_DRAWN, ORIENT_AUTO, BodyLineRef
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
+from sketchanim.engine.sketch import (
+    AUTO,
+    KINDS,
+    ORIENT_AS_DRAWN,
+    ORIENT_AUTO,
+    BodyLineRef,
+    FloatArray,
+)
+from sketchanim.engine.smoothing import FIT_SAMPLES
+
+#: Canvas coordinates (pixels) a stroke file may hold, either way from the origin: a
+#: billion pixels is beyond any drawing, and the engine's arithmetic on such numbers
+#: (differences, squares, products with a view's scale) stays far from overflowing.
+MAX_COORDINATE_PX = 1e9
+#: Times (seconds) a stroke file may hold, either way from 0 (31,700 years); products of
+#: two of them (a time by a time scale) stay far from overflowing too.
+MAX_SECONDS = 1e12
+#: Metres a view's eye, target or height may measure, either way from the origin.
+MAX_WORLD_M = 1e9
+#: The largest frame rate a stroke file may ask for (as ``--fps``).
+MAX_FPS = 10_000.0
+#: Hermite segments a smoothed stroke may ask for: the fit is made against the stroke
+#: resampled at FIT_SAMPLES points, and each segment is fitted to four of them at least
+#: (two unknowns a coordinate a segment; more would make the fit underdetermined).
+MAX_SMOOTH_SEGMENTS = FIT_SAMPLES // 4
+#: How deep the message about JSON nested too deeply for the parser looks (a stroke file
+#: nests four levels; Python's JSON parser stops near a thousand).
+MAX_JSON_DEPTH = 500
 
 #: The fields :func:`stroke_fields` reads, by their JSON names (SVG: ``data-`` + the name
 #: with ``-`` for ``_``).
@@ -141,11 +174,14 @@ def finite_number(value: Any, where: str, *, text: bool = False) -> float:
     return number
 
 
-def positive(value: Any, where: str, *, text: bool = False) -> float:
-    """A finite number greater than 0."""
+def positive(value: Any, where: str, *, text: bool = False, at_most: float = MAX_SECONDS) -> float:
+    """A finite number greater than 0 and at most ``at_most`` (default
+    :data:`MAX_SECONDS`, which also bounds the sizes and counts no time is: a frame rate)."""
     number = finite_number(value, where, text=text)
     if not number > 0:
         raise InputError("must be positive", where=where)
+    if number > at_most:
+        raise InputError(f"must be at most {at_most:g} (got {number:.6g})", where=where)
     return number
 
 
@@ -153,16 +189,150 @@ def _not_negative(value: Any, name: str, place: Place, text: bool) -> float:
     number = finite_number(value, place(name), text=text)
     if number < 0:
         raise InputError(f"{name} must not be negative", where=place(name))
+    if number > MAX_SECONDS:
+        raise InputError(
+            f"{name} must be at most {MAX_SECONDS:g} s (got {number:.6g})", where=place(name)
+        )
     return number
 
 
 def _smooth(value: Any, where: str, text: bool) -> int:
-    """``true`` (one Hermite segment), ``false`` (0) or a number of segments ≥ 1."""
+    """``true`` (one Hermite segment), ``false`` (0) or a number of segments from 1 to
+    :data:`MAX_SMOOTH_SEGMENTS`."""
     if text and isinstance(value, str):
         word = value.strip().lower()
-        value = {"true": True, "false": False}.get(word, int(word) if word.isdecimal() else None)
+        number: Any = None
+        if word.isascii() and word.isdecimal():
+            # Long digit strings are refused by size, not converted (int() refuses them).
+            number = int(word) if len(word) <= 18 else math.inf
+        value = {"true": True, "false": False}.get(word, number)
     if isinstance(value, bool):
         return 1 if value else 0
-    if isinstance(value, int) and value >= 1:
-        return value
+    if (isinstance(value, int) or value == math.inf) and value >= 1:
+        if value > MAX_SMOOTH_SEGMENTS:
+            shown = f"{value:.3g}" if value == math.inf or value >= 1e15 else str(value)
+            raise InputError(
+                f"smooth asks for {shown} Hermite segments; a smoothed stroke takes at most "
+                f"{MAX_SMOOTH_SEGMENTS} (the fit is made against {FIT_SAMPLES} points along "
+                "the stroke, at least four a segment)",
+                where=where,
+            )
+        return int(value)
     raise InputError("smooth is true, false or a number of Hermite segments (≥ 1)", where=where)
+
+
+# Samples and their numbers ---------------------------------------------------------------
+
+
+def check_samples(
+    points: FloatArray,
+    times: FloatArray,
+    where_of: Callable[[int], str],
+    pressure: FloatArray | None = None,
+) -> None:
+    """Refuse the first sample (located by ``where_of(i)``) with a coordinate, time or
+    pressure that is not finite, a coordinate beyond :data:`MAX_COORDINATE_PX` or a time
+    beyond :data:`MAX_SECONDS`."""
+    columns = [points.reshape(len(times), -1), times.reshape(-1, 1)]
+    if pressure is not None:
+        columns.append(pressure.reshape(-1, 1))
+    table = np.hstack(columns)
+    bad = ~np.isfinite(table).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError("not a finite number (NaN or infinity)", where=where_of(i))
+    for values, bound, unit in (
+        (points, MAX_COORDINATE_PX, "px"),
+        (times, MAX_SECONDS, "s"),
+    ):
+        outside = np.abs(values.reshape(len(times), -1)).max(axis=1, initial=0.0) > bound
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            value = values.reshape(len(times), -1)[i]
+            worst = float(value.flat[np.argmax(np.abs(value))])
+            what = "a coordinate" if unit == "px" else "the time"
+            raise InputError(
+                f"{what} is {worst:.6g} {unit}; sketchanim reads at most {bound:g} {unit} "
+                "either way from 0",
+                where=where_of(i),
+            )
+
+
+@dataclass
+class SampleCount:
+    """The samples a stroke file holds, counted as its strokes are read, so each stroke's
+    and the file's total are checked against the limits before the samples are made."""
+
+    limits: Limits = DEFAULT_LIMITS
+    total: int = 0
+
+    def room(self) -> int:
+        """How many samples the file may still hold."""
+        return self.limits.max_samples - self.total
+
+    def check(self, n_samples: float, where: str) -> None:
+        """InputError when a stroke of ``n_samples`` (located at ``where``) is past the
+        limit, on its own or with the file's strokes so far."""
+        check_limit(self.limits, "max_samples", n_samples, what="the stroke", where=where)
+        check_limit(
+            self.limits,
+            "max_samples",
+            self.total + n_samples,
+            what="the file's strokes up to this one",
+            where=where,
+        )
+
+    def add(self, n_samples: float, where: str) -> None:
+        """:meth:`check` a stroke of ``n_samples``, then count it."""
+        self.check(n_samples, where)
+        self.total += int(n_samples)
+
+
+def check_stroke_count(limits: Limits, n_strokes: float, where: str | None = None) -> None:
+    """Refuse a file of more strokes than ``limits`` allow, before they are read."""
+    check_limit(limits, "max_strokes", n_strokes, what="the file", where=where)
+
+
+# JSON -------------------------------------------------------------------------------------
+
+
+def parse_json(text: str) -> Any:
+    """``json.loads`` for files from anywhere: an integer too large for a float reads as an
+    infinite float (refused later as not a finite number, where it is), and nesting too
+    deep for the parser is an InputError at the place it gets too deep. A
+    :class:`json.JSONDecodeError` is left for the caller to word."""
+    try:
+        return json.loads(text, parse_int=_json_int)
+    except RecursionError:
+        raise InputError(_too_deep(text)) from None
+
+
+def _json_int(digits: str) -> int | float:
+    """A JSON integer: a Python int where a float can hold it (so counts stay integers),
+    else infinity (``float`` takes any length of digits; ``int`` refuses long ones)."""
+    value = float(digits)
+    return value if math.isinf(value) else int(digits)
+
+
+_JSON_TOKEN = re.compile(r'"(?:[^"\\]|\\.)*"|[\[\]{}]')
+
+
+def _too_deep(text: str) -> str:
+    """Where arrays and objects first nest more than :data:`MAX_JSON_DEPTH` deep; the scan
+    stops there, so it costs no more than the parser's own reading did."""
+    depth = 0
+    for match in _JSON_TOKEN.finditer(text):
+        token = match.group()
+        if token in "[{":
+            depth += 1
+            if depth > MAX_JSON_DEPTH:
+                pos = match.start()
+                line = text.count("\n", 0, pos) + 1
+                column = pos - text.rfind("\n", 0, pos)
+                return (
+                    f"is not valid JSON: arrays and objects nest more than {MAX_JSON_DEPTH} "
+                    f"deep (at line {line} column {column}), deeper than the JSON reader follows"
+                )
+        elif token in "]}":
+            depth -= 1
+    return "is not valid JSON: arrays and objects nest deeper than the JSON reader follows"

@@ -30,20 +30,25 @@ Conventions (``STROKE_FORMATS.md`` has the details):
 
 from __future__ import annotations
 
+import io
 import re
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import AUTO, FloatArray, Sketch, Stroke
 
 from .files import read_input
+from .stroke_fields import SampleCount, check_samples, check_stroke_count
 from .strokes_quickdraw import padded_canvas
+from .strokes_xml import parse_xml
 
 INKML_NS = "http://www.w3.org/2003/InkML"
 XML_ID = "{http://www.w3.org/XML/1998/namespace}id"
@@ -87,29 +92,32 @@ def _where_point(where: Where, i: int) -> str:
     return where(f", point {i}")
 
 
-def read_sketch_inkml(path: str | Path) -> Sketch:
-    """Read an InkML file (InputError naming the file and the trace in it)."""
+def read_sketch_inkml(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
+    """Read an InkML file (InputError naming the file and the trace in it), within
+    ``limits``."""
     path = Path(path)
-    return read_input(path, decode_sketch_inkml)
+    return read_input(
+        path, lambda data: decode_sketch_inkml(data, limits=limits), limit=limits.max_file_bytes
+    )
 
 
-def decode_sketch_inkml(data: bytes | str) -> Sketch:
+def decode_sketch_inkml(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
     """A :class:`Sketch` from the text of an InkML file.
 
     Parameters
     ----------
     data : bytes or str
-        The InkML document (bytes are decoded as its XML declaration says).
+        The InkML document (bytes are decoded as its XML declaration says), parsed without
+        entities or DTDs (:func:`~.strokes_xml.parse_xml`).
+    limits : Limits
+        The traces and their points are counted against them before they are decoded.
 
     Returns
     -------
     Sketch
         One stroke per pen-down trace, on a canvas fitted to them.
     """
-    try:
-        root = ET.fromstring(data.lstrip("\ufeff") if isinstance(data, str) else data)
-    except ET.ParseError as err:
-        raise InputError(f"is not valid XML: {err}") from None
+    root = parse_xml(data)
     if _name(root) != "ink":
         local = root.tag.rsplit("}", 1)[-1]
         raise InputError(f"is not an InkML document (the root element is <{local}>)")
@@ -118,7 +126,10 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
     decoded = []
     notes = []
     first_of_id: dict[str, int] = {}
-    for index, (trace, trace_format) in enumerate(resolver.traces()):
+    traces = resolver.traces()
+    check_stroke_count(limits, sum(t.get("type") != "penUp" for t, _ in traces))
+    counted = SampleCount(limits)
+    for index, (trace, trace_format) in enumerate(traces):
         stroke_id = trace.get(XML_ID) or trace.get("id") or f"trace{index}"
         where = partial(_where, stroke_id, index)
         if trace.get("type") == "penUp":
@@ -130,7 +141,9 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
                 where=where(),
             )
         first_of_id[stroke_id] = index
-        values = _decode_trace(trace.text or "", trace_format, where)
+        text = trace.text or ""
+        counted.add(text.count(",") + 1, where())
+        values = _decode_trace(text, trace_format, where)
         decoded.append((stroke_id, where, trace_format, values))
     if not decoded:
         raise InputError("has no <trace> to read as a stroke")
@@ -159,6 +172,8 @@ def decode_sketch_inkml(data: bytes | str) -> Sketch:
         points, times, pressure = _samples(values, trace_format, origin, clock, where)
         samples.append((stroke_id, where, points, times, pressure))
         clock = float(times[-1])
+    for _, where, points, times, pressure in samples:
+        check_samples(points, times, partial(_where_point, where), pressure)
     canvas, shift = padded_canvas([points for _, _, points, _, _ in samples])
     strokes = tuple(
         Stroke(
@@ -212,47 +227,215 @@ def _samples(
     return points, times, pressure
 
 
+#: Value prefixes, by the codes the decoder gives them: 0 none (the channel's prefix holds),
+#: 1 ``!`` explicit, 2 ``'`` first difference, 3 ``"`` second difference.
+_PREFIXES = ("", "!", "'", '"')
+NONE, EXPLICIT, FIRST, SECOND = range(4)
+#: A trace's text is decoded this many characters at a time (split at a point's end), so
+#: the first bad point of a large trace is found and named without reading the rest.
+_CHUNK_CHARS = 1 << 22
+
+IntArray = NDArray[np.int8]
+
+
+@dataclass
+class _Decoding:
+    """Where the decoding of a trace is between chunks: each channel's prefix in force,
+    the last two points decoded (second differences need them), the points so far."""
+
+    n: int
+    modes: list[int] = field(default_factory=list)
+    last: list[FloatArray] = field(default_factory=list)
+    count: int = 0
+
+    def __post_init__(self) -> None:
+        self.modes = [EXPLICIT] * self.n
+
+
 def _decode_trace(text: str, trace_format: _TraceFormat, where: Where) -> FloatArray:
     """The points of a trace, ``(N, channels)``, differences resolved.
 
     A prefix sets how its channel's values read until the next prefix: ``!`` explicit (the
     start), ``'`` first differences (``x[i] = x[i-1] + d``), ``"`` second differences
     (``x[i] = 2 x[i-1] - x[i-2] + d``; right after the first point, ``x[1] = x[0] + d``).
+
+    Chunks of points are read by numpy (:func:`_fast_values`) and their differences
+    resolved a run of one prefix at a time, so time grows linearly with the trace; a chunk
+    numpy cannot read is read point by point (:func:`_point_by_point`), which names the
+    first point it cannot read.
     """
     if not text.strip():
         raise InputError("the stroke has no samples", where=where())
     n = len(trace_format.channels)
     most = n + trace_format.n_intermittent
-    channels = " ".join(trace_format.channels)
-    counted = f"{n} channels ({channels})" if most == n else f"{n} to {most} values ({channels} …)"
-    points = text.split(",")
-    rows = np.empty((len(points), n), dtype=np.float64)
-    modes = ["!"] * n
-    for i, point in enumerate(points):
-        at = where(f", point {i}")
-        values = _point_values(point, at)
-        if not n <= len(values) <= most:
-            raise InputError(
-                f"a point has {len(values)} values but the traceFormat has {counted}", where=at
-            )
-        for c, (prefix, value) in enumerate(values[:n]):
-            modes[c] = prefix or modes[c]
-            if modes[c] == "!":
-                rows[i, c] = value
-            elif i == 0:
-                raise InputError(
-                    f"the first point is a difference ({modes[c]}); a trace starts with "
-                    "explicit values",
-                    where=at,
-                )
-            elif modes[c] == "'" or i == 1:
-                rows[i, c] = rows[i - 1, c] + value
-            else:
-                rows[i, c] = 2.0 * rows[i - 1, c] - rows[i - 2, c] + value
+    state = _Decoding(n)
+    parts = []
+    with np.errstate(all="ignore"):  # a value of 1e999 is refused below, as not finite
+        for chunk in _chunks(text):
+            fast = _fast_values(chunk, n, most)
+            codes, values = fast or _point_by_point(chunk, trace_format, where, state.count)
+            parts.append(_resolve(codes, values, state, where))
+    rows = np.concatenate(parts)
     bad = ~np.isfinite(rows).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise InputError("not a finite number (NaN or infinity)", where=where(f", point {i}"))
+    return rows
+
+
+def _chunks(text: str) -> Iterator[str]:
+    """The text in pieces of about :data:`_CHUNK_CHARS`, each ending at a point's end."""
+    start = 0
+    while start <= len(text):
+        end = text.find(",", start + _CHUNK_CHARS)
+        if end < 0:
+            yield text[start:]
+            return
+        yield text[start:end]
+        start = end + 1
+
+
+#: The characters the fast reader takes (ASCII white space, commas, numbers, prefixes and
+#: T/F), deleted to see whether a chunk holds any other.
+_FAST_CHARACTERS = str.maketrans("", "", " \t\n\r,0123456789.eE+-!'\"TF")
+_SPACES = str.maketrans("\t\n\r", "   ")
+#: The marks prefixes become: a value starts after each.
+_MARKS = {"!": "\x01", "'": "\x02", '"': "\x03"}
+_MARK_WITHOUT_VALUE = re.compile("[\x01\x02\x03][\x01\x02\x03,]")
+
+
+def _fast_values(chunk: str, n: int, most: int) -> tuple[IntArray, FloatArray] | None:
+    """The prefix codes and values ``(P, n)`` of a chunk's points, read by numpy after text
+    replacements (string methods only: regular expressions cost more than the reading)
+    that split the values as the grammar does and put a prefix code before each; None
+    where the chunk is not plainly regular (the point-by-point reader then reads it, or
+    names what is wrong)."""
+    if chunk.translate(_FAST_CHARACTERS):
+        return None
+    # A sign starts a value (``1-2`` is 1 and -2), except in an exponent (``1e-2``).
+    text = chunk.translate(_SPACES)
+    for sign in "-+":
+        if sign in text:
+            text = text.replace(sign, f" {sign}")
+            for exponent in (f"e {sign}", f"E {sign}"):
+                if exponent in text:
+                    text = text.replace(exponent, exponent.replace(" ", ""))
+    text = text.strip()
+    if not any(c in text for c in "!'\"TF"):  # explicit values only: no codes needed
+        table = _load_table(text)
+        if table is None or not n <= table.shape[1] <= most:
+            return None
+        return np.zeros((table.shape[0], n), dtype=np.int8), table[:, :n]
+    # Every value gets a code: \x00 marks where a value starts, a prefix's mark replaces it.
+    text = text.replace("T", " T ").replace("F", " F ")
+    for prefix, mark in _MARKS.items():
+        text = text.replace(prefix, f" {mark}")
+    for mark in _MARKS.values():
+        while f"{mark} " in text:  # the value follows its prefix
+            text = text.replace(f"{mark} ", mark)
+    text = text.strip()
+    if text.endswith(tuple(_MARKS.values())) or _MARK_WITHOUT_VALUE.search(text):
+        return None  # a prefix without a value: the point-by-point reader says where
+    text = "\x00" + text.replace(" ", " \x00").replace(",", ",\x00")
+    for old, new in (
+        ("\x00 ", " "),  # a run of white space: one mark, at the value after it
+        ("\x00,", ","),
+        ("\x00\x01", "\x01"),
+        ("\x00\x02", "\x02"),
+        ("\x00\x03", "\x03"),
+        ("\x00", "0 "),
+        ("\x01", "1 "),
+        ("\x02", "2 "),
+        ("\x03", "3 "),
+        ("T", "1"),
+        ("F", "0"),
+    ):
+        text = text.replace(old, new)
+    table = _load_table(text)
+    if table is None or table.shape[1] % 2 or not n <= table.shape[1] // 2 <= most:
+        return None
+    codes = table[:, 0 : 2 * n : 2]
+    if not np.isin(codes, (NONE, EXPLICIT, FIRST, SECOND)).all():
+        return None
+    return codes.astype(np.int8), table[:, 1 : 2 * n : 2]
+
+
+def _load_table(text: str) -> FloatArray | None:
+    """The rows (one a point, ``,`` between them) of white-space separated numbers; None
+    when numpy cannot read them, when the rows differ in length or a point is empty."""
+    n_points = text.count(",") + 1
+    if not text.strip():
+        return None
+    try:
+        table = np.loadtxt(
+            io.StringIO(text.replace(",", "\n")), dtype=np.float64, ndmin=2, comments=None
+        )
+    except ValueError:
+        return None
+    return table if table.shape[0] == n_points else None
+
+
+def _point_by_point(
+    chunk: str, trace_format: _TraceFormat, where: Where, offset: int
+) -> tuple[IntArray, FloatArray]:
+    """The prefix codes and values of a chunk's points read one by one by the grammar's
+    regular expression; the first point it cannot read is an InputError naming it."""
+    n = len(trace_format.channels)
+    most = n + trace_format.n_intermittent
+    channels = " ".join(trace_format.channels)
+    counted = f"{n} channels ({channels})" if most == n else f"{n} to {most} values ({channels} …)"
+    points = chunk.split(",")
+    codes = np.zeros((len(points), n), dtype=np.int8)
+    values = np.empty((len(points), n), dtype=np.float64)
+    for i, point in enumerate(points):
+        at = where(f", point {offset + i}")
+        pairs = _point_values(point, at)
+        if not n <= len(pairs) <= most:
+            raise InputError(
+                f"a point has {len(pairs)} values but the traceFormat has {counted}", where=at
+            )
+        for c, (prefix, value) in enumerate(pairs[:n]):
+            codes[i, c] = _PREFIXES.index(prefix)
+            values[i, c] = value
+    return codes, values
+
+
+def _resolve(codes: IntArray, values: FloatArray, state: _Decoding, where: Where) -> FloatArray:
+    """The points of a chunk, ``(P, n)``: each channel's differences resolved, a run of one
+    prefix at a time (a run's values are cumulative sums), continuing ``state``."""
+    n_points, n = values.shape
+    rows = np.empty_like(values)
+    index = np.arange(n_points)
+    for c in range(n):
+        # The prefix in force at each point: the last one given, on this chunk or before.
+        given = codes[:, c] != NONE
+        last_given = np.maximum.accumulate(np.where(given, index, -1))
+        mode = np.where(last_given >= 0, codes[np.maximum(last_given, 0), c], state.modes[c])
+        starts = np.flatnonzero(np.diff(mode, prepend=-1))
+        history = [float(r[c]) for r in state.last]  # the last two values decoded, oldest first
+        for a, b in zip(starts, [*starts[1:], n_points], strict=True):
+            v = values[a:b, c]
+            m = int(mode[a])
+            if m == EXPLICIT:
+                out = v
+            elif state.count + a == 0:
+                raise InputError(
+                    f"the first point is a difference ({_PREFIXES[m]}); a trace starts with "
+                    "explicit values",
+                    where=where(", point 0"),
+                )
+            elif m == FIRST:
+                out = np.cumsum(np.concatenate(([history[-1]], v)))[1:]
+            else:
+                # x[i] = 2 x[i-1] - x[i-2] + d: the step grows by d; after the first point
+                # the step before is 0 (x[1] = x[0] + d).
+                step = history[-1] - history[-2] if len(history) > 1 else 0.0
+                out = history[-1] + np.cumsum(step + np.cumsum(v))
+            rows[a:b, c] = out
+            history = [*history, *map(float, out[-2:])][-2:]
+        state.modes[c] = int(mode[-1])
+    state.last = [*state.last, *rows[-2:]][-2:]
+    state.count += n_points
     return rows
 
 
@@ -287,20 +470,24 @@ class _Resolver:
         self.default = _XY_FORMAT if first is None else self.trace_format(first)
 
     def traces(self) -> list[tuple[ET.Element, _TraceFormat]]:
-        """The drawn traces in document order, each with its format."""
+        """The drawn traces in document order, each with its format (a walk with a stack of
+        trace groups, not recursion: nesting has no bound of the interpreter's)."""
         found: list[tuple[ET.Element, _TraceFormat]] = []
-
-        def walk(element: ET.Element, current: _TraceFormat) -> None:
-            for child in element:
-                name = _name(child)
-                if name == "context" and element is self.root:
-                    current = self.context_format(child, set()) or current
-                elif name == "traceGroup":
-                    walk(child, self.referenced(child) or current)
-                elif name == "trace":
-                    found.append((child, self.referenced(child) or current))
-
-        walk(self.root, self.default)
+        stack = [(iter(self.root), self.default, True)]
+        while stack:
+            children, current, at_root = stack[-1]
+            child = next(children, None)
+            if child is None:
+                stack.pop()
+                continue
+            name = _name(child)
+            if name == "context" and at_root:
+                current = self.context_format(child) or current
+                stack[-1] = (children, current, at_root)
+            elif name == "traceGroup":
+                stack.append((iter(child), self.referenced(child) or current, False))
+            elif name == "trace":
+                found.append((child, self.referenced(child) or current))
         return found
 
     def referenced(self, element: ET.Element) -> _TraceFormat | None:
@@ -308,28 +495,32 @@ class _Resolver:
         ref = element.get("contextRef")
         if ref is None:
             return None
-        return self.context_format(self.lookup(ref, "context", element), set())
+        return self.context_format(self.lookup(ref, "context", element))
 
-    def context_format(self, context: ET.Element, seen: set[int]) -> _TraceFormat | None:
-        """The format a ``<context>`` gives, or None when it leaves the format as it was."""
-        if id(context) in seen:
-            raise InputError("contexts refer to each other in a circle", where=_describe(context))
-        seen.add(id(context))
-        own = _child(context, "traceFormat")
-        if own is not None:
-            return self.trace_format(own)
-        if context.get("traceFormatRef"):
-            found = self.lookup(context.get("traceFormatRef", ""), "traceFormat", context)
-            return self.trace_format(found)
-        source = _child(context, "inkSource")
-        if source is None and context.get("inkSourceRef"):
-            source = self.lookup(context.get("inkSourceRef", ""), "inkSource", context)
-        if source is not None and (inner := _child(source, "traceFormat")) is not None:
-            return self.trace_format(inner)
-        if context.get("contextRef"):
-            referred = self.lookup(context.get("contextRef", ""), "context", context)
-            return self.context_format(referred, seen)
-        return None
+    def context_format(self, context: ET.Element) -> _TraceFormat | None:
+        """The format a ``<context>`` gives, or None when it leaves the format as it was
+        (a chain of ``contextRef`` followed in a loop, a circle refused)."""
+        seen: set[int] = set()
+        while True:
+            if id(context) in seen:
+                raise InputError(
+                    "contexts refer to each other in a circle", where=_describe(context)
+                )
+            seen.add(id(context))
+            own = _child(context, "traceFormat")
+            if own is not None:
+                return self.trace_format(own)
+            if context.get("traceFormatRef"):
+                found = self.lookup(context.get("traceFormatRef", ""), "traceFormat", context)
+                return self.trace_format(found)
+            source = _child(context, "inkSource")
+            if source is None and context.get("inkSourceRef"):
+                source = self.lookup(context.get("inkSourceRef", ""), "inkSource", context)
+            if source is not None and (inner := _child(source, "traceFormat")) is not None:
+                return self.trace_format(inner)
+            if not context.get("contextRef"):
+                return None
+            context = self.lookup(context.get("contextRef", ""), "context", context)
 
     def lookup(self, ref: str, kind: str, referrer: ET.Element) -> ET.Element:
         found = self.by_id.get(ref.lstrip("#"))

@@ -17,11 +17,25 @@ from typing import Any
 import numpy as np
 
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
 from sketchanim.engine.view import ORTHOGRAPHIC, PERSPECTIVE, View
 
 from .files import read_input
-from .stroke_fields import finite_number, is_number, joint_path, positive, stroke_fields
+from .stroke_fields import (
+    MAX_COORDINATE_PX,
+    MAX_FPS,
+    MAX_WORLD_M,
+    SampleCount,
+    check_samples,
+    check_stroke_count,
+    finite_number,
+    is_number,
+    joint_path,
+    parse_json,
+    positive,
+    stroke_fields,
+)
 
 FORMAT = "sketchanim.strokes"
 VERSION = 1
@@ -42,27 +56,31 @@ def stroke_schema() -> dict[str, Any]:
     return schema
 
 
-def read_sketch_json(path: str | Path) -> Sketch:
-    """Read a stroke file (InputError naming the file and the place in it)."""
+def read_sketch_json(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
+    """Read a stroke file (InputError naming the file and the place in it), within
+    ``limits``."""
     path = Path(path)
-    return read_input(path, decode_sketch_json)
+    return read_input(
+        path, lambda data: decode_sketch_json(data, limits=limits), limit=limits.max_file_bytes
+    )
 
 
-def decode_sketch_json(data: bytes | str) -> Sketch:
-    """A :class:`Sketch` from the text of a stroke file."""
+def decode_sketch_json(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
+    """A :class:`Sketch` from the text of a stroke file; the strokes and their samples are
+    counted against ``limits`` before they are made."""
     try:
         text = data.decode("utf-8-sig") if isinstance(data, bytes) else data
-        document = json.loads(text)
+        document = parse_json(text)
     except UnicodeDecodeError as err:
         raise InputError(f"is not UTF-8 text ({err.reason} at byte {err.start})") from None
     except json.JSONDecodeError as err:
         raise InputError(
             f"is not valid JSON: {err.msg} at line {err.lineno} column {err.colno}"
         ) from None
-    return _sketch(document)
+    return _sketch(document, limits)
 
 
-def _sketch(doc: Any) -> Sketch:
+def _sketch(doc: Any, limits: Limits) -> Sketch:
     if not isinstance(doc, dict):
         raise InputError("the top level must be a JSON object")
     if doc.get("format") != FORMAT:
@@ -80,10 +98,10 @@ def _sketch(doc: Any) -> Sketch:
         if not isinstance(canvas, dict):
             raise InputError("'canvas' must be an object {width, height}", where="canvas")
         _no_unknown_keys(canvas, {"width", "height"}, "canvas")
-        width = positive(canvas.get("width"), "canvas.width")
-        height = positive(canvas.get("height"), "canvas.height")
+        width = positive(canvas.get("width"), "canvas.width", at_most=MAX_COORDINATE_PX)
+        height = positive(canvas.get("height"), "canvas.height", at_most=MAX_COORDINATE_PX)
 
-    fps = positive(doc["fps"], "fps") if "fps" in doc else None
+    fps = positive(doc["fps"], "fps", at_most=MAX_FPS) if "fps" in doc else None
 
     views: dict[str, View] = {}
     raw_views = doc.get("views", {})
@@ -109,10 +127,12 @@ def _sketch(doc: Any) -> Sketch:
         raise InputError("'strokes' must be a list", where="strokes")
     if not raw_strokes:
         raise InputError("the file has no strokes", where="strokes")
+    check_stroke_count(limits, len(raw_strokes), where="strokes")
     strokes = []
     seen: dict[str, int] = {}
+    count = SampleCount(limits)
     for index, raw in enumerate(raw_strokes):
-        stroke = _stroke(raw, index)
+        stroke = _stroke(raw, index, count)
         if stroke.id in seen:
             raise InputError(
                 f"id {stroke.id!r} is also the id of strokes[{seen[stroke.id]}]",
@@ -161,7 +181,7 @@ def _view(name: str, spec: Any, width: float, height: float) -> View:
             raise InputError("an orthographic view needs 'ortho_height'", where=where)
         if has_fov:
             raise InputError("an orthographic view takes no 'fov_y_deg'", where=where)
-        ortho_height = positive(spec["ortho_height"], f"{where}.ortho_height")
+        ortho_height = positive(spec["ortho_height"], f"{where}.ortho_height", at_most=MAX_WORLD_M)
     else:
         if not has_fov:
             raise InputError("a perspective view needs 'fov_y_deg'", where=where)
@@ -177,7 +197,7 @@ def _view(name: str, spec: Any, width: float, height: float) -> View:
         raise InputError(err.message.split(": ", 1)[-1], where=where) from None
 
 
-def _stroke(raw: Any, index: int) -> Stroke:
+def _stroke(raw: Any, index: int, count: SampleCount) -> Stroke:
     path = f"strokes[{index}]"
     if not isinstance(raw, dict):
         raise InputError("a stroke must be an object", where=path)
@@ -200,6 +220,7 @@ def _stroke(raw: Any, index: int) -> Stroke:
         raise InputError("'points' must be a list of [x, y, t] rows", where=where(".points"))
     if not rows:
         raise InputError("the stroke has no samples", where=where(".points"))
+    count.add(len(rows), where(".points"))
     widths = set()
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) not in (3, 4) or not all(map(is_number, row)):
@@ -213,17 +234,19 @@ def _stroke(raw: Any, index: int) -> Stroke:
             "points mix [x, y, t] and [x, y, t, pressure] rows", where=where(".points")
         )
     table = np.array(rows, dtype=np.float64)
-    bad = ~np.isfinite(table).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise InputError("not a finite number (NaN or infinity)", where=where(f".points[{i}]"))
+
+    def sample_where(i: int) -> str:
+        return where(f".points[{i}]")
+
+    pressure = table[:, 3] if table.shape[1] == 4 else None
+    check_samples(table[:, :2], table[:, 2], sample_where, pressure)
     return Stroke(
         id=stroke_id,
         points=table[:, :2],
         times=table[:, 2],
-        pressure=table[:, 3] if table.shape[1] == 4 else None,
+        pressure=pressure,
         where=where(),
-        sample_where=lambda i: where(f".points[{i}]"),
+        sample_where=sample_where,
         **fields,
     )
 
@@ -238,4 +261,9 @@ def _vec3(value: Any, where: str) -> tuple[float, float, float]:
     if not isinstance(value, list) or len(value) != 3:
         raise InputError("must be three numbers [x, y, z]", where=where)
     x, y, z = (finite_number(v, where) for v in value)
+    if max(abs(x), abs(y), abs(z)) > MAX_WORLD_M:
+        raise InputError(
+            f"must be within {MAX_WORLD_M:g} m of the origin (got [{x:.6g}, {y:.6g}, {z:.6g}])",
+            where=where,
+        )
     return (x, y, z)

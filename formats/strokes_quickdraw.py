@@ -27,22 +27,32 @@ from typing import Any
 import numpy as np
 
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import AUTO, FloatArray, Sketch, Stroke
 
 from .files import read_input
+from .stroke_fields import SampleCount, check_samples, check_stroke_count, parse_json
 
 #: The margin around the drawing's bounding box, as a fraction of the box's size.
 PAD_FRACTION = 0.1
 
 
-def read_sketch_quickdraw(path: str | Path, *, drawing: int = 0) -> Sketch:
+def read_sketch_quickdraw(
+    path: str | Path, *, drawing: int = 0, limits: Limits = DEFAULT_LIMITS
+) -> Sketch:
     """Read drawing ``drawing`` of a Quick, Draw! file (InputError naming the file and the
-    drawing and stroke in it)."""
+    drawing and stroke in it), within ``limits``."""
     path = Path(path)
-    return read_input(path, lambda data: decode_sketch_quickdraw(data, drawing=drawing))
+    return read_input(
+        path,
+        lambda data: decode_sketch_quickdraw(data, drawing=drawing, limits=limits),
+        limit=limits.max_file_bytes,
+    )
 
 
-def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
+def decode_sketch_quickdraw(
+    data: bytes | str, *, drawing: int = 0, limits: Limits = DEFAULT_LIMITS
+) -> Sketch:
     """A :class:`Sketch` from one drawing of a Quick, Draw! raw file.
 
     Parameters
@@ -52,6 +62,8 @@ def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
     drawing : int
         Which drawing to read, 0-based (line ``drawing + 1`` of an ndjson file, blank
         lines not counted).
+    limits : Limits
+        The strokes of the drawing and their samples are counted against them first.
 
     Returns
     -------
@@ -70,7 +82,9 @@ def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
         )
     if not raw["drawing"]:
         raise InputError("the drawing has no strokes", where=f"drawing {drawing}")
-    samples = [_samples(row, drawing, k) for k, row in enumerate(raw["drawing"])]
+    check_stroke_count(limits, len(raw["drawing"]), where=f"drawing {drawing}")
+    counted = SampleCount(limits)
+    samples = [_samples(row, drawing, k, counted) for k, row in enumerate(raw["drawing"])]
     canvas, shift = padded_canvas([points for points, _ in samples])
     strokes = tuple(
         Stroke(
@@ -133,7 +147,7 @@ def padded_canvas(points: Sequence[FloatArray]) -> tuple[tuple[float, float], Fl
 def _pick(text: str, drawing: int) -> tuple[Any, int]:
     """Drawing ``drawing`` of the file and how many drawings it holds."""
     try:
-        document = json.loads(text)
+        document = parse_json(text)
     except json.JSONDecodeError as err:
         if text.lstrip().startswith("["):
             raise InputError(
@@ -155,7 +169,9 @@ def _pick_line(text: str, drawing: int) -> tuple[Any, int]:
     _check_range(drawing, len(lines))
     number, line = lines[drawing]
     try:
-        return json.loads(line), len(lines)
+        return parse_json(line), len(lines)
+    except InputError as err:
+        raise InputError(f"line {number} {err.message}") from None
     except json.JSONDecodeError as err:
         raise InputError(
             f"line {number} is not valid JSON: {err.msg} at column {err.colno}"
@@ -183,7 +199,7 @@ def _where_point(drawing: int, k: int, i: int) -> str:
     return _where(drawing, k, f", point {i}")
 
 
-def _samples(row: Any, drawing: int, k: int) -> tuple[FloatArray, FloatArray]:
+def _samples(row: Any, drawing: int, k: int, count: SampleCount) -> tuple[FloatArray, FloatArray]:
     """A raw stroke's points ``(N, 2)`` (pixels) and times ``(N,)`` (seconds)."""
     where = _where(drawing, k)
     if not isinstance(row, list) or not all(isinstance(r, list) for r in row):
@@ -206,9 +222,12 @@ def _samples(row: Any, drawing: int, k: int) -> tuple[FloatArray, FloatArray]:
         )
     if not xs:
         raise InputError("the stroke has no samples", where=where)
+    count.add(len(xs), where)
     for name, values in zip("xyt", row, strict=True):
         for i, v in enumerate(values):
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise InputError(f"{name}[{i}] is not a finite number (got {v!r})", where=where)
     times = np.asarray(ts, dtype=np.float64) / 1000.0
-    return np.column_stack([xs, ys]).astype(np.float64), times
+    points = np.column_stack([xs, ys]).astype(np.float64)
+    check_samples(points, times, functools.partial(_where_point, drawing, k))
+    return points, times
