@@ -3,16 +3,21 @@
 Conventions (``STROKE_FORMATS.md`` documents every attribute):
 
 - ``<path>``, ``<polyline>``, ``<polygon>`` and ``<line>`` elements are strokes, in document
-  order, with every ``<g>`` and element transform applied (svgelements parses the file and
-  reifies the transforms). ``<rect>``, ``<circle>``, ``<ellipse>``, ``<text>`` and
+  order, with every ``<g>`` and element transform applied (svgelements works out the
+  document's structure and transforms; :mod:`.strokes_svg_path` reads and samples the
+  paths and point lists). ``<rect>``, ``<circle>``, ``<ellipse>``, ``<text>`` and
   ``<image>`` are passed over with a note; what ``<defs>`` holds is not drawn.
+- The file is parsed without entities or DTDs (:func:`~.strokes_xml.parse_xml`); ``<use>``
+  elements may copy elements :attr:`~sketchanim.engine.limits.Limits.max_strokes` times
+  in all (checked before any copy is made, a circle of ``<use>`` refused), and the strokes
+  and samples they make count against the limits like any others.
 - The canvas is the ``viewBox`` (else the ``<svg>`` width and height in px, else
   1000 × 1000): canvas pixels are the SVG's user units with the viewBox origin at (0, 0),
   +y down, whatever ``width``, ``height`` and ``preserveAspectRatio`` say.
 - A stroke's *nodes* are its start point and the end of each of its segments (a polyline's
   vertices; a polygon's vertices and its return to the first). A polyline keeps its
   vertices and a path keeps its line segments' end points; each curve segment (arcs,
-  quadratic and cubic Béziers) is sampled by arc length, about every
+  quadratic and cubic Béziers) is sampled by canvas arc length, about every
   :data:`SAMPLE_SPACING_PX`, at least twice.
 - Times: ``data-times`` gives one time per node (seconds); samples inside a segment are
   timed by arc length between its two nodes. Without it the stroke is drawn at constant
@@ -28,7 +33,6 @@ from __future__ import annotations
 
 import difflib
 import io
-import math
 import re
 import xml.etree.ElementTree as ET
 from collections import Counter
@@ -40,10 +44,29 @@ import numpy as np
 import svgelements as se
 
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import FloatArray, Sketch, Stroke
 
 from .files import read_input
-from .stroke_fields import FIELDS, positive, stroke_fields
+from .stroke_fields import (
+    FIELDS,
+    SampleCount,
+    check_samples,
+    check_stroke_count,
+    positive,
+    stroke_fields,
+)
+from .strokes_svg_path import (
+    MOVE,
+    Outline,
+    PathDataError,
+    Placed,
+    closed,
+    line_outline,
+    parse_path_data,
+    parse_points,
+)
+from .strokes_xml import parse_xml
 
 #: Elements read as strokes.
 STROKE_TAGS = ("path", "polyline", "polygon", "line")
@@ -59,27 +82,39 @@ ATTRIBUTES = (
 SAMPLE_SPACING_PX = 2.0
 #: How long an untimed stroke takes to draw (seconds), unless ``data-duration`` says.
 DEFAULT_DURATION_S = 1.0
-#: The parameter grid a curve's arc length is measured on: this many steps per sample.
-_ARC_STEPS_PER_SAMPLE = 16
 
 NO_TIMING_NOTE = "no data-times: strokes drawn at constant speed, one after another"
+
+SVG_NS = "{http://www.w3.org/2000/svg}"
+XLINK_HREF = "{http://www.w3.org/1999/xlink}href"
+#: The attribute that ties an element svgelements returns to the outline read here (the
+#: geometry svgelements is given is a stand-in: it reads only the document's structure).
+_OUTLINE = "sketchanim-outline"
+#: The geometry attribute of each element whose outline is read here, and its stand-in.
+_GEOMETRY = {"path": ("d", "M0,0"), "polyline": ("points", "0,0"), "polygon": ("points", "0,0")}
 
 _SEPARATORS = re.compile(r"[\s,]+")
 
 
-def read_sketch_svg(path: str | Path) -> Sketch:
-    """Read an SVG stroke file (InputError naming the file and the element in it)."""
+def read_sketch_svg(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
+    """Read an SVG stroke file (InputError naming the file and the element in it), within
+    ``limits``."""
     path = Path(path)
-    return read_input(path, decode_sketch_svg)
+    return read_input(
+        path, lambda data: decode_sketch_svg(data, limits=limits), limit=limits.max_file_bytes
+    )
 
 
-def decode_sketch_svg(data: bytes | str) -> Sketch:
+def decode_sketch_svg(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
     """A :class:`Sketch` from the text of an SVG file.
 
     Parameters
     ----------
     data : bytes or str
         The SVG document (bytes are decoded as its XML declaration says).
+    limits : Limits
+        The ``<use>`` copies, strokes and samples are counted against them before they
+        are made.
 
     Returns
     -------
@@ -87,17 +122,15 @@ def decode_sketch_svg(data: bytes | str) -> Sketch:
         ``canvas`` the viewBox size, one stroke per path, polyline, polygon or line, and
         ``notes`` on what was passed over.
     """
-    source = io.StringIO(data) if isinstance(data, str) else io.BytesIO(data)
+    root = parse_xml(data)
+    if _local(root.tag) != "svg":
+        raise InputError(f"is not an SVG document (the root element is <{_local(root.tag)}>)")
+    outlines = _read_outlines(root)
+    _check_copies(root, limits)
     try:
-        document = se.SVG.parse(source, on_error="raise")
-    except ET.ParseError as err:
-        raise InputError(f"is not valid XML: {err}") from None
-    except (ValueError, TypeError):
-        # svgelements says no more than that; find the culprit for the message.
-        message, where = _unreadable_path(data)
-        raise InputError(message, where=where) from None
-    if not isinstance(document, se.SVG):
-        raise InputError(f"is not an SVG document (the root element is <{document.values['tag']}>)")
+        document = se.SVG.parse(io.BytesIO(ET.tostring(root)), on_error="raise", reify=False)
+    except (ValueError, TypeError, ArithmeticError, LookupError) as err:
+        raise InputError(f"cannot be read as SVG ({type(err).__name__}: {err})") from None
     canvas, to_canvas = _canvas(document)
 
     strokes: list[Stroke] = []
@@ -106,6 +139,7 @@ def decode_sketch_svg(data: bytes | str) -> Sketch:
     first_of_id: dict[str, str] = {}
     counts = dict.fromkeys(STROKE_TAGS + SKIPPED_TAGS, 0)
     copies: Counter[str] = Counter()
+    counted = SampleCount(limits)
     clock = 0.0
     timed = False
     for element in document.elements():
@@ -128,11 +162,14 @@ def decode_sketch_svg(data: bytes | str) -> Sketch:
         if tag in SKIPPED_TAGS:
             notes.append(f"ignored {describe} (not a stroke)")
             continue
-        segments = list((element * to_canvas).segments())
-        if not segments:
+        placed = _placed(element, outlines, to_canvas, describe)
+        if placed is None:
             notes.append(f"ignored {describe} (no path data)")
             continue
-        stroke, element_notes = _stroke(segments, attributes, tag, default_id, describe, clock)
+        check_stroke_count(limits, len(strokes) + 1, where=describe)
+        stroke, element_notes = _stroke(
+            placed, attributes, tag, default_id, describe, clock, counted
+        )
         if stroke.id in first_of_id:
             raise InputError(
                 f"id {stroke.id!r} is also the id of {first_of_id[stroke.id]}", where=stroke.where
@@ -157,6 +194,138 @@ def decode_sketch_svg(data: bytes | str) -> Sketch:
     )
 
 
+def _local(tag: Any) -> str:
+    """An element's name without its namespace."""
+    return tag.rsplit("}", 1)[-1] if isinstance(tag, str) else ""
+
+
+def _read_outlines(root: ET.Element) -> list[Outline | None]:
+    """The outline of every ``<path>``, ``<polyline>`` and ``<polygon>`` of the document
+    (an InputError naming the first that cannot be read), each element marked with its
+    outline's index and its geometry replaced by a stand-in for svgelements."""
+    outlines: list[Outline | None] = []
+    for element in root.iter():
+        tag = _local(element.tag)
+        if tag not in _GEOMETRY or not element.tag.startswith((SVG_NS, tag)):
+            continue
+        attribute, stand_in = _GEOMETRY[tag]
+        text = element.get(attribute)
+        try:
+            if text is None and tag == "path":
+                raise InputError("has no 'd'", where="<path>")
+            if text is None:
+                outline = None
+            elif tag == "path":
+                outline = parse_path_data(text)
+            else:
+                outline = parse_points(text)
+                if outline is not None and tag == "polygon":
+                    outline = closed(outline)
+        except PathDataError as err:
+            raise InputError(f"'{attribute}' {err}", where=_describe(element, tag)) from None
+        element.set(_OUTLINE, str(len(outlines)))
+        if text is not None:
+            element.set(attribute, stand_in)
+        outlines.append(outline)
+    return outlines
+
+
+def _describe(element: ET.Element, tag: str) -> str:
+    """An element as a message names it before svgelements has numbered it: by its id, else
+    by the start of its geometry."""
+    if element.get("id"):
+        return f"<{tag} id='{element.get('id')}'>"
+    attribute = _GEOMETRY.get(tag, ("d", ""))[0]
+    text = element.get(attribute)
+    if text is None:
+        return f"<{tag}>"
+    return f"<{tag} {attribute}='{text if len(text) <= 40 else text[:37] + '...'}'>"
+
+
+def _check_copies(root: ET.Element, limits: Limits) -> None:
+    """Refuse, before svgelements makes any copy, a document whose ``<use>`` elements would
+    copy more than ``limits.max_strokes`` elements in all, or that holds a circle of them.
+
+    Each element is drawn once for each path to it from the root, through its parents and
+    through the ``<use>`` elements that name it or a parent of it; the copies are the draws
+    beyond the first. Counted in topological order (Kahn), so the walk is linear in the
+    document and nothing is expanded.
+    """
+    elements = list(root.iter())
+    position = {id(e): i for i, e in enumerate(elements)}
+    by_id: dict[str, int] = {}
+    for i, element in enumerate(elements):
+        key = element.get("id")
+        if key and key not in by_id:
+            by_id[key] = i
+    edges: list[list[int]] = [[position[id(child)] for child in element] for element in elements]
+    uses = 0
+    for i, element in enumerate(elements):
+        if _local(element.tag) != "use":
+            continue
+        href = element.get(XLINK_HREF) or element.get("href") or ""
+        target = by_id.get(href[1:]) if href.startswith("#") else None
+        if target is not None:
+            edges[i].append(target)
+            uses += 1
+    if not uses:
+        return
+    incoming = [0] * len(elements)
+    for targets in edges:
+        for j in targets:
+            incoming[j] += 1
+    draws = [0] * len(elements)
+    draws[0] = 1
+    ready = [0]
+    done = 0
+    cap = 1 << 62  # a count past any limit (fan-outs grow exponentially)
+    while ready:
+        i = ready.pop()
+        done += 1
+        for j in edges[i]:
+            draws[j] = min(cap, draws[j] + draws[i])
+            incoming[j] -= 1
+            if incoming[j] == 0:
+                ready.append(j)
+    if done < len(elements):
+        stuck = next(
+            i for i, e in enumerate(elements) if incoming[i] > 0 and _local(e.tag) == "use"
+        )
+        raise InputError(
+            "the <use> refers to an element that holds it: its copies would never end",
+            where=_describe(elements[stuck], "use"),
+        )
+    made = sum(draws) - len(elements)
+    if made > limits.max_strokes:
+        most = max(range(len(elements)), key=draws.__getitem__)
+        raise InputError(
+            f"<use> elements copy it {draws[most]} times and make {made} copies of "
+            f"elements in all; the limit is {limits.max_strokes}, set by --max-strokes",
+            where=_describe(elements[most], _local(elements[most].tag)),
+        )
+
+
+def _placed(
+    element: Any, outlines: list[Outline | None], to_canvas: se.Matrix, describe: str
+) -> Placed | None:
+    """A stroke element's outline on the canvas (None when it holds no path data)."""
+    attributes = element.values[se.SVG_STRUCT_ATTRIB]
+    try:
+        if _OUTLINE in attributes:
+            outline = outlines[int(attributes[_OUTLINE])]
+            if outline is None:
+                return None
+            m = se.Matrix(element.transform) * to_canvas
+            return Placed(outline, (m.a, m.b, m.c, m.d, m.e, m.f), SAMPLE_SPACING_PX)
+        # A <line>: svgelements has its two ends (with their units), on the canvas.
+        ends = [tuple(s.end) for s in (element * to_canvas).segments()]
+        if not ends:
+            return None
+        return Placed(line_outline(np.array(ends, dtype=np.float64)), (1, 0, 0, 1, 0, 0), 1.0)
+    except PathDataError as err:
+        raise InputError(str(err), where=describe) from None
+
+
 def _canvas(document: se.SVG) -> tuple[tuple[float, float], se.Matrix]:
     """The canvas size and the matrix from svgelements' viewport pixels to canvas pixels."""
     viewbox = document.viewbox
@@ -178,14 +347,16 @@ def _canvas(document: se.SVG) -> tuple[tuple[float, float], se.Matrix]:
 
 
 def _stroke(
-    segments: list[Any],
+    placed: Placed,
     attributes: dict[str, Any],
     tag: str,
     default_id: str,
     describe: str,
     clock: float,
+    counted: SampleCount,
 ) -> tuple[Stroke, list[str]]:
-    """One stroke element, from its segments in canvas pixels, and the notes it gives rise to."""
+    """One stroke element, from its outline on the canvas, and the notes it gives rise to;
+    its samples are counted (``counted``) before they are made."""
     stroke_id = attributes.get("data-id", default_id)
 
     def where(sub: str = "") -> str:
@@ -200,16 +371,23 @@ def _stroke(
         and name not in ATTRIBUTES
         and (close := difflib.get_close_matches(name, ATTRIBUTES, n=1, cutoff=0.85))
     ]
-    if not isinstance(segments[0], se.Move):
+    outline = placed.outline
+    if outline.kinds[0] != MOVE:
         raise InputError("path data must start with a moveto (M or m)", where=where(" d"))
-    n_subpaths = sum(isinstance(s, se.Move) for s in segments)
+    n_subpaths = outline.n_subpaths
     if n_subpaths > 1:
         notes.append(
             f"{describe} has {n_subpaths} subpaths: read as one stroke, the pen jumping "
             "between them"
         )
-    points, node_at, arc = _sample(segments)
-    n_nodes = len(segments)
+    asked = placed.n_samples()  # from bounds of the curves' lengths: cheap, never short
+    if asked > counted.room():
+        asked = placed.n_samples(precise=True)
+    counted.check(asked, where())
+    sampled = placed.sample()
+    counted.total += len(sampled.points)
+    points, node_at, arc = sampled.points, sampled.node_at, sampled.arc
+    n_nodes = outline.n_nodes
     nodes = {
         "path": f"{n_nodes} nodes (the start point and the end of each segment)",
         "polygon": f"{n_nodes} nodes (its {n_nodes - 1} vertices and the return to the first)",
@@ -254,6 +432,7 @@ def _stroke(
             )
         pressure = np.interp(node_at, np.arange(n_nodes), node_pressure)
 
+    check_samples(points, times, sample_where or (lambda i: where()), pressure)
     present = set(attributes) & set(ATTRIBUTES)
     fields = stroke_fields(
         {key: attributes[name] for key in FIELDS if (name := _attribute(key)) in present},
@@ -276,56 +455,6 @@ def _attribute(field: str) -> str:
     return "data-" + field.replace("_", "-")
 
 
-def _sample(segments: list[Any]) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Sample a stroke's segments (the first a moveto), in canvas pixels.
-
-    Returns
-    -------
-    points : (N, 2) float
-    node_at : (N,) float
-        Where each sample lies between the nodes: node ``j`` is at ``j``, a sample a
-        quarter of the way (by arc length) along segment ``j`` (from node ``j - 1``) at
-        ``j - 0.75``.
-    arc : (N,) float
-        The distance drawn up to each sample, a jump between subpaths counted as a line.
-    """
-    points = [np.array([tuple(segments[0].end)])]
-    node_at = [np.zeros(1)]
-    lengths = [np.zeros(1)]
-    for j, segment in enumerate(segments[1:], start=1):
-        start = np.array(tuple(segment.start))
-        if isinstance(segment, (se.Linear, se.Move)):
-            fractions = np.ones(1)
-            xy = np.array([tuple(segment.end)])
-            length = float(np.linalg.norm(xy[0] - start))
-        else:
-            fractions, xy, length = _curve_samples(segment)
-        points.append(xy)
-        node_at.append(j - 1 + fractions)
-        lengths.append(np.diff(fractions, prepend=0.0) * length)
-    return (
-        np.concatenate(points),
-        np.concatenate(node_at),
-        np.cumsum(np.concatenate(lengths)),
-    )
-
-
-def _curve_samples(segment: Any) -> tuple[FloatArray, FloatArray, float]:
-    """A curve segment sampled at equal arc-length steps of about SAMPLE_SPACING_PX.
-
-    Returns the arc-length fractions ``k / n`` (``k = 1 … n``, ``n ≥ 2``) of the samples,
-    the samples ``(n, 2)`` (on the curve: svgelements evaluates it at the parameter found by
-    inverting a dense chord-length table) and the segment's length.
-    """
-    n = max(2, math.ceil(segment.length() / SAMPLE_SPACING_PX))
-    dense_t = np.linspace(0.0, 1.0, _ARC_STEPS_PER_SAMPLE * n + 1)
-    dense = np.asarray(segment.npoint(dense_t), dtype=np.float64)
-    chord = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))))
-    fractions = np.arange(1, n + 1) / n
-    t = np.interp(fractions * chord[-1], chord, dense_t)
-    return fractions, np.asarray(segment.npoint(t), dtype=np.float64), float(chord[-1])
-
-
 def _numbers(text: str, where: Callable[[str], str], name: str) -> FloatArray:
     """The numbers of a whitespace- or comma-separated list attribute."""
     numbers = []
@@ -345,30 +474,3 @@ def _numbers(text: str, where: Callable[[str], str], name: str) -> FloatArray:
         i = int(np.flatnonzero(bad)[0])
         raise InputError("not a finite number (NaN or infinity)", where=where(f" {name}[{i}]"))
     return values
-
-
-def _unreadable_path(data: bytes | str) -> tuple[str, str | None]:
-    """The message and place of the first ``<path>`` whose ``d`` svgelements cannot parse."""
-    for element in ET.fromstring(data).iter():
-        if element.tag.rsplit("}", 1)[-1] != "path":
-            continue
-        d = element.get("d")
-        if d is not None and _parses(d):
-            continue
-        element_id = element.get("id")
-        if element_id:
-            where = f"<path id='{element_id}'>"
-        elif d is None:
-            where = "<path>"
-        else:
-            where = f"<path d='{d if len(d) <= 40 else d[:37] + '...'}'>"
-        return ("'d' is not valid path data", where) if d is not None else ("has no 'd'", where)
-    return "cannot be read as SVG", None
-
-
-def _parses(d: str) -> bool:
-    try:
-        se.Path(d)
-    except ValueError:
-        return False
-    return True
