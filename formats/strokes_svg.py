@@ -242,14 +242,21 @@ def _describe(element: ET.Element, tag: str) -> str:
     return f"<{tag} {attribute}='{text if len(text) <= 40 else text[:37] + '...'}'>"
 
 
+#: Elements whose content is drawn only where a ``<use>`` (or a reference) names it.
+NOT_DRAWN = frozenset(
+    "defs symbol clipPath mask pattern marker linearGradient radialGradient filter "
+    "metadata title desc style script".split()
+)
+
+
 def _check_copies(root: ET.Element, limits: Limits) -> None:
     """Refuse, before svgelements makes any copy, a document whose ``<use>`` elements would
     copy more than ``limits.max_strokes`` elements in all, or that holds a circle of them.
 
-    Each element is drawn once for each path to it from the root, through its parents and
-    through the ``<use>`` elements that name it or a parent of it; the copies are the draws
-    beyond the first. Counted in topological order (Kahn), so the walk is linear in the
-    document and nothing is expanded.
+    An element is drawn once for each path to it from the root, through the parents that
+    draw their content and through the ``<use>`` elements that name it or a parent of it;
+    the copies are the draws made through a ``<use>``. Counted in topological order
+    (Kahn's algorithm), so the walk is linear in the document and nothing is expanded.
     """
     elements = list(root.iter())
     position = {id(e): i for i, e in enumerate(elements)}
@@ -258,35 +265,45 @@ def _check_copies(root: ET.Element, limits: Limits) -> None:
         key = element.get("id")
         if key and key not in by_id:
             by_id[key] = i
-    edges: list[list[int]] = [[position[id(child)] for child in element] for element in elements]
-    uses = 0
+    children = [[position[id(child)] for child in element] for element in elements]
+    draws_children = [_local(element.tag) not in NOT_DRAWN for element in elements]
+    named: list[int | None] = [None] * len(elements)  # what each <use> names
     for i, element in enumerate(elements):
-        if _local(element.tag) != "use":
-            continue
-        href = element.get(XLINK_HREF) or element.get("href") or ""
-        target = by_id.get(href[1:]) if href.startswith("#") else None
-        if target is not None:
-            edges[i].append(target)
-            uses += 1
-    if not uses:
+        if _local(element.tag) == "use":
+            href = element.get(XLINK_HREF) or element.get("href") or ""
+            named[i] = by_id.get(href[1:]) if href.startswith("#") else None
+    if all(target is None for target in named):
         return
     incoming = [0] * len(elements)
-    for targets in edges:
-        for j in targets:
+    for i in range(len(elements)):
+        for j in children[i]:
             incoming[j] += 1
-    draws = [0] * len(elements)
+        if (target := named[i]) is not None:
+            incoming[target] += 1
+    draws = [0] * len(elements)  # all draws
+    copies = [0] * len(elements)  # the draws made through a <use>
     draws[0] = 1
     ready = [0]
     done = 0
     cap = 1 << 62  # a count past any limit (fan-outs grow exponentially)
+
+    def reached(j: int) -> None:
+        incoming[j] -= 1
+        if incoming[j] == 0:
+            ready.append(j)
+
     while ready:
         i = ready.pop()
         done += 1
-        for j in edges[i]:
-            draws[j] = min(cap, draws[j] + draws[i])
-            incoming[j] -= 1
-            if incoming[j] == 0:
-                ready.append(j)
+        for j in children[i]:
+            if draws_children[i]:
+                draws[j] = min(cap, draws[j] + draws[i])
+                copies[j] = min(cap, copies[j] + copies[i])
+            reached(j)
+        if (target := named[i]) is not None:
+            draws[target] = min(cap, draws[target] + draws[i])
+            copies[target] = min(cap, copies[target] + draws[i])
+            reached(target)
     if done < len(elements):
         stuck = next(
             i for i, e in enumerate(elements) if incoming[i] > 0 and _local(e.tag) == "use"
@@ -295,12 +312,12 @@ def _check_copies(root: ET.Element, limits: Limits) -> None:
             "the <use> refers to an element that holds it: its copies would never end",
             where=_describe(elements[stuck], "use"),
         )
-    made = sum(draws) - len(elements)
+    made = sum(copies)
     if made > limits.max_strokes:
-        most = max(range(len(elements)), key=draws.__getitem__)
+        most = max(range(len(elements)), key=copies.__getitem__)
         raise InputError(
-            f"<use> elements copy it {draws[most]} times and make {made} copies of "
-            f"elements in all; the limit is {limits.max_strokes}, set by --max-strokes",
+            f"<use> elements draw it {draws[most]} times and make {made} copies of elements "
+            f"in all; the limit is {limits.max_strokes}, set by --max-strokes",
             where=_describe(elements[most], _local(elements[most].tag)),
         )
 

@@ -31,7 +31,7 @@ from .stroke_fields import MAX_COORDINATE_PX
 
 # Segment kinds.
 MOVE, LINE, CLOSE, QUADRATIC, CUBIC, ARC = range(6)
-CURVES = (QUADRATIC, CUBIC, ARC)
+CURVES = (QUADRATIC, CUBIC, ARC)  # the kinds from QUADRATIC on
 
 #: Dense parameter steps per sample, for the table that inverts a curve's arc length.
 ARC_STEPS_PER_SAMPLE = 16
@@ -324,17 +324,22 @@ class Placed:
         with np.errstate(all="ignore"):  # checked just below
             self.ends = self.to_canvas(outline.ends)
             self.starts = np.vstack([self.ends[:1], self.ends[:-1]])
-            local_starts = np.vstack([outline.ends[:1], outline.ends[:-1]])
-            self.arcs = _ArcSet(local_starts, outline)
             kinds = outline.kinds
-            kinds = np.where((kinds == ARC) & self.arcs.straight, np.int8(LINE), kinds)
+            self.arcs: _ArcSet | None = None
+            if (kinds == ARC).any():
+                local_starts = np.vstack([outline.ends[:1], outline.ends[:-1]])
+                self.arcs = _ArcSet(local_starts, outline)
+                kinds = np.where((kinds == ARC) & self.arcs.straight, np.int8(LINE), kinds)
             self.kinds = kinds.astype(np.int8)
-            self.curves = np.flatnonzero(np.isin(self.kinds, CURVES))
+            self.curves = np.flatnonzero(self.kinds >= QUADRATIC)  # the curve kinds
             finite = np.isfinite(self.ends).all() and np.isfinite(self.linear).all()
-            self._polynomials()
-            # Upper bounds of the curves' canvas lengths: a Bézier is no longer than its
-            # control polygon, an arc than its angle times its larger radius, stretched.
-            self.estimates = self.bounds = self._bounds()
+            self.estimates = self.bounds = np.zeros(0)
+            if len(self.curves):
+                self._polynomials()
+                # Upper bounds of the curves' canvas lengths: a Bézier is no longer than
+                # its control polygon, an arc than its angle times its larger radius,
+                # stretched.
+                self.estimates = self.bounds = self._bounds()
         if not finite or not np.abs(self.ends).max(initial=0.0) <= MAX_COORDINATE_PX:
             raise PathDataError(f"its transform takes it beyond ±{MAX_COORDINATE_PX:g} px")
         if not np.isfinite(self.bounds).all():
@@ -380,6 +385,8 @@ class Placed:
             + np.linalg.norm(self.c2[curves] - self.c1[curves], axis=1)
             + np.linalg.norm(self.ends[curves] - self.c2[curves], axis=1)
         )
+        if self.arcs is None:
+            return np.asarray(polygon, dtype=np.float64)
         stretch = (
             float(np.linalg.norm(self.linear, 2)) if np.isfinite(self.linear).all() else np.inf
         )
@@ -393,6 +400,9 @@ class Placed:
     def sample(self) -> Sampled:
         """The samples: line ends as they are, curves at equal canvas arc-length steps."""
         n_segments = self.outline.n_nodes
+        if not len(self.curves):  # lines only: the nodes are the samples
+            steps = np.linalg.norm(self.ends - self.starts, axis=1)
+            return Sampled(self.ends, np.arange(n_segments, dtype=np.float64), np.cumsum(steps))
         with np.errstate(all="ignore"):
             xy_curves, fractions, per_curve, lengths = self._curve_samples()
             counts = np.ones(n_segments, dtype=np.int64)
@@ -469,9 +479,11 @@ class Placed:
         """Canvas points of curves ``which`` (segment indices) at parameters ``t``."""
         out = np.empty((len(t), 2))
         arc = self.kinds[which] == ARC
-        if arc.all():
+        if self.arcs is None:
+            arc[:] = False
+        elif arc.all():
             return self.to_canvas(self.arcs.at(which, t))
-        if arc.any():
+        if self.arcs is not None and arc.any():
             out[arc] = self.to_canvas(self.arcs.at(which[arc], t[arc]))
             bezier = ~arc
             which, t = which[bezier], t[bezier]
