@@ -7,6 +7,7 @@ from typing import Any
 
 from sketchanim.engine.classification import StrokeClassification
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.pipeline import classify_strokes
 from sketchanim.formats.registry import read_character, read_sketch
 
@@ -20,12 +21,16 @@ def describe_strokes(
     view: str | None = None,
     body_line: str | None = None,
     drawing: int | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> dict[str, Any]:
     """A JSON-ready account of every stroke — kind, behaviour, hops and events, the body
     line it lands on, or why ``convert`` passes it over — and ``convert``'s warnings about
-    them (``--view``, ``--body-line`` and ``--drawing`` mean what they mean there)."""
-    sketch = read_sketch(strokes_path, drawing=drawing)
-    skeleton = read_character(character).skeleton if character is not None else None
+    them (``--view``, ``--body-line`` and ``--drawing`` mean what they mean there), the
+    files read within ``limits``."""
+    sketch = read_sketch(strokes_path, drawing=drawing, limits=limits)
+    skeleton = None
+    if character is not None:
+        skeleton = read_character(character, limits=limits).skeleton
     default_body_line = None
     if skeleton is not None:
         default_body_line = body_line_option(body_line, skeleton, sketch)

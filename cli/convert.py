@@ -11,6 +11,7 @@ import click
 
 from sketchanim.engine.body_line import is_automatic, resolve_path
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.skeleton import Skeleton
@@ -62,6 +63,7 @@ def run_convert(
     output_format: str | None = None,
     keep_animations: bool = False,
     preview: str | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
@@ -71,7 +73,7 @@ def run_convert(
 
     Raises ``click.UsageError`` (exit status 2), before any work, when the output (or the
     preview) is one of the inputs: the stroke file, the character or a file the character
-    was read from.
+    was read from. ``limits`` bound what the inputs may ask for (exit status 3 beyond).
     """
     # Fail on a bad output, or one that would overwrite an input, before reading anything.
     fmt = pick_output_format(output if output is not None else "-", output_format)
@@ -83,8 +85,8 @@ def run_convert(
     preview_path = Path(preview) if preview is not None else None
     for target in (output, preview_path):
         refuse_overwriting_inputs(target, inputs)
-    sketch = read_sketch(strokes, drawing=drawing)
-    character = read_character(character_path)
+    sketch = read_sketch(strokes, drawing=drawing, limits=limits)
+    character = read_character(character_path, limits=limits)
     for target in (output, preview_path):
         refuse_overwriting_inputs(
             target,
@@ -99,7 +101,7 @@ def run_convert(
         default_body_line=body_line_option(body_line, character.skeleton, sketch),
     )
     try:
-        result = convert_sketch(sketch, character.skeleton, options)
+        result = convert_sketch(sketch, character.skeleton, options, limits=limits)
     except InputError as err:
         raise err.located(file=str(strokes)) from None
     with contextlib.ExitStack() as stack:

@@ -8,6 +8,7 @@ from typing import Any
 
 from sketchanim.engine.comparison import Comparison, compare_animations
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.formats.registry import CHARACTER_SUFFIXES, read_animation
 
 #: How many of the worst joints the text report lists.
@@ -16,15 +17,17 @@ WORST_SHOWN = 5
 NAMES_SHOWN = 10
 
 
-def run_diff(path_a: Path, path_b: Path, *, tolerance: float) -> Comparison:
-    """Read A and B (any format ``convert`` writes) and compare them.
+def run_diff(
+    path_a: Path, path_b: Path, *, tolerance: float, limits: Limits = DEFAULT_LIMITS
+) -> Comparison:
+    """Read A and B (any format ``convert`` writes), within ``limits``, and compare them.
 
     Raises :class:`InputError` (exit status 3) naming the file when one cannot be read or
     holds no animation.
     """
     animations = []
     for path in (path_a, path_b):
-        character, clip = read_animation(path)
+        character, clip = read_animation(path, limits=limits)
         if clip is None:
             raise InputError(
                 "has no animation to diff (it is a character without motion)", file=str(path)

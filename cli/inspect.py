@@ -5,18 +5,24 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.skeleton import maximal_chains
 from sketchanim.engine.view import framing_view
 from sketchanim.formats.registry import read_character
 
 
 def describe_character(
-    path: Path, *, canvas: tuple[float, float] = (1000.0, 1000.0), view: str = "front"
+    path: Path,
+    *,
+    canvas: tuple[float, float] = (1000.0, 1000.0),
+    view: str = "front",
+    limits: Limits = DEFAULT_LIMITS,
 ) -> dict[str, Any]:
     """A JSON-ready description: joints (tree order, with parents, rest world positions
     and their pixels in ``view``), maximal linear chains, the rest bounding box and the
-    framing of ``view`` (a built-in view: front, back, left, right, top)."""
-    character = read_character(path)
+    framing of ``view`` (a built-in view: front, back, left, right, top); the file read
+    within ``limits``."""
+    character = read_character(path, limits=limits)
     skeleton = character.skeleton
     rest = skeleton.rest_positions()
     width, height = canvas
@@ -105,7 +111,12 @@ MAX_SHEET_SIDE = 8192
 
 
 def render_tracing_sheet(
-    path: Path, output: Path, *, canvas: tuple[float, float], view: str
+    path: Path,
+    output: Path,
+    *,
+    canvas: tuple[float, float],
+    view: str,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> str:
     """``inspect --render``: the rest pose in ``view`` on the stroke canvas, pixel for
     pixel (a 1000×1000 canvas is a 1000×1000 PNG), with the canvas frame, the skeleton,
@@ -136,7 +147,7 @@ def render_tracing_sheet(
     if kind != "png":
         raise UsageError(f"--render writes a .png tracing sheet, not {output}")
     refuse_overwriting_inputs(output, [(path, f"the character {path}")])
-    character = read_character(path)
+    character = read_character(path, limits=limits)
     skeleton = character.skeleton
     camera = image_camera(
         framing_view(view, skeleton.rest_positions(), width, height), width, height

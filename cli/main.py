@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import signal
 import sys
 from collections.abc import Callable
@@ -21,6 +22,7 @@ from typing import Any, TypeVar
 import click
 
 from sketchanim.engine.errors import SketchanimError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -62,6 +64,77 @@ drawing_option = click.option(
     default=None,
     help="Which drawing of a Quick, Draw! file to read (default 0, the first).",
 )
+
+
+class ByteSize(click.ParamType):
+    """A size in bytes: ``1048576``, or a number with ``K``, ``M``, ``G`` or ``T`` (powers
+    of 1024; ``2G``, ``500M``, ``1.5G``; a trailing ``B`` or ``iB`` is allowed)."""
+
+    name = "size"
+    _FORM = re.compile(r"(\d+(?:\.\d*)?|\.\d+)\s*([kmgt]?)(?:i?b)?", re.IGNORECASE)
+    _UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        if isinstance(value, int):
+            return value
+        match = self._FORM.fullmatch(str(value).strip())
+        if match is None:
+            self.fail(
+                f"{value!r} is not a size: bytes, or a number with K, M, G or T (2G, 500M)",
+                param,
+                ctx,
+            )
+        number, unit = match.groups()
+        size = int(float(number) * self._UNITS[unit.lower()])
+        if size < 1:
+            self.fail(f"{value!r}: the size must be at least 1 byte", param, ctx)
+        return size
+
+
+def _count_option(name: str, field: str, what: str) -> Callable[[F], F]:
+    return click.option(
+        name,
+        field,
+        type=click.IntRange(min=1),
+        default=getattr(DEFAULT_LIMITS, field),
+        show_default=True,
+        metavar="N",
+        help=f"Refuse inputs of more than N {what}.",
+    )
+
+
+#: The resource limits every command that reads input takes (engine/limits.py).
+LIMIT_OPTIONS = (
+    _count_option(
+        "--max-samples", "max_samples", "samples in one stroke file (each stroke and all)"
+    ),
+    _count_option("--max-strokes", "max_strokes", "strokes in one stroke file"),
+    _count_option("--max-frames", "max_frames", "frames in one clip (duration x fps)"),
+    _count_option("--max-joints", "max_joints", "joints in one rig"),
+    click.option(
+        "--max-file-size",
+        "max_file_bytes",
+        type=ByteSize(),
+        default=DEFAULT_LIMITS.max_file_bytes,
+        show_default="2G",
+        metavar="SIZE",
+        help="Refuse input files larger than SIZE: bytes, or with K, M, G or T (500M, 2G).",
+    ),
+)
+
+
+def limit_options(command: F) -> F:
+    """The ``--max-*`` options, handed to ``command`` as one ``limits`` keyword."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        fields = ("max_samples", "max_strokes", "max_frames", "max_joints", "max_file_bytes")
+        limits = Limits(**{name: kwargs.pop(name) for name in fields})
+        return command(*args, limits=limits, **kwargs)
+
+    for option in reversed(LIMIT_OPTIONS):
+        wrapper = option(wrapper)
+    return wrapper  # type: ignore[return-value]
 
 
 def _limits(text: str) -> tuple[float, float] | None:
@@ -205,6 +278,7 @@ def cli() -> None:
 )
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
 @click.option("-v", "--verbose", is_flag=True, help="Also say what the stroke reader skipped.")
+@limit_options
 @reports_errors
 def convert(
     strokes: Path,
@@ -223,6 +297,7 @@ def convert(
     preview: str | None,
     quiet: bool,
     verbose: bool,
+    limits: Limits,
 ) -> None:
     """Animate CHARACTER with the strokes of STROKES and write the result to OUTPUT.
 
@@ -250,6 +325,7 @@ def convert(
         output_format=output_format,
         keep_animations=keep_animations,
         preview=preview,
+        limits=limits,
     )
     if verbose:
         for line in summary.notes:
@@ -287,6 +363,7 @@ def convert(
     help="Also draw a tracing sheet: the rest pose in the view on the canvas, pixel for "
     "pixel, with the canvas frame and the chain ends named (a .png to draw strokes over).",
 )
+@limit_options
 @reports_errors
 def inspect(
     character: Path,
@@ -294,6 +371,7 @@ def inspect(
     canvas: tuple[float, float],
     view: str,
     render_to: Path | None,
+    limits: Limits,
 ) -> None:
     """Show CHARACTER's joint tree, maximal linear chains, rest bounding box and the
     framing of a built-in view (the default view, front, unless --view says)."""
@@ -302,10 +380,10 @@ def inspect(
     if render_to is not None:
         from .inspect import render_tracing_sheet
 
-        line = render_tracing_sheet(character, render_to, canvas=canvas, view=view)
+        line = render_tracing_sheet(character, render_to, canvas=canvas, view=view, limits=limits)
         click.echo(line, err=True)
 
-    description = describe_character(character, canvas=canvas, view=view)
+    description = describe_character(character, canvas=canvas, view=view, limits=limits)
     if as_json:
         import json
 
@@ -327,6 +405,7 @@ def inspect(
 @body_line_option
 @drawing_option
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON document instead of text.")
+@limit_options
 @reports_errors
 def classify(
     strokes: Path,
@@ -335,6 +414,7 @@ def classify(
     body_line: str | None,
     drawing: int | None,
     as_json: bool,
+    limits: Limits,
 ) -> None:
     """Show what each stroke of STROKES is: a key line or a space-time curve (path, bounce,
     roll), its hops, and the cusps (with dwell) and loops found in it; with --character,
@@ -344,7 +424,12 @@ def classify(
     if body_line is not None and character is None:
         raise click.UsageError("--body-line needs --character (body lines are its joints)")
     description = describe_strokes(
-        strokes, character=character, view=view, body_line=body_line, drawing=drawing
+        strokes,
+        character=character,
+        view=view,
+        body_line=body_line,
+        drawing=drawing,
+        limits=limits,
     )
     for line in description["warnings"]:
         click.echo(f"sketchanim: warning: {line}", err=True)
@@ -461,6 +546,7 @@ def _frames(ctx: click.Context, param: click.Parameter, value: str | None) -> An
 @body_line_option
 @drawing_option
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
+@limit_options
 @reports_errors
 def render(
     animation: Path,
@@ -476,6 +562,7 @@ def render(
     body_line: str | None,
     drawing: int | None,
     quiet: bool,
+    limits: Limits,
 ) -> None:
     """Render ANIMATION (any file convert writes, or a character's rest pose) to pictures.
 
@@ -498,6 +585,7 @@ def render(
         character=character,
         body_line=body_line,
         drawing=drawing,
+        limits=limits,
     )
     for line in summary.warnings:
         click.echo(f"sketchanim: warning: {line}", err=True)
@@ -537,8 +625,9 @@ def schema() -> None:
     "height (the largest side of A's rest joint bounding box).",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON.")
+@limit_options
 @reports_errors
-def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool) -> None:
+def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool, limits: Limits) -> None:
     """Compare the animations of A and B (any formats convert writes) by their joints'
     world positions; exit 0 when equal within --tol, 1 when different, 3 when a file
     cannot be read or holds no animation.
@@ -553,7 +642,7 @@ def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool) -> None:
 
     if math.isnan(tolerance):
         raise click.BadParameter("must be a number", param_hint="'--tol'")
-    comparison = run_diff(file_a, file_b, tolerance=tolerance)
+    comparison = run_diff(file_a, file_b, tolerance=tolerance, limits=limits)
     if as_json:
         import json
 

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, UsageError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.options import DEFAULT_FPS
 from sketchanim.engine.overlay import DrawnLine, drawn_lines, key_times, stroke_overlay
 from sketchanim.engine.pipeline import ConvertResult, PlannedLine, plan_lines, resolve_views
@@ -69,17 +70,18 @@ def run_render(
     character: Path | None = None,
     body_line: str | None = None,
     drawing: int | None = None,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> RenderSummary:
     """Render the animation file ``animation`` (or a character's rest pose) to ``output``
-    (a string: a trailing ``/`` says a folder)."""
+    (a string: a trailing ``/`` says a folder), the inputs read within ``limits``."""
     require_render_extra()
     kind = render_output_kind(output, sheet=request.sheet)
     inputs = [(animation, f"the animation {animation}")]
     inputs += [(p, f"the input {p}") for p in (strokes, character) if p is not None]
     refuse_overwriting_inputs(Path(output), inputs)
-    animated, clip = read_animation(animation)
+    animated, clip = read_animation(animation, limits=limits)
     if character is not None:
-        body = read_character(character)
+        body = read_character(character, limits=limits)
         motion = Motion(body.skeleton, clip, animated.skeleton, body.meshes())
         matched = carried_worlds(body.skeleton, animated.skeleton, motion.worlds(np.zeros(1)))[1]
         if matched == 0:
@@ -90,7 +92,9 @@ def run_render(
             )
     else:
         motion = Motion(animated.skeleton, clip, animated.skeleton, animated.meshes())
-    sketch = read_sketch(strokes, drawing=drawing) if strokes is not None else None
+    sketch = None
+    if strokes is not None:
+        sketch = read_sketch(strokes, drawing=drawing, limits=limits)
     return render_motion(
         motion,
         output,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -28,6 +29,7 @@ from .errors import InputError
 from .facing import front_end, looks_along_up, turned_around, yawed_strokes
 from .hop_motion import hop_line
 from .keyframes import interpolate_key_lines
+from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .skeleton import Skeleton, world_matrices
@@ -36,7 +38,7 @@ from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
-from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING, TINY
+from .tolerances import DISTINCT_PARAMETER, GRID_ROUNDING, SAME_KEY_TIME, STRETCH_WARNING, TINY
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
@@ -542,26 +544,45 @@ def refinement_times(
     return np.concatenate(extra) if extra else np.zeros(0)
 
 
-def output_times(lines: Sequence[PlannedLine], fps: float) -> FloatArray:
+def output_times(
+    lines: Sequence[PlannedLine], fps: float, *, limits: Limits = DEFAULT_LIMITS
+) -> FloatArray:
     """Frame times from 0 to the end of the last layer, plus key times off the grid (and the
     start and end of each space-time curve). A sketch that spans no time (one key at 0) is
     held for one frame: two samples, 1/fps apart, since players divide by the duration
-    (three.js's mixer turns a zero-length clip's time into NaN)."""
-    extra = [_key_time(k) for p in lines for k in p.keys]
+    (three.js's mixer turns a zero-length clip's time into NaN).
+
+    The number of frames, duration × fps, is checked against ``limits.max_frames`` before
+    any is made: an InputError located at the stroke that ends last."""
+    extra = [(_key_time(k), k) for p in lines for k in p.keys]
     for planned in lines:
         if planned.curve is not None:
             curve = line_curve(planned)
-            extra += [curve.start, curve.end]
-    marks = np.array(extra)
+            extra += [(curve.start, planned.curve.stroke), (curve.end, planned.curve.stroke)]
+    marks = np.array([t for t, _ in extra])
     end = float(marks.max()) if len(marks) else 0.0
+    if extra:
+        last = max(extra, key=lambda mark: mark[0])[1]
+        check_limit(
+            limits,
+            "max_frames",
+            math.floor(end * fps + GRID_ROUNDING) + 1,  # the grid of sample_times
+            what=f"the clip, {end:.6g} s at {fps:g} fps,",
+            where=last.where,
+        )
     times = sample_times(end, fps, marks)
     return times if len(times) > 1 else np.array([0.0, 1.0 / fps])
 
 
 def convert_sketch(
-    sketch: Sketch, skeleton: Skeleton, options: ConvertOptions | None = None
+    sketch: Sketch,
+    skeleton: Skeleton,
+    options: ConvertOptions | None = None,
+    *,
+    limits: Limits = DEFAULT_LIMITS,
 ) -> ConvertResult:
-    """The whole pipeline: a sketch and a skeleton in, a clip out."""
+    """The whole pipeline: a sketch and a skeleton in, a clip out, of at most
+    ``limits.max_frames`` samples (checked before they are made)."""
     options = options or ConvertOptions()
     fps = options.fps or sketch.fps or DEFAULT_FPS
     views, default_view = resolve_views(sketch, skeleton, options.default_view)
@@ -584,15 +605,15 @@ def convert_sketch(
         lines[0] = dataclasses.replace(lines[0], lead_to=front_end(skeleton, lines[0].line) > 0)
     elif lines and looks_along_up(lines[0].view) and _travels_tail_first(skeleton, lines[0]):
         lines[0] = dataclasses.replace(lines[0], lead_to=front_end(skeleton, lines[0].line) > 0)
-    times = output_times(lines, fps) if lines else np.zeros(1)
+    times = output_times(lines, fps, limits=limits) if lines else np.zeros(1)
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
-    limits = options.stretch_limits if options.stretch != STRETCH_OFF else None
+    held = options.stretch_limits if options.stretch != STRETCH_OFF else None
     dynamic = build_dynamic_lines(
         lines,
         times,
         line_samples=options.line_samples,
-        stretch_limits=limits,
+        stretch_limits=held,
         warnings=warnings,
     )
     # Where the drawing turns the body fast between two frames (a loop dashed off, keys
@@ -602,9 +623,16 @@ def convert_sketch(
         extra = refinement_times(lines, dynamic, times)
         if not len(extra):
             break
+        check_limit(
+            limits,
+            "max_frames",
+            len(times) + len(extra),
+            what=f"the clip, with {len(extra)} samples added where the body turns fast "
+            "between frames,",
+        )
         times = np.union1d(times, extra)
         dynamic = build_dynamic_lines(
-            lines, times, line_samples=options.line_samples, stretch_limits=limits
+            lines, times, line_samples=options.line_samples, stretch_limits=held
         )
     targets = [
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))

@@ -4,13 +4,20 @@ svgelements: USD's import cost is paid only for USD files)."""
 
 from __future__ import annotations
 
-import json
+import functools
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import Sketch
+
+from .files import read_input
+
+T = TypeVar("T")
 
 CHARACTER_SUFFIXES = {
     ".gltf": "gltf",
@@ -39,8 +46,8 @@ OUTPUT_FORMATS = {
 USD_OUTPUTS = ("usda", "usdc", "usd", "usdz")
 
 
-def read_character(path: str | Path) -> Character:
-    """Read a rigged character, chosen by the file's suffix."""
+def read_character(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Character:
+    """Read a rigged character, chosen by the file's suffix, within ``limits``."""
     path = Path(path)
     kind = CHARACTER_SUFFIXES.get(path.suffix.lower())
     if kind is None:
@@ -52,19 +59,32 @@ def read_character(path: str | Path) -> Character:
     if kind == "usd":
         from .usd import read_character_usd
 
-        return read_character_usd(path)
+        return _within(read_character_usd, limits)(path)
     if kind == "bvh":
         from .bvh import read_character_bvh
 
-        return read_character_bvh(path)
+        return _within(read_character_bvh, limits)(path)
     from .gltf import read_character_gltf
 
-    return read_character_gltf(path)
+    return _within(read_character_gltf, limits)(path)
 
 
-def read_sketch(path: str | Path, *, drawing: int | None = None) -> Sketch:
+def _within(reader: Callable[..., T], limits: Limits) -> Callable[..., T]:
+    """``reader`` given ``limits=limits`` when it takes that keyword: each reader checks
+    the limits that concern it, and the character readers learn the keyword one by one."""
+    import inspect
+
+    if "limits" in inspect.signature(reader).parameters:
+        return functools.partial(reader, limits=limits)
+    return reader
+
+
+def read_sketch(
+    path: str | Path, *, drawing: int | None = None, limits: Limits = DEFAULT_LIMITS
+) -> Sketch:
     """Read a stroke file, chosen by its suffix (and, for ``.json``, by its content: a
-    sketchanim stroke file is an object, Quick, Draw! data a drawing or a list of them).
+    sketchanim stroke file is an object, Quick, Draw! data a drawing or a list of them),
+    within ``limits`` (the file's size, its strokes and their samples).
 
     ``drawing`` picks a drawing of a Quick, Draw! file (default the first).
     """
@@ -76,40 +96,54 @@ def read_sketch(path: str | Path, *, drawing: int | None = None) -> Sketch:
             f"sketchanim reads {', '.join(sorted(SKETCH_SUFFIXES))}",
             file=str(path),
         )
-    if kind == "json" and _is_quickdraw_json(path):
-        kind = "quickdraw"
+    if kind == "json":
+        # One read: what the file holds decides which reader decodes it.
+        return read_input(
+            path,
+            lambda data: _decode_json_strokes(data, drawing, limits),
+            limit=limits.max_file_bytes,
+        )
     if drawing is not None and kind != "quickdraw":
         raise InputError("--drawing picks a drawing of a Quick, Draw! file", file=str(path))
     if kind == "svg":
         from .strokes_svg import read_sketch_svg
 
-        return read_sketch_svg(path)
+        return read_sketch_svg(path, limits=limits)
     if kind == "inkml":
         from .strokes_inkml import read_sketch_inkml
 
-        return read_sketch_inkml(path)
-    if kind == "quickdraw":
-        from .strokes_quickdraw import read_sketch_quickdraw
+        return read_sketch_inkml(path, limits=limits)
+    from .strokes_quickdraw import read_sketch_quickdraw
 
-        return read_sketch_quickdraw(path, drawing=drawing or 0)
-    from .strokes_json import read_sketch_json
-
-    return read_sketch_json(path)
+    return read_sketch_quickdraw(path, drawing=drawing or 0, limits=limits)
 
 
-def _is_quickdraw_json(path: Path) -> bool:
-    """A ``.json`` file holding Quick, Draw! raw data (a drawing, or a list of them)."""
-    try:
-        with path.open("rb") as handle:
-            head = handle.read(4096).lstrip()
-    except OSError:
-        return False
+def _decode_json_strokes(data: bytes, drawing: int | None, limits: Limits) -> Sketch:
+    """A ``.json`` file's strokes: a sketchanim stroke file, or Quick, Draw! raw data."""
+    if _is_quickdraw_json(data):
+        from .strokes_quickdraw import decode_sketch_quickdraw
+
+        return decode_sketch_quickdraw(data, drawing=drawing or 0, limits=limits)
+    if drawing is not None:
+        raise InputError("--drawing picks a drawing of a Quick, Draw! file")
+    from .strokes_json import decode_sketch_json
+
+    return decode_sketch_json(data, limits=limits)
+
+
+def _is_quickdraw_json(data: bytes) -> bool:
+    """JSON holding Quick, Draw! raw data (a drawing, or a list of them)."""
+    head = data[:4096].lstrip()
+    if head.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte order mark
+        head = head[3:].lstrip()
     if head.startswith(b"["):
         return True
     if head.startswith(b"{") and b'"drawing"' in head and b"sketchanim.strokes" not in head:
+        from .stroke_fields import parse_json
+
         try:
-            document = json.loads(path.read_bytes())
-        except (OSError, ValueError):
+            document: Any = parse_json(data.decode("utf-8-sig"))
+        except (InputError, ValueError):  # JSONDecodeError and UnicodeDecodeError too
             return False
         return isinstance(document, dict) and "drawing" in document and "format" not in document
     return False
@@ -188,7 +222,9 @@ def write_clip(
     raise OutputError(f"unknown output format {output!r}", file=str(path))
 
 
-def read_animation(path: str | Path, *, animation: int = 0) -> tuple[Character, Clip | None]:
+def read_animation(
+    path: str | Path, *, animation: int = 0, limits: Limits = DEFAULT_LIMITS
+) -> tuple[Character, Clip | None]:
     """The character a file holds (as :func:`read_character` reads it) and its animation,
     on that character's skeleton in the engine's frame (+Y up, metres; ``joint_names ==
     character.skeleton.names``), or None when the file holds no animation.
@@ -200,16 +236,17 @@ def read_animation(path: str | Path, *, animation: int = 0) -> tuple[Character, 
       has a MOTION section, so that is how a BVH says "no animation").
 
     ``animation`` picks among a glTF file's animations; USD and BVH hold one (any other
-    index is an InputError). Errors are :class:`InputError` naming the file.
+    index is an InputError). Errors are :class:`InputError` naming the file; ``limits``
+    bound what the file may ask for.
     """
     path = Path(path)
-    character = read_character(path)
+    character = read_character(path, limits=limits)
     kind = CHARACTER_SUFFIXES[path.suffix.lower()]
     try:
         if kind == "gltf":
             from .gltf_animation import animation_clip_gltf
 
-            return character, animation_clip_gltf(character, animation)
+            return character, _within(animation_clip_gltf, limits)(character, animation)
         if animation != 0:
             raise InputError(f"has one animation (index 0), not {animation!r}")
         if kind == "usd":
@@ -218,12 +255,12 @@ def read_animation(path: str | Path, *, animation: int = 0) -> tuple[Character, 
             source = character.source
             if not isinstance(source, UsdSource) or source.animation_path is None:
                 return character, None
-            return character, animation_clip_usd(character, path)
+            return character, _within(animation_clip_usd, limits)(character, path)
         from .bvh import BvhSource, motion_clip_bvh
 
         source = character.source
         if not isinstance(source, BvhSource) or source.n_frames == 0:
             return character, None
-        return character, motion_clip_bvh(character)
+        return character, _within(motion_clip_bvh, limits)(character)
     except InputError as err:
         raise err.located(file=str(path)) from None
