@@ -169,11 +169,11 @@ def decode_sketch_inkml(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -
     samples = []
     clock = 0.0
     for stroke_id, where, trace_format, values in decoded:
-        points, times, pressure = _samples(values, trace_format, origin, clock, where)
+        with np.errstate(all="ignore"):  # device values of 1e300 in inches: refused just below
+            points, times, pressure = _samples(values, trace_format, origin, clock, where)
+        check_samples(points, times, partial(_where_point, where), pressure)
         samples.append((stroke_id, where, points, times, pressure))
         clock = float(times[-1])
-    for _, where, points, times, pressure in samples:
-        check_samples(points, times, partial(_where_point, where), pressure)
     canvas, shift = padded_canvas([points for _, _, points, _, _ in samples])
     strokes = tuple(
         Stroke(

@@ -50,6 +50,7 @@ from sketchanim.engine.sketch import FloatArray, Sketch, Stroke
 from .files import read_input
 from .stroke_fields import (
     FIELDS,
+    MAX_COORDINATE_PX,
     SampleCount,
     check_samples,
     check_stroke_count,
@@ -123,14 +124,20 @@ def decode_sketch_svg(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> 
         ``notes`` on what was passed over.
     """
     root = parse_xml(data)
-    if _local(root.tag) != "svg":
-        raise InputError(f"is not an SVG document (the root element is <{_local(root.tag)}>)")
+    if root.tag not in (f"{SVG_NS}svg", "svg"):
+        namespace = root.tag[1:].partition("}")[0] if root.tag.startswith("{") else ""
+        inside = f" in the namespace {namespace!r}" if namespace else ""
+        raise InputError(
+            f"is not an SVG document (the root element is <{_local(root.tag)}>{inside})"
+        )
     outlines = _read_outlines(root)
     _check_copies(root, limits)
     try:
         document = se.SVG.parse(io.BytesIO(ET.tostring(root)), on_error="raise", reify=False)
     except (ValueError, TypeError, ArithmeticError, LookupError) as err:
         raise InputError(f"cannot be read as SVG ({type(err).__name__}: {err})") from None
+    if not isinstance(document, se.SVG):
+        raise InputError("is not an SVG document (svgelements finds no <svg> at its root)")
     canvas, to_canvas = _canvas(document)
 
     strokes: list[Stroke] = []
@@ -230,6 +237,11 @@ def _read_outlines(root: ET.Element) -> list[Outline | None]:
     return outlines
 
 
+def _shown(text: Any) -> Any:
+    """Attribute text as a message quotes it: at most 40 characters."""
+    return text if not isinstance(text, str) or len(text) <= 40 else text[:37] + "..."
+
+
 def _describe(element: ET.Element, tag: str) -> str:
     """An element as a message names it before svgelements has numbered it: by its id, else
     by the start of its geometry."""
@@ -239,7 +251,7 @@ def _describe(element: ET.Element, tag: str) -> str:
     text = element.get(attribute)
     if text is None:
         return f"<{tag}>"
-    return f"<{tag} {attribute}='{text if len(text) <= 40 else text[:37] + '...'}'>"
+    return f"<{tag} {attribute}='{_shown(text)}'>"
 
 
 #: Elements whose content is drawn only where a ``<use>`` (or a reference) names it.
@@ -344,22 +356,37 @@ def _placed(
 
 
 def _canvas(document: se.SVG) -> tuple[tuple[float, float], se.Matrix]:
-    """The canvas size and the matrix from svgelements' viewport pixels to canvas pixels."""
+    """The canvas size and the matrix from svgelements' viewport pixels to canvas pixels.
+
+    The viewBox and the width and height are within :data:`MAX_COORDINATE_PX` (a viewBox
+    of 1e219 makes a viewport transform of no size, which cannot be undone)."""
     viewbox = document.viewbox
+    bound = MAX_COORDINATE_PX
     if viewbox is not None:
         sizes = (viewbox.x, viewbox.y, viewbox.width, viewbox.height)
         if any(v is None for v in sizes) or not (viewbox.width > 0 and viewbox.height > 0):
             raise InputError(
                 "the viewBox must be 'min-x min-y width height' with a positive width and "
-                f"height (got {document.values.get(se.SVG_ATTR_VIEWBOX)!r})",
+                f"height (got {_shown(document.values.get(se.SVG_ATTR_VIEWBOX))!r})",
+                where="<svg>",
+            )
+        if not max(abs(float(v)) for v in sizes) <= bound:
+            raise InputError(
+                f"the viewBox must be within ±{bound:g} "
+                f"(got {_shown(document.values.get(se.SVG_ATTR_VIEWBOX))!r})",
                 where="<svg>",
             )
     if not (document.width > 0 and document.height > 0):
         raise InputError("the <svg> width and height must be positive", where="<svg>")
+    if not (document.width <= bound and document.height <= bound):
+        raise InputError(f"the <svg> width and height must be at most {bound:g} px", where="<svg>")
     if viewbox is None:
         return (float(document.width), float(document.height)), se.Matrix()
     # svgelements maps the viewBox onto the viewport; undo that, keeping user units.
-    to_canvas = ~se.Matrix(document.viewbox_transform) * se.Matrix.translate(-viewbox.x, -viewbox.y)
+    viewport = se.Matrix(document.viewbox_transform)
+    if not abs(viewport.a * viewport.d - viewport.b * viewport.c) > 0:
+        raise InputError("the viewBox and the viewport size give no area to draw in", where="<svg>")
+    to_canvas = ~viewport * se.Matrix.translate(-viewbox.x, -viewbox.y)
     return (float(viewbox.width), float(viewbox.height)), to_canvas
 
 
