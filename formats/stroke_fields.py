@@ -210,7 +210,7 @@ def _smooth(value: Any, where: str, text: bool) -> int:
         return 1 if value else 0
     if (isinstance(value, int) or value == math.inf) and value >= 1:
         if value > MAX_SMOOTH_SEGMENTS:
-            shown = f"{value:.3g}" if value == math.inf or value >= 1e15 else str(value)
+            shown = "an unbounded number of" if value == math.inf else str(value)
             raise InputError(
                 f"smooth asks for {shown} Hermite segments; a smoothed stroke takes at most "
                 f"{MAX_SMOOTH_SEGMENTS} (the fit is made against {FIT_SAMPLES} points along "
@@ -278,7 +278,7 @@ class SampleCount:
             self.limits,
             "max_samples",
             self.total + n_samples,
-            what="the file's strokes up to this one",
+            what="with the strokes before it, the file",
             where=where,
         )
 
