@@ -29,9 +29,8 @@ from sketchanim.engine.sketch import FloatArray
 
 from .stroke_fields import MAX_COORDINATE_PX
 
-# Segment kinds.
+# Segment kinds: the curves are those from QUADRATIC on.
 MOVE, LINE, CLOSE, QUADRATIC, CUBIC, ARC = range(6)
-CURVES = (QUADRATIC, CUBIC, ARC)  # the kinds from QUADRATIC on
 
 #: Dense parameter steps per sample, for the table that inverts a curve's arc length.
 ARC_STEPS_PER_SAMPLE = 16
@@ -331,7 +330,7 @@ class Placed:
                 self.arcs = _ArcSet(local_starts, outline)
                 kinds = np.where((kinds == ARC) & self.arcs.straight, np.int8(LINE), kinds)
             self.kinds = kinds.astype(np.int8)
-            self.curves = np.flatnonzero(self.kinds >= QUADRATIC)  # the curve kinds
+            self.curves = np.flatnonzero(self.kinds >= QUADRATIC)
             finite = np.isfinite(self.ends).all() and np.isfinite(self.linear).all()
             self.estimates = self.bounds = np.zeros(0)
             if len(self.curves):
@@ -477,22 +476,19 @@ class Placed:
 
     def _evaluate(self, which: NDArray[np.int64], t: FloatArray) -> FloatArray:
         """Canvas points of curves ``which`` (segment indices) at parameters ``t``."""
-        out = np.empty((len(t), 2))
-        arc = self.kinds[which] == ARC
         if self.arcs is None:
-            arc[:] = False
-        elif arc.all():
-            return self.to_canvas(self.arcs.at(which, t))
-        if self.arcs is not None and arc.any():
-            out[arc] = self.to_canvas(self.arcs.at(which[arc], t[arc]))
-            bezier = ~arc
-            which, t = which[bezier], t[bezier]
-        else:
-            bezier = slice(None)
+            return self._bezier(which, t)
+        arc = self.kinds[which] == ARC
+        out = np.empty((len(t), 2))
+        out[arc] = self.to_canvas(self.arcs.at(which[arc], t[arc]))
+        out[~arc] = self._bezier(which[~arc], t[~arc])
+        return out
+
+    def _bezier(self, which: NDArray[np.int64], t: FloatArray) -> FloatArray:
+        """Canvas points of Béziers ``which`` at ``t``, by Horner's rule on the power basis."""
         a, b, c, d = (k[which] for k in self.coefficients)
         u = t[:, None]
-        out[bezier] = ((a * u + b) * u + c) * u + d
-        return out
+        return np.asarray(((a * u + b) * u + c) * u + d, dtype=np.float64)
 
 
 class _ArcSet:
