@@ -228,14 +228,14 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "LookupError at formats/strokes_inkml.py:110 -> xml/etree/ElementTree.py:1338",
+        "",  # was LookupError at formats/strokes_inkml.py:110 -> xml/etree/ElementTree.py:1338
     ),
     "fuzz_inkml_MemoryError_analysis_562.inkml": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "MemoryError at engine/analysis.py:562 (a coordinate of 1e39: 20 s, then 274 MiB to "
-        "490 GiB asked for, by the memory left)",
+        "",  # was MemoryError at engine/analysis.py:562 (a coordinate of 1e39: 20 s, then
+        # 274 MiB to 490 GiB asked for, by the memory left)
         may_convert=True,
         isolate=True,
     ),
@@ -249,7 +249,7 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/humanoid.glb",
         ".usda",
-        "RuntimeWarning at formats/usd.py:606",
+        "",  # was RuntimeWarning at formats/usd.py:606
     ),
     "fuzz_quickdraw_RuntimeWarning_analysis_228.json": Case(
         "sketch",
@@ -261,19 +261,19 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/lamp.glb",
         ".bvh",
-        "RuntimeWarning at engine/body_line.py:443 -> numpy/linalg/_linalg.py:2804",
+        "",  # was RuntimeWarning at engine/body_line.py:443 -> numpy/linalg/_linalg.py:2804
     ),
     "fuzz_quickdraw_RuntimeWarning_strokes_49.ndjson": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "RuntimeWarning at engine/strokes.py:49 -> numpy/linalg/_linalg.py:2804",
+        "",  # was RuntimeWarning at engine/strokes.py:49 -> numpy/linalg/_linalg.py:2804
     ),
     "fuzz_quickdraw_RuntimeWarning_view_78.ndjson": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "RuntimeWarning at engine/view.py:78 -> numpy/linalg/_linalg.py:2768",
+        "",  # was RuntimeWarning at engine/view.py:78 -> numpy/linalg/_linalg.py:2768
     ),
     "fuzz_quickdraw_ValueError_hop_motion_499.ndjson": Case(
         "sketch",
@@ -286,31 +286,31 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/humanoid.glb",
         ".usda",
-        "LookupError at formats/strokes_svg.py:92 -> xml/etree/ElementTree.py:1292",
+        "",  # was LookupError at formats/strokes_svg.py:92 -> xml/etree/ElementTree.py:1292
     ),
     "fuzz_svg_MemoryError_strokes_svg_321.svg": Case(
         "sketch",
         "fixtures/humanoid.glb",
         ".gltf",
-        "MemoryError at formats/strokes_svg.py:321 -> numpy/_core/function_base.py:142",
+        "",  # was MemoryError at formats/strokes_svg.py:321 -> numpy/_core/function_base.py:142
     ),
     "fuzz_svg_RuntimeWarning_strokes_svg_320.svg": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".bvh",
-        "RuntimeWarning at formats/strokes_svg.py:320 -> svgelements/svgelements.py:4791",
+        "",  # was RuntimeWarning at formats/strokes_svg.py:320 -> svgelements/svgelements.py:4791
     ),
     "fuzz_svg_RuntimeWarning_strokes_svg_323.svg": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".gltf",
-        "RuntimeWarning at formats/strokes_svg.py:323 -> numpy/linalg/_linalg.py:2804",
+        "",  # was RuntimeWarning at formats/strokes_svg.py:323 -> numpy/linalg/_linalg.py:2804
     ),
     "fuzz_svg_ValueError_strokes_svg_321.svg": Case(
         "sketch",
         "fixtures/lamp.glb",
         ".gltf",
-        "ValueError at formats/strokes_svg.py:321 -> numpy/_core/function_base.py:142",
+        "",  # was ValueError at formats/strokes_svg.py:321 -> numpy/_core/function_base.py:142
     ),
     "fuzz_svg_memory_runaway.svg": Case(
         "sketch",

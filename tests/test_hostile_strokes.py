@@ -148,16 +148,12 @@ def test_every_kept_strokes_file_is_tested():
     assert kept == sorted(name for name, _ in [*KEPT, *READABLE, *ENGINE_CRASHES])
 
 
-# Found by the byte-mutation fuzz loop: valid stroke files whose conversion crashes in the
-# engine, outside this branch's files. Strict: the mark must go when the engine is fixed.
+# Found by the byte-mutation fuzz loop: valid stroke files whose conversion crashed in the
+# engine (a roll's time warp handed PCHIP times that did not increase when two samples of
+# a roll spike to the canvas edge: ValueError, exit 1).
 ENGINE_CRASHES = [("strokes_fuzz_spike_roll.json", "worm.glb")]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="engine/hop_motion.py _roll_path: PchipInterpolator gets times that do not "
-    "increase when two samples of a roll spike to the canvas edge (ValueError, exit 1)",
-)
 @pytest.mark.parametrize("name, character", ENGINE_CRASHES, ids=[n for n, _ in ENGINE_CRASHES])
 def test_fuzzed_strokes_convert_or_are_refused(name, character, tmp_path):
     args = [str(BAD / name), "-c", str(FIXTURES / "characters" / character)]
