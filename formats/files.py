@@ -15,45 +15,107 @@ symlinks):
 
 A library that writes by file name (usd-core) gets a temporary path from
 :func:`atomic_target`; for a device, a FIFO or standard output that path lies in a private
-temporary folder and its bytes are copied to the destination afterwards.
+temporary folder and its bytes are copied to the destination afterwards. A temporary
+sibling is hidden (``.out.bvh.k2j4x.part``) and, unless a library needs the real suffix to
+pick its format, ends in ``.part``, so that no tool watching the folder for ``*.usdc`` or
+``*.bvh`` takes it for an output. It is made with SIGINT and SIGTERM held back, so an
+interrupt cannot fall between making it and arranging its removal.
+
+Inputs (:func:`read_input`) are read only within :class:`~sketchanim.engine.limits.Limits`'
+file size, from a regular file or a pipe: a character device (``/dev/zero``, a terminal)
+is refused before anything is read.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
+import signal
 import stat
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, TypeVar
 
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 
 T = TypeVar("T")
 
 STDOUT_NAME = "<stdout>"  # how errors name standard output
+#: The largest magnitude a coordinate (metres), angle (degrees) or scale factor read from a
+#: character file may have: far beyond any real rig (10⁶ km), yet small enough that squared
+#: lengths and products of transforms stay finite in float64 (no overflow to infinity).
+MAX_MAGNITUDE = 1e9
+_READ_CHUNK = 1 << 20
 
 
-def read_input(path: str | os.PathLike[str], decode: Callable[[bytes], T]) -> T:
+def read_input(
+    path: str | os.PathLike[str],
+    decode: Callable[[bytes], T],
+    *,
+    limits: Limits = DEFAULT_LIMITS,
+) -> T:
     """Read ``path`` and decode its bytes; every InputError (exit status 3) names the file:
-    ``no such file``, ``cannot read: …``, or whatever ``decode`` finds wrong."""
+    ``no such file``, ``cannot read: …``, a file larger than ``limits.max_file_bytes``
+    (checked before reading it, or while reading a pipe), a character device, or whatever
+    ``decode`` finds wrong."""
     where = str(path)
     try:
-        data = Path(path).read_bytes()
+        with open(path, "rb") as handle:
+            data = _read_within(handle, limits)
     except FileNotFoundError:
         raise InputError("no such file", file=where) from None
     except IsADirectoryError:
         raise InputError("is a folder, not a file", file=where) from None
     except OSError as err:
         raise InputError(f"cannot read: {err.strerror}", file=where) from None
+    except InputError as err:
+        raise err.located(file=where) from None
     try:
         return decode(data)
     except InputError as err:
         raise err.located(file=where) from None
+
+
+def check_input_file(path: str | os.PathLike[str], limits: Limits = DEFAULT_LIMITS) -> None:
+    """Refuse, before a library opens it by name, an input that is not a regular file or is
+    larger than ``limits.max_file_bytes`` (InputError naming the file)."""
+    where = str(path)
+    try:
+        info = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        raise InputError("no such file", file=where) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", file=where) from None
+    if stat.S_ISDIR(info.st_mode):
+        raise InputError("is a folder, not a file", file=where)
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError("is not a regular file", file=where)
+    check_limit(limits, "max_file_bytes", info.st_size, what="the file")
+
+
+def _read_within(handle: BinaryIO, limits: Limits) -> bytes:
+    """All of ``handle``'s bytes, refusing more than ``limits.max_file_bytes``: a regular
+    file by its size before reading, a pipe as the bytes come; a device never."""
+    info = os.fstat(handle.fileno())
+    if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode):
+        raise InputError("is a device, not a file")
+    if stat.S_ISREG(info.st_mode):
+        check_limit(limits, "max_file_bytes", info.st_size, what="the file")
+        return handle.read()
+    chunks = []
+    total = 0
+    while chunk := handle.read(_READ_CHUNK):
+        total += len(chunk)
+        check_limit(limits, "max_file_bytes", total, what="the input")
+        chunks.append(chunk)
+    return b"".join(chunks)
 
 
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
@@ -65,29 +127,42 @@ def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
         return False
 
 
-def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
+def write_atomically(path: str | os.PathLike[str], data: bytes | Iterable[bytes]) -> None:
     """Write ``data`` to ``path``, whole or not at all (see the module docstring for
     symlinks, devices and FIFOs).
+
+    ``data`` is the file's bytes or an iterable of its pieces, written as they come (so a
+    writer need not hold a large file in memory; an exception the iterable raises removes
+    the temporary file like any other failure).
 
     Raises :class:`OutputError` (exit status 4) naming the path when its folder does not
     exist, it is a folder, or it cannot be written.
     """
     where = str(path)
+    pieces = [data] if isinstance(data, bytes | bytearray | memoryview) else data
+
+    def write(handle: BinaryIO) -> None:
+        for piece in pieces:
+            handle.write(piece)
+
     destination = _destination(path)
     if destination.direct:
-        _write_direct(destination.path, where, lambda handle: handle.write(data))
+        _write_direct(destination.path, where, write)
         return
-    with _temporary_sibling(destination, where, suffix=".part") as tmp:
-        tmp.write_bytes(data)
+    with _temporary_sibling(destination, where, suffix=".part") as tmp, tmp.open("wb") as handle:
+        write(handle)
 
 
 @contextlib.contextmanager
-def atomic_target(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """A temporary path (with ``path``'s suffix) for a library that writes files by name;
-    its file becomes ``path`` when the block succeeds and is removed when it fails or is
-    interrupted. OutputError (exit status 4) when the output cannot be written."""
+def atomic_target(path: str | os.PathLike[str], *, suffix: str | None = None) -> Iterator[Path]:
+    """A temporary path for a library that writes files by name; its file becomes ``path``
+    when the block succeeds and is removed when it fails or is interrupted. OutputError
+    (exit status 4) when the output cannot be written.
+
+    The temporary path ends in ``suffix`` (default ``path``'s own, for a library that picks
+    its format by the suffix; ``".part"`` where the library can be told the format)."""
     where = str(path)
-    suffix = Path(path).suffix
+    suffix = Path(path).suffix if suffix is None else suffix
     destination = _destination(path)
     if destination.direct:
         with _private_file(suffix, where) as tmp:
@@ -161,21 +236,64 @@ def _temporary_sibling(destination: _Destination, where: str, *, suffix: str) ->
     will have; renamed onto it after the block, removed if the block raises anything
     (an error, KeyboardInterrupt, the CLI's SIGTERM exception)."""
     target = destination.path
+    with _signals_held():
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
+            os.close(fd)
+        except OSError as err:
+            raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+        tmp = Path(name)
+        try:
+            with _signals_released():
+                yield tmp
+            _give_permissions(tmp, destination.existing)
+            os.replace(tmp, target)
+        except OSError as err:
+            raise OutputError(_write_failure(err, target.parent), file=where) from None
+        finally:
+            with contextlib.suppress(FileNotFoundError, NotADirectoryError):
+                os.unlink(tmp)
+
+
+def _write_failure(err: OSError, folder: Path) -> str:
+    """The one line saying why an output could not be written."""
+    if err.errno in (errno.ENOENT, errno.ENOTDIR) and not folder.is_dir():
+        return f"cannot write output: folder {str(folder)!r} vanished during the write"
+    return f"cannot write output: {err.strerror or err}"
+
+
+_HELD = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (delivered when the block ends), so that a temporary
+    file is never made without the ``finally`` that removes it being in place. Only the
+    main thread runs Python's signal handlers; elsewhere this does nothing."""
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = mask(signal.SIG_BLOCK, _HELD)
     try:
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-        os.close(fd)
-    except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
-    tmp = Path(name)
-    try:
-        yield tmp
-        _give_permissions(tmp, destination.existing)
-        os.replace(tmp, target)
-    except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+        yield
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        mask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def _signals_released() -> Iterator[None]:
+    """Within :func:`_signals_held`, the signals delivered again (the long write itself
+    stays interruptible), held back once more for the rename and cleanup."""
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask(signal.SIG_UNBLOCK, _HELD)
+    try:
+        yield
+    finally:
+        mask(signal.SIG_BLOCK, _HELD)
 
 
 def _give_permissions(tmp: Path, existing: os.stat_result | None) -> None:
@@ -198,21 +316,31 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
+def private_folder(where: str) -> Iterator[Path]:
+    """A new private temporary folder, removed with everything in it however the block
+    ends (an OSError inside is an OutputError naming ``where``, the output)."""
+    with _signals_held():
+        try:
+            folder = tempfile.mkdtemp(prefix="sketchanim-")
+        except OSError as err:
+            raise OutputError(
+                f"cannot write output: no temporary folder: {err.strerror}", file=where
+            ) from None
+        try:
+            with _signals_released():
+                yield Path(folder)
+        except OSError as err:
+            raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextlib.contextmanager
 def _private_file(suffix: str, where: str) -> Iterator[Path]:
     """A path in a new private temporary folder, removed with the folder however the block
     ends."""
-    try:
-        folder = tempfile.mkdtemp(prefix="sketchanim-")
-    except OSError as err:
-        raise OutputError(
-            f"cannot write output: no temporary folder: {err.strerror}", file=where
-        ) from None
-    try:
-        yield Path(folder) / f"output{suffix}"
-    except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
+    with private_folder(where) as folder:
+        yield folder / f"output{suffix}"
 
 
 def _write_direct(path: Path, where: str, write: Callable[[BinaryIO], object]) -> None:
