@@ -40,10 +40,8 @@ import contextlib
 import functools
 import os
 import re
-import shutil
 import stat
 import struct
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +52,7 @@ from numpy.typing import NDArray
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 from sketchanim.engine.mesh import MeshSet
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.transforms import (
@@ -62,13 +61,22 @@ from sketchanim.engine.transforms import (
     trs_to_matrices,
 )
 
-from .files import atomic_target
+from .files import MAX_MAGNITUDE, atomic_target, private_folder
 from .usd_material import NO_TEXTURES_WARNING, AssetFile
+from .usd_stage import new_layer, non_finite_value, open_stage, save_layer, usd_calls
 
 FloatArray = NDArray[np.float64]
 
 WRITE_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 ANIMATION_NAME = "SketchanimAnimation"
+#: The highest ``timeCodesPerSecond`` an animation is read at (the highest ``--fps``).
+MAX_TIME_CODES_PER_SECOND = 10000.0
+#: SkelAnimation ``scales`` are half floats: the largest finite one, and the smallest one
+#: above zero (a smaller scale rounds to zero: a singular joint).
+HALF_MAX = 65504.0
+HALF_SUBNORMAL = 2.0**-24
+#: Frames the writer computes and authors at once.
+FRAME_CHUNK = 1024
 
 
 @dataclass
@@ -127,27 +135,23 @@ def axis_correction(up_axis: str, meters_per_unit: float) -> FloatArray:
 # reading --------------------------------------------------------------------------------
 
 
-def read_character_usd(path: str | Path) -> Character:
-    """Read the first UsdSkel ``Skeleton`` of a ``.usd``/``.usda``/``.usdc``/``.usdz``."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("no such file", file=str(path))
-    from pxr import Tf, Usd
+def read_character_usd(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Character:
+    """Read the first UsdSkel ``Skeleton`` of a ``.usd``/``.usda``/``.usdc``/``.usdz``.
 
+    The file and every layer it composes are checked before usd-core opens them
+    (:func:`.usd_stage.open_stage`); the skeleton's arrays are checked before they are
+    used (:func:`_skeleton_arrays`), its joints against ``limits.max_joints``. Every failure
+    is an InputError naming the file and the prim (and joint)."""
+    path = Path(path)
+    stage = open_stage(path, limits)
     try:
-        stage = Usd.Stage.Open(str(path))
-    except Tf.ErrorException as err:
-        first = str(err).strip().splitlines()[-1] if str(err).strip() else "unreadable"
-        raise InputError(f"is not a valid USD file: {first.strip()}", file=str(path)) from None
-    if stage is None:
-        raise InputError("is not a valid USD file", file=str(path))
-    try:
-        return _character_from_stage(stage, path)
+        with usd_calls(InputError, file=str(path)):
+            return _character_from_stage(stage, path, limits)
     except InputError as err:
         raise err.located(file=str(path)) from None
 
 
-def _character_from_stage(stage: Any, path: Path) -> Character:
+def _character_from_stage(stage: Any, path: Path, limits: Limits) -> Character:
     from pxr import Usd, UsdGeom, UsdSkel
 
     skeleton_prim = next(
@@ -158,46 +162,49 @@ def _character_from_stage(stage: Any, path: Path) -> Character:
         raise InputError("has no UsdSkel Skeleton; sketchanim needs a rigged character")
     skel = UsdSkel.Skeleton(skeleton_prim)
     where = f"Skeleton {skeleton_prim.GetPath()}"
-    tokens = [str(t) for t in (skel.GetJointsAttr().Get() or [])]
-    if not tokens:
-        raise InputError(f"{where} has no joints")
-    topology = UsdSkel.Topology(tokens)
-    valid, reason = topology.Validate()
-    if not valid:
-        raise InputError(f"{where}: {reason}")
-    parents = np.array(topology.GetParentIndices(), dtype=np.int64)
-    if np.any(parents >= np.arange(len(parents))):
-        raise InputError(f"{where}: its joints do not list parents before children")
-
-    rest = skel.GetRestTransformsAttr().Get()
-    bind = skel.GetBindTransformsAttr().Get()
+    tokens, parents, rest, bind = _skeleton_arrays(skel, where, limits)
+    names = _joint_names(tokens)
     n = len(tokens)
-    if rest is not None and len(rest) == n:
-        local = _from_gf(rest)
-    elif bind is not None and len(bind) == n:
-        world_bind = _from_gf(bind)
-        local = np.empty_like(world_bind)
+    if rest is not None:
+        local = rest
+    elif bind is not None:
+        local = np.empty_like(bind)
         for j, p in enumerate(parents):
-            local[j] = world_bind[j] if p < 0 else np.linalg.inv(world_bind[p]) @ world_bind[j]
+            local[j] = bind[j] if p < 0 else np.linalg.inv(bind[p]) @ bind[j]
     else:
         raise InputError(
             f"{where} has neither restTransforms nor bindTransforms for its {n} joints"
         )
-    if not np.all(np.isfinite(local)):
-        raise InputError(f"{where} has a non-finite rest transform")
 
     up = str(UsdGeom.GetStageUpAxis(stage))
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if up not in ("Y", "Z"):
+        raise InputError(f'its upAxis {up!r} is neither "Y" nor "Z"')
+    if not (np.isfinite(mpu) and 1 / MAX_MAGNITUDE <= mpu <= MAX_MAGNITUDE):
+        raise InputError(f"its metersPerUnit {mpu:g} is not a positive length")
     fix = axis_correction(up, mpu)
     skel_world = _from_gf(
         [UsdGeom.Xformable(skeleton_prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())]
     )[0]
+    problem = _transform_problem(skel_world[None])
+    if problem is not None:
+        raise InputError(
+            f"{where}: its world transform (its xformOps and its ancestors') {problem[1]}"
+        )
     pre = np.tile(np.eye(4), (n, 1, 1))
     pre[parents < 0] = fix @ skel_world
-    t, r, s = decompose_matrices(pre @ local)
+    engine_rest = pre @ local
+    problem = _transform_problem(engine_rest)
+    if problem is not None:
+        joint, text = problem
+        what = "restTransforms" if rest is not None else "bindTransforms"
+        raise InputError(
+            f"{where}: joint {names[joint]!r}: its rest transform (from {what}, in metres) {text}"
+        )
+    t, r, s = decompose_matrices(engine_rest)
 
     skeleton = Skeleton(
-        names=tuple(_joint_names(tokens)),
+        names=tuple(names),
         parents=parents,
         translations=t,
         rotations=r,
@@ -221,9 +228,10 @@ def _character_from_stage(stage: Any, path: Path) -> Character:
         from .usd_mesh import read_usd_meshes
 
         try:
-            return read_usd_meshes(
-                stage, source.skeleton_path, tokens, fold, fix, MaterialReader(path)
-            )
+            with usd_calls(InputError, file=str(path)):
+                return read_usd_meshes(
+                    stage, source.skeleton_path, tokens, fold, fix, MaterialReader(path)
+                )
         except InputError as err:
             raise err.located(file=str(path)) from None
 
@@ -235,6 +243,121 @@ def _character_from_stage(stage: Any, path: Path) -> Character:
         mesh_loader=functools.cache(load_meshes),
         source_files=_layer_files(stage, path),
     )
+
+
+def _skeleton_arrays(
+    skel: Any, where: str, limits: Limits
+) -> tuple[list[str], NDArray[np.int64], FloatArray | None, FloatArray | None]:
+    """A Skeleton's ``joints`` (token[], valid joint paths, no repeats, at most
+    ``limits.max_joints``), its parent indices (UsdSkel's topology: a joint's parent is
+    its nearest listed ancestor; parents first), and its ``restTransforms`` and
+    ``bindTransforms`` as column-vector matrices ``(J, 4, 4)`` (None where unauthored):
+    matrix4d[] as long as the joints, finite, affine, not singular. ``jointNames``, when
+    authored, is a token[] as long as the joints too."""
+    from pxr import Sdf, UsdSkel
+
+    attr = skel.GetJointsAttr()
+    if not attr.HasAuthoredValue():
+        raise InputError(f"{where} has no joints")
+    _check_type(attr, Sdf.ValueTypeNames.TokenArray, where)
+    value = attr.Get()
+    check_limit(limits, "max_joints", len(value), what=f"{where}.joints")
+    tokens = [str(t) for t in value]
+    if not tokens:
+        raise InputError(f"{where} has no joints")
+    first: dict[str, int] = {}
+    for j, token in enumerate(tokens):
+        if not _is_joint_path(token):
+            raise InputError(f"{where}.joints[{j}] {token!r} is not a joint path")
+        if token in first:
+            raise InputError(f"{where}.joints[{j}] {token!r} repeats joints[{first[token]}]")
+        first[token] = j
+    topology = UsdSkel.Topology(tokens)
+    valid, reason = topology.Validate()
+    if not valid:
+        raise InputError(f"{where}: {reason}")
+    parents = np.array(topology.GetParentIndices(), dtype=np.int64)
+    if np.any(parents >= np.arange(len(parents))):
+        raise InputError(f"{where}: its joints do not list parents before children")
+    names_attr = skel.GetJointNamesAttr()
+    if names_attr.HasAuthoredValue():
+        _check_type(names_attr, Sdf.ValueTypeNames.TokenArray, where)
+        _check_length(names_attr, len(names_attr.Get() or []), len(tokens), where)
+    matrices = []
+    for attr in (skel.GetRestTransformsAttr(), skel.GetBindTransformsAttr()):
+        if not attr.HasAuthoredValue():
+            matrices.append(None)
+            continue
+        _check_type(attr, Sdf.ValueTypeNames.Matrix4dArray, where)
+        value = attr.Get() or []
+        _check_length(attr, len(value), len(tokens), where)
+        m = _from_gf(value) if len(value) else np.zeros((0, 4, 4))
+        problem = _transform_problem(m)
+        if problem is not None:
+            name = _joint_names(tokens)[problem[0]]
+            raise InputError(f"{where}.{attr.GetName()}: joint {name!r}: {problem[1]}")
+        matrices.append(m)
+    return tokens, parents, matrices[0], matrices[1]
+
+
+def _check_type(attr: Any, expected: Any, where: str) -> None:
+    """The type the file authors (a schema attribute reports the schema's type whatever
+    the file says, so the strongest opinion's spec is asked)."""
+    stack = attr.GetPropertyStack()
+    authored = stack[0].typeName if stack else attr.GetTypeName()
+    if authored != expected:
+        raise InputError(f"{where}.{attr.GetName()} is {authored}; UsdSkel makes it {expected}")
+
+
+def _check_length(attr: Any, length: int, n_joints: int, where: str) -> None:
+    if length != n_joints:
+        raise InputError(
+            f"{where}.{attr.GetName()} holds {length} values for its {n_joints} joints"
+        )
+
+
+def _is_joint_path(token: str) -> bool:
+    """A UsdSkel joint token: a prim path (``Hips/Spine``), no ``.``/``..`` element."""
+    from pxr import Sdf
+
+    if not token or any(part in (".", "..") for part in token.split("/")):
+        return False
+    valid = Sdf.Path.IsValidPathString(token)
+    if not (valid if isinstance(valid, bool) else valid[0]):
+        return False
+    path = Sdf.Path(token)
+    return bool(path.IsPrimPath() and not path.ContainsPrimVariantSelection())
+
+
+def _transform_problem(matrices: FloatArray) -> tuple[int, str] | None:
+    """The first joint whose 4x4 matrix (column vectors) a rig cannot have, and why: not
+    finite, not affine, singular (a zero scale, collapsed axes), or scaled or moved beyond
+    ``MAX_MAGNITUDE``; None when all are sound."""
+    finite = np.all(np.isfinite(matrices), axis=(1, 2))
+    linear = np.where(finite[:, None, None], matrices, np.eye(4))[:, :3, :3]
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        # A huge or tiny value overflows or underflows here; the checks below name it.
+        norms = np.linalg.norm(linear, axis=1)  # (J, 3) the scale of each axis
+        safe = np.where((norms > 0) & np.isfinite(norms), norms, 1.0)
+        turned = np.linalg.det(linear / safe[:, None, :])  # ±1 unless the axes collapse
+    reach = np.abs(np.where(finite[:, None], matrices[:, :3, 3], 0.0)).max(axis=1)
+    bottom = np.where(finite[:, None], matrices[:, 3], (0.0, 0.0, 0.0, 1.0))
+    checks = [
+        (~finite, "is not finite (NaN or infinity)"),
+        (np.abs(bottom - (0.0, 0.0, 0.0, 1.0)).max(axis=1) > 1e-6, "is not affine"),
+        (
+            (norms.min(axis=1) < 1 / MAX_MAGNITUDE) | (np.abs(turned) < 1e-9),
+            "is singular (a zero scale or collapsed axes)",
+        ),
+        (norms.max(axis=1) > MAX_MAGNITUDE, f"scales by more than {MAX_MAGNITUDE:g}"),
+        (reach > MAX_MAGNITUDE, f"moves by more than {MAX_MAGNITUDE:g}"),
+    ]
+    first = None
+    for bad, text in checks:
+        hits = np.flatnonzero(bad)
+        if len(hits) and (first is None or hits[0] < first[0]):
+            first = (int(hits[0]), text)
+    return first
 
 
 def _layer_files(stage: Any, path: Path) -> tuple[str, ...]:
@@ -314,15 +437,39 @@ def write_clip_usd(
     package = suffix == ".usdz"
     beside = package or (assets_beside and _is_file_target(path))
     folder = textures_folder(path)
-    stage, report, files = build_stage(
-        character, clip, keep_animations=keep_animations, assets_folder=folder if beside else None
-    )
-    check_animation_arrays(stage, report.animations)
-    if package:
-        _write_usdz(path, stage, files)
-    else:
-        _write_layer(path, stage, files, binary=suffix != ".usda")
+    try:
+        with usd_calls(OutputError, file=str(path)):
+            stage, report, files = build_stage(
+                character,
+                clip,
+                keep_animations=keep_animations,
+                assets_folder=folder if beside else None,
+                binary=suffix != ".usda",
+            )
+            check_animation_arrays(stage, report.animations)
+            _check_finite_stage(stage, character, report.animations)
+            if package:
+                _write_usdz(path, stage, files)
+            else:
+                _write_layer(path, stage, files)
+    except OutputError as err:
+        raise err.located(file=str(path)) from None
     return report
+
+
+def _check_finite_stage(stage: Any, character: Character, animations: list[str]) -> None:
+    """No NaN or infinity in what is about to be written (the animation sketchanim authored
+    was checked as it was authored). A value copied from a USD source is an InputError
+    naming the source; one from elsewhere means a reader let it through: a bug."""
+    found = non_finite_value(stage.GetRootLayer(), skip=tuple(animations))
+    if found is None:
+        return
+    source = character.source
+    if isinstance(source, UsdSource):
+        raise InputError(
+            f"{found} holds a non-finite value (NaN or infinity)", file=str(source.path)
+        )
+    raise FloatingPointError(f"the USD output's {found} would hold a non-finite value")
 
 
 def _is_file_target(path: Path) -> bool:
@@ -334,29 +481,31 @@ def _is_file_target(path: Path) -> bool:
         return True
 
 
-def _write_layer(path: Path, stage: Any, files: list[AssetFile], *, binary: bool) -> None:
+def _write_layer(path: Path, stage: Any, files: list[AssetFile]) -> None:
     """The stage's root layer to ``path`` and the asset files beside it, every file through
-    its own temporary sibling. The main file is renamed into place first: when that fails,
-    the asset files' temporary files go with it (and a textures folder made for them)."""
-    args = {"format": "usdc" if binary else "usda"}
+    its own temporary sibling (``.part``: usd-core is told the format by the layer, not by
+    the name). The main file is renamed into place first: when that fails, the asset
+    files' temporary files go with it (and a textures folder made for them)."""
     made: list[Path] = []
     try:
         with contextlib.ExitStack() as stack:
             for asset in files:
                 target = path.parent / asset.relative
                 if not target.parent.exists():
+                    made.append(target.parent)
                     try:
                         target.parent.mkdir()
                     except OSError as err:
+                        made.pop()
                         raise OutputError(
                             f"cannot write output: cannot make {target.parent}: {err.strerror}",
                             file=str(path),
                         ) from None
-                    made.append(target.parent)
-                stack.enter_context(atomic_target(target)).write_bytes(asset.data)
-            main = stack.enter_context(atomic_target(path))  # the last entered, renamed first
-            if not stage.GetRootLayer().Export(str(main), args=args):
-                raise OutputError("cannot write output: USD export failed", file=str(path))
+                part = stack.enter_context(atomic_target(target, suffix=".part"))
+                part.write_bytes(asset.data)
+            # The last entered, renamed first.
+            main = stack.enter_context(atomic_target(path, suffix=".part"))
+            save_layer(stage.GetRootLayer(), main, where=str(path))
     except BaseException:
         for folder in made:
             with contextlib.suppress(OSError):
@@ -369,26 +518,20 @@ def _write_usdz(path: Path, stage: Any, files: list[AssetFile]) -> None:
     layer and its asset files, staged in a private temporary folder."""
     from pxr import Sdf, UsdUtils
 
-    staging = Path(tempfile.mkdtemp(prefix="sketchanim-usdz-"))
-    try:
+    with private_folder(str(path)) as staging:
         # Named after the stage's default prim, not the output: the same conversion packs the
         # same bytes whether it goes to a file or to standard output.
         default = stage.GetDefaultPrim()
         layer = staging / f"{default.GetName() if default else 'scene'}.usdc"
-        if not stage.GetRootLayer().Export(str(layer), args={"format": "usdc"}):
-            raise OutputError("cannot write output: USD export failed", file=str(path))
+        save_layer(stage.GetRootLayer(), layer, where=str(path))
         for asset in files:
             target = staging / asset.relative
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(asset.data)
-        with atomic_target(path) as tmp:
+        with atomic_target(path, suffix=".part") as tmp:
             if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(layer)), str(tmp)):
                 raise OutputError("cannot write output: usdz packaging failed", file=str(path))
             _clear_zip_times(tmp)
-    except OSError as err:
-        raise OutputError(f"cannot write output: {err.strerror}", file=str(path)) from None
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
 
 
 def _clear_zip_times(path: Path) -> None:
@@ -426,20 +569,27 @@ def build_stage(
     *,
     keep_animations: bool = False,
     assets_folder: str | None = "textures",
+    binary: bool = False,
 ) -> tuple[Any, UsdReport, list[AssetFile]]:
     """An in-memory stage holding ``character`` animated by ``clip``, and the asset files
     (textures) it references by paths relative to the output, under ``assets_folder``
-    (None: no files can be written; textures are left out, with a warning)."""
+    (None: no files can be written; textures are left out, with a warning). Its root
+    layer is a crate (``binary``) or text layer not yet saved (:func:`.usd_stage.new_layer`);
+    the animation is authored straight into it, so the clip's samples are held once."""
     from pxr import Usd, UsdGeom, UsdSkel
 
     from .gltf import generator
-    from .usd_material import localize_assets
+    from .usd_material import drop_metadata_assets, localize_assets
 
     report = UsdReport()
     source = character.source
+    file_format = "usdc" if binary else "usda"
     if character.source_format == "usd" and isinstance(source, UsdSource):
-        flat = Usd.Stage.Open(str(source.path)).Flatten()
-        stage = Usd.Stage.Open(flat)
+        with usd_calls(InputError, file=str(source.path)):
+            root = new_layer(file_format)
+            root.TransferContent(open_stage(source.path).Flatten())
+            drop_metadata_assets(root, source.path, report.warnings)
+        stage = Usd.Stage.Open(root)
         skel_prim = stage.GetPrimAtPath(source.skeleton_path)
         skel_prims = [skel_prim]
         tokens = source.joint_tokens
@@ -465,7 +615,7 @@ def build_stage(
         except InputError as err:
             raise err.located(file=str(source.path)) from None
     else:
-        stage = Usd.Stage.CreateInMemory()
+        stage = Usd.Stage.Open(new_layer(file_format))
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
         root_name = _prim_name(character.name) or "Character"
@@ -493,7 +643,7 @@ def build_stage(
     anim.CreateJointsAttr(tokens)
     for prim in skel_prims:
         UsdSkel.BindingAPI.Apply(prim).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-    _author_samples(anim, clip, pre, codes, character.skeleton.parents)
+    _author_samples(anim, clip, pre, codes, character.skeleton)
     report.animations.append(str(anim.GetPath()))
     return stage, report, files
 
@@ -572,41 +722,86 @@ def _drop_animations(stage: Any, skel_prim: Any) -> None:
 
 
 def _author_samples(
-    anim: Any, clip: Clip, pre: FloatArray, codes: FloatArray, parents: NDArray[np.int64]
+    anim: Any, clip: Clip, pre: FloatArray, codes: FloatArray, skeleton: Skeleton
 ) -> None:
+    """Author the clip's translations, rotations and scales at every time code, computed
+    :data:`FRAME_CHUNK` frames at a time (the writer's memory does not grow with the clip;
+    the layer holds the samples once). The fold the reader put into root joints is taken
+    out again; the values are checked finite (a bug otherwise) and scales within what a
+    half float holds (OutputError naming the joint otherwise)."""
     from pxr import Usd, Vt
 
-    translations = np.array(clip.translations)
-    rotations = np.array(clip.rotations)
-    scales = np.array(clip.scales)
-    folded = ~np.all(pre == np.eye(4), axis=(1, 2))
-    for j in np.flatnonzero(folded):
-        m = np.linalg.inv(pre[j]) @ trs_to_matrices(
-            clip.translations[:, j], clip.rotations[:, j], clip.scales[:, j]
-        )
-        t, r, s = decompose_matrices(m)
-        translations[:, j], rotations[:, j], scales[:, j] = t, make_hemisphere_continuous(r), s
-    if not (
-        np.all(np.isfinite(translations))
-        and np.all(np.isfinite(rotations))
-        and np.all(np.isfinite(scales))
-    ):
-        raise OutputError("the clip holds a non-finite value; nothing was written")
-    translations, scales = _half_scales(parents, translations, rotations, scales)
-    # A quatf is written and printed real part first, (w, x, y, z), but GfQuatf stores its
-    # imaginary part first, so Vt.QuatfArray.FromNumpy takes rows (x, y, z, w): scipy's
-    # order as it is (checked by the round-trip tests against UsdSkel's own evaluation).
-    xyzw = np.ascontiguousarray(rotations, dtype=np.float32)
+    folded = np.flatnonzero(~np.all(pre == np.eye(4), axis=(1, 2)))
+    unfold = np.linalg.inv(pre[folded])
+    signs = _HemisphereSigns()
     t_attr = anim.CreateTranslationsAttr()
     r_attr = anim.CreateRotationsAttr()
     s_attr = anim.CreateScalesAttr()
-    for k, code in enumerate(codes):
-        time = Usd.TimeCode(float(code))
-        t_attr.Set(
-            Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(translations[k], dtype=np.float32)), time
+    for start in range(0, clip.n_frames, FRAME_CHUNK):
+        frames = slice(start, start + FRAME_CHUNK)
+        translations = np.array(clip.translations[frames])
+        rotations = np.array(clip.rotations[frames])
+        scales = np.array(clip.scales[frames])
+        if len(folded):
+            m = unfold @ trs_to_matrices(
+                translations[:, folded], rotations[:, folded], scales[:, folded]
+            )
+            t, r, s = decompose_matrices(m)
+            translations[:, folded], rotations[:, folded], scales[:, folded] = t, signs(r), s
+        if not all(np.all(np.isfinite(a)) for a in (translations, rotations, scales)):
+            # The readers and the engine keep every value finite: this is a bug.
+            raise FloatingPointError("the USD animation would hold a non-finite value")
+        _check_half_scales(scales, skeleton.names, start)
+        translations, scales = _half_scales(skeleton.parents, translations, rotations, scales)
+        # A quatf is written and printed real part first, (w, x, y, z), but GfQuatf stores
+        # its imaginary part first, so Vt.QuatfArray.FromNumpy takes rows (x, y, z, w):
+        # scipy's order as it is (checked by the round-trip tests against UsdSkel's own
+        # evaluation).
+        t32 = np.ascontiguousarray(translations, dtype=np.float32)
+        r32 = np.ascontiguousarray(rotations, dtype=np.float32)
+        s16 = np.ascontiguousarray(scales, dtype=np.float16)
+        for k, code in enumerate(codes[frames]):
+            time = Usd.TimeCode(float(code))
+            t_attr.Set(Vt.Vec3fArray.FromNumpy(t32[k]), time)
+            r_attr.Set(Vt.QuatfArray.FromNumpy(r32[k]), time)
+            s_attr.Set(Vt.Vec3hArray.FromNumpy(s16[k]), time)
+
+
+class _HemisphereSigns:
+    """:func:`make_hemisphere_continuous` along frames, fed one chunk at a time (the same
+    signs as one call over the whole clip)."""
+
+    def __init__(self) -> None:
+        self.last: FloatArray | None = None  # the previous chunk's last rows, as given
+        self.flips: NDArray[np.int64] | None = None  # the sign flips counted up to them
+
+    def __call__(self, q: FloatArray) -> FloatArray:
+        out = np.array(q, dtype=np.float64)
+        chained = out if self.last is None else np.concatenate([self.last[None], out])
+        dots = np.sum(chained[1:] * chained[:-1], axis=-1)
+        counts = np.cumsum(dots < 0.0, axis=0)
+        if self.last is None or self.flips is None:
+            start = np.zeros((1, *out.shape[1:-1]), dtype=np.int64)
+            counts = np.concatenate([start, counts])
+        else:
+            counts = counts + self.flips
+        self.last, self.flips = out[-1].copy(), counts[-1]
+        out[counts % 2 == 1] *= -1.0
+        return out
+
+
+def _check_half_scales(scales: FloatArray, names: tuple[str, ...], first_frame: int) -> None:
+    """OutputError when a scale is beyond what a SkelAnimation's half floats hold (it would
+    be infinite) or so small that it would round to zero (a singular joint)."""
+    size = np.abs(scales)
+    bad = (size > HALF_MAX) | ((size > 0) & (size < HALF_SUBNORMAL / 2))
+    if np.any(bad):
+        frame, joint, axis = (int(i) for i in np.argwhere(bad)[0])
+        raise OutputError(
+            f"cannot write USD: joint {names[joint]!r} scales by {scales[frame, joint, axis]:g} "
+            f"in frame {first_frame + frame}; SkelAnimation scales are half floats, "
+            f"{HALF_SUBNORMAL:.3g} to {HALF_MAX:g}"
         )
-        r_attr.Set(Vt.QuatfArray.FromNumpy(xyzw[k]), time)
-        s_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales[k], dtype=np.float16)), time)
 
 
 def _half_scales(
@@ -623,9 +818,19 @@ def _half_scales(
     from sketchanim.engine.skeleton import forward_kinematics, translations_for_positions
     from sketchanim.engine.transforms import quaternions_to_matrices
 
-    rot = quaternions_to_matrices(rotations)
-    _, positions = forward_kinematics(parents, rot * scales[..., None, :], translations)
-    out, _ = translations_for_positions(parents, rot * half[..., None, :], positions)
+    # A frame where a joint's scale is zero (a part hidden) has no inverse to solve with;
+    # its joints under the zero scale sit at the zero-scaled joint whatever their offsets.
+    solvable = np.all(half != 0, axis=(1, 2))
+    if not np.any(solvable):
+        return translations, half
+    rot = quaternions_to_matrices(rotations[solvable])
+    _, positions = forward_kinematics(
+        parents, rot * scales[solvable][..., None, :], translations[solvable]
+    )
+    out = np.array(translations)
+    out[solvable], _ = translations_for_positions(
+        parents, rot * half[solvable][..., None, :], positions
+    )
     return out, half
 
 
@@ -688,17 +893,34 @@ def joint_paths(skeleton: Skeleton) -> list[str]:
     return paths
 
 
-def animation_clip_usd(character: Character, path: str | Path | None = None) -> Clip:
+def animation_clip_usd(
+    character: Character, path: str | Path | None = None, *, limits: Limits = DEFAULT_LIMITS
+) -> Clip:
     """The clip a USD file's bound ``SkelAnimation`` holds for ``character``'s skeleton (a
     character read from that file; ``path`` defaults to where it came from), in the
-    engine's frame. Joints the animation does not list keep their rest transforms."""
-    from pxr import Usd, UsdSkel
+    engine's frame. Joints the animation does not list keep their rest transforms.
 
+    Validated before use: the time samples (at most ``limits.max_frames``, finite), the
+    stage's ``timeCodesPerSecond``, each array's type and length, finite values within
+    ``MAX_MAGNITUDE``, non-zero rotations and scales. InputError names the prim."""
     source = character.source
     if not isinstance(source, UsdSource):
         raise ValueError("animation_clip_usd needs a character read from USD")
-    stage = Usd.Stage.Open(str(path or source.path))
+    file = Path(path or source.path)
+    stage = open_stage(file, limits)
+    try:
+        with usd_calls(InputError, file=str(file)):
+            return _animation_clip(stage, character, source, limits)
+    except InputError as err:
+        raise err.located(file=str(file)) from None
+
+
+def _animation_clip(stage: Any, character: Character, source: UsdSource, limits: Limits) -> Clip:
+    from pxr import Sdf, Usd, UsdSkel
+
     skel_prim = stage.GetPrimAtPath(source.skeleton_path)
+    if not (skel_prim and skel_prim.IsA(UsdSkel.Skeleton)):
+        raise InputError(f"has no Skeleton {source.skeleton_path}")
     targets = UsdSkel.BindingAPI(skel_prim).GetAnimationSourceRel().GetTargets()
     if not targets:
         raise InputError(f"Skeleton {source.skeleton_path} has no bound SkelAnimation")
@@ -709,14 +931,38 @@ def animation_clip_usd(character: Character, path: str | Path | None = None) -> 
             "is not a SkelAnimation"
         )
     anim = UsdSkel.Animation(anim_prim)
-    anim_tokens = [str(t) for t in anim.GetJointsAttr().Get() or []]
+    where = str(targets[0])
+    joints_attr = anim.GetJointsAttr()
+    if joints_attr.HasAuthoredValue():
+        _check_type(joints_attr, Sdf.ValueTypeNames.TokenArray, where)
+    anim_tokens = [str(t) for t in joints_attr.Get() or []]
+    check_limit(limits, "max_joints", len(anim_tokens), what=f"{where}.joints")
     index = {t: j for j, t in enumerate(source.joint_tokens)}
     unknown = [t for t in anim_tokens if t not in index]
     if unknown:
-        raise InputError(f"{targets[0]} animates {unknown[0]!r}, which is not a joint")
+        raise InputError(f"{where} animates {unknown[0]!r}, which is not a joint")
+    if len(set(anim_tokens)) != len(anim_tokens):
+        raise InputError(f"{where}.joints lists a joint twice")
     columns = [index[t] for t in anim_tokens]
     attrs = (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr())
+    kinds = (
+        Sdf.ValueTypeNames.Float3Array,
+        Sdf.ValueTypeNames.QuatfArray,
+        Sdf.ValueTypeNames.Half3Array,
+    )
+    for attr, kind in zip(attrs, kinds, strict=True):
+        if attr.HasAuthoredValue() or attr.GetNumTimeSamples():
+            _check_type(attr, kind, where)
     codes = sorted(set().union(*(a.GetTimeSamples() for a in attrs))) or [0.0]
+    check_limit(limits, "max_frames", len(codes), what=where)
+    if not np.all(np.isfinite(codes)):
+        raise InputError(f"{where} has a time sample that is not a finite number")
+    fps = float(stage.GetTimeCodesPerSecond())
+    if not (np.isfinite(fps) and 1 / MAX_MAGNITUDE <= fps <= MAX_TIME_CODES_PER_SECOND):
+        raise InputError(
+            f"its timeCodesPerSecond {fps:g} is outside {1 / MAX_MAGNITUDE:g} to "
+            f"{MAX_TIME_CODES_PER_SECOND:g}"
+        )
     skeleton = character.skeleton
     n_frames = len(codes)
     # Rest in the file's own frame: the engine's rest with the fold taken out again.
@@ -731,7 +977,7 @@ def animation_clip_usd(character: Character, path: str | Path | None = None) -> 
         for value, attr in zip((t, r, s), attrs, strict=True):
             if value is not None and len(value) != len(columns):
                 raise InputError(
-                    f"{targets[0]}.{attr.GetName()} at time {code:g} holds {len(value)} "
+                    f"{where}.{attr.GetName()} at time {code:g} holds {len(value)} "
                     f"values for {len(columns)} joints"
                 )
         if t is not None:
@@ -740,13 +986,19 @@ def animation_clip_usd(character: Character, path: str | Path | None = None) -> 
             rotations[k, columns] = np.array(r, dtype=np.float64)  # GfQuatf rows are xyzw
         if s is not None:
             scales[k, columns] = np.array(s, dtype=np.float64)
-    if not all(np.all(np.isfinite(a)) for a in (translations, rotations, scales)):
-        raise InputError(f"{targets[0]} holds a non-finite value")
+    for name, values in (("translations", translations), ("rotations", rotations)):
+        if not np.all(np.isfinite(values)):
+            raise InputError(f"{where}.{name} holds a non-finite value")
+    if not np.all(np.isfinite(scales)):
+        raise InputError(f"{where}.scales holds a non-finite value (beyond a half float)")
+    if np.abs(translations).max() > MAX_MAGNITUDE:
+        raise InputError(f"{where}.translations moves a joint by more than {MAX_MAGNITUDE:g}")
     if not np.all(np.linalg.norm(rotations, axis=-1) > 0):
-        raise InputError(f"{targets[0]} holds a zero rotation quaternion")
+        raise InputError(f"{where} holds a zero rotation quaternion")
+    if not np.all(np.abs(scales) > 0):
+        raise InputError(f"{where}.scales holds a zero scale")
     local = source.pre @ trs_to_matrices(translations, rotations, scales)
     t, r, s = decompose_matrices(local)
-    fps = float(stage.GetTimeCodesPerSecond())
     times = (np.array(codes) - codes[0]) / fps
     return Clip(
         fps=fps,

@@ -187,10 +187,17 @@ def read_asset(asset: Any, source: Path, what: str) -> bytes | None:
     return bytes(handle.GetBuffer())
 
 
-def _check_inside(path: str, source: Path, what: str) -> None:
+def lies_inside(path: str, source: Path) -> bool:
+    """Whether ``path`` (symlinks followed) lies inside the folder of the character file
+    ``source`` (the folder as named, or the folder of the file a symlink names)."""
     real = os.path.realpath(path)
     folders = {os.path.realpath(source.parent), os.path.dirname(os.path.realpath(source))}
-    if not any(real.startswith(folder.rstrip(os.sep) + os.sep) for folder in folders):
+    return any(real.startswith(folder.rstrip(os.sep) + os.sep) for folder in folders)
+
+
+def _check_inside(path: str, source: Path, what: str) -> None:
+    real = os.path.realpath(path)
+    if not lies_inside(path, source):
         raise InputError(f"{what} lies outside the character's folder")
     try:
         info = os.stat(real)
@@ -501,3 +508,60 @@ def _disconnect_consumers(stage: Any, shader_prim: Any) -> None:
             sources = shader_input.GetConnectedSources()[0]
             if any(info.source.GetPrim() == shader_prim for info in sources):
                 shader_input.ClearSources()
+
+
+def drop_metadata_assets(layer: Any, source: Path, warnings: list[str]) -> None:
+    """Leave out, with a warning, every asset path held in metadata of a flattened source
+    layer (``customLayerData``, a prim's ``assetInfo`` or ``customData``, …).
+
+    Flattening made them absolute, so they would name where the input sits (an output
+    must be the same wherever its input is); written relative to the output they would
+    name files that are not there; and usd-core's ``.usdz`` packager would copy the files
+    they name into the package. Asset-valued attributes are :func:`localize_assets`'."""
+    from pxr import Sdf
+
+    folder = os.path.dirname(os.path.realpath(source))
+    dropped = object()
+
+    def shown(asset: Any) -> str:
+        text = str(asset.path)
+        outer = text.split("[", 1)[0]
+        if os.path.isabs(outer) and lies_inside(outer, source):
+            return "./" + os.path.relpath(os.path.realpath(outer), folder) + text[len(outer) :]
+        return text
+
+    def without_assets(value: Any, where: str) -> Any:
+        if isinstance(value, Sdf.AssetPath | Sdf.AssetPathArray):
+            assets = [value] if isinstance(value, Sdf.AssetPath) else list(value)
+            for asset in assets:
+                if asset.path:
+                    warnings.append(
+                        f"{where}: metadata asset @{shown(asset)}@ names a file the output "
+                        "does not carry; it is left out"
+                    )
+            return dropped
+        if isinstance(value, dict):
+            kept = {k: without_assets(value[k], f"{where}.{k}") for k in sorted(value)}
+            kept = {k: v for k, v in kept.items() if v is not dropped}
+            return kept if kept or not value else dropped
+        return value
+
+    def visit(spec: Any, where: str) -> None:
+        for key in sorted(spec.ListInfoKeys()):
+            if key in ("default", "timeSamples", "subLayers"):
+                continue
+            value = spec.GetInfo(key)
+            new = without_assets(value, f"{where} {key}")
+            if new is dropped:
+                spec.ClearInfo(key)
+            elif new != value:
+                spec.SetInfo(key, new)
+
+    visit(layer.pseudoRoot, "the layer's")
+
+    def visit_path(path: Any) -> None:
+        spec = None if path.IsAbsoluteRootPath() else layer.GetObjectAtPath(path)
+        if spec is not None:
+            visit(spec, str(path))
+
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit_path)

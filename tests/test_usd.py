@@ -462,8 +462,8 @@ def test_textures_go_when_the_main_file_cannot_be_written(tmp_path, monkeypatch)
     real = usd_module.atomic_target
 
     @contextlib.contextmanager
-    def failing(path):
-        with real(path) as tmp:
+    def failing(path, **options):
+        with real(path, **options) as tmp:
             yield tmp
             if Path(path).suffix == ".usda":
                 raise OutputError("cannot write output: No space left on device", file=str(path))
