@@ -159,13 +159,16 @@ def atomic_target(path: str | os.PathLike[str], *, suffix: str | None = None) ->
     when the block succeeds and is removed when it fails or is interrupted. OutputError
     (exit status 4) when the output cannot be written.
 
-    The temporary path ends in ``suffix`` (default ``path``'s own, for a library that picks
-    its format by the suffix; ``".part"`` where the library can be told the format)."""
+    A temporary sibling ends in ``suffix`` (default ``path``'s own, for a library that
+    picks its format by the suffix; ``".part"`` where the library can be told the format);
+    a private one (for a device or FIFO), out of every folder others watch, keeps
+    ``path``'s suffix."""
     where = str(path)
-    suffix = Path(path).suffix if suffix is None else suffix
     destination = _destination(path)
+    if suffix is None:
+        suffix = Path(path).suffix
     if destination.direct:
-        with _private_file(suffix, where) as tmp:
+        with _private_file(Path(path).suffix, where) as tmp:
             yield tmp
             _write_direct(destination.path, where, lambda handle: _copy_file(tmp, handle))
         return

@@ -63,7 +63,15 @@ from sketchanim.engine.transforms import (
 
 from .files import MAX_MAGNITUDE, atomic_target, private_folder
 from .usd_material import NO_TEXTURES_WARNING, AssetFile
-from .usd_stage import new_layer, non_finite_value, open_stage, save_layer, usd_calls
+from .usd_stage import (
+    new_layer,
+    non_finite_value,
+    open_stage,
+    pxr_message,
+    save_layer,
+    usd_calls,
+    write_problem,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -77,6 +85,8 @@ HALF_MAX = 65504.0
 HALF_SUBNORMAL = 2.0**-24
 #: Frames the writer computes and authors at once.
 FRAME_CHUNK = 1024
+#: usd-core's warnings the writer repeats (the rest are counted).
+MAX_USD_WARNINGS = 5
 
 
 @dataclass
@@ -438,7 +448,7 @@ def write_clip_usd(
     beside = package or (assets_beside and _is_file_target(path))
     folder = textures_folder(path)
     try:
-        with usd_calls(OutputError, file=str(path)):
+        with usd_calls(OutputError, file=str(path)) as usd_warnings:
             stage, report, files = build_stage(
                 character,
                 clip,
@@ -454,6 +464,10 @@ def write_clip_usd(
                 _write_layer(path, stage, files)
     except OutputError as err:
         raise err.located(file=str(path)) from None
+    # What usd-core warned of while the output was made (a metadata value it could not copy).
+    report.warnings.extend(usd_warnings[:MAX_USD_WARNINGS])
+    if len(usd_warnings) > MAX_USD_WARNINGS:
+        report.warnings.append(f"usd-core: {len(usd_warnings) - MAX_USD_WARNINGS} more warnings")
     return report
 
 
@@ -516,7 +530,7 @@ def _write_layer(path: Path, stage: Any, files: list[AssetFile]) -> None:
 def _write_usdz(path: Path, stage: Any, files: list[AssetFile]) -> None:
     """A ``.usdz`` package (``UsdUtils.CreateNewUsdzPackage``) of the stage as a crate
     layer and its asset files, staged in a private temporary folder."""
-    from pxr import Sdf, UsdUtils
+    from pxr import Sdf, Tf, UsdUtils
 
     with private_folder(str(path)) as staging:
         # Named after the stage's default prim, not the output: the same conversion packs the
@@ -529,8 +543,14 @@ def _write_usdz(path: Path, stage: Any, files: list[AssetFile]) -> None:
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(asset.data)
         with atomic_target(path, suffix=".part") as tmp:
-            if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(layer)), str(tmp)):
-                raise OutputError("cannot write output: usdz packaging failed", file=str(path))
+            try:
+                packaged = UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(layer)), str(tmp))
+                problem = "usdz packaging failed"
+            except Tf.ErrorException as err:
+                packaged, problem = False, pxr_message(err)
+            if not packaged:
+                problem = write_problem(tmp, problem)
+                raise OutputError(f"cannot write output: {problem}", file=str(path))
             _clear_zip_times(tmp)
 
 
@@ -995,16 +1015,23 @@ def _animation_clip(stage: Any, character: Character, source: UsdSource, limits:
         raise InputError(f"{where}.translations moves a joint by more than {MAX_MAGNITUDE:g}")
     if not np.all(np.linalg.norm(rotations, axis=-1) > 0):
         raise InputError(f"{where} holds a zero rotation quaternion")
-    if not np.all(np.abs(scales) > 0):
-        raise InputError(f"{where}.scales holds a zero scale")
-    local = source.pre @ trs_to_matrices(translations, rotations, scales)
-    t, r, s = decompose_matrices(local)
+    # The fold the reader put into root joints goes back in; other joints are as authored
+    # (a zero scale, which hides a part, included).
+    folded = np.flatnonzero(~np.all(source.pre == np.eye(4), axis=(1, 2)))
+    if np.any(scales[:, folded] == 0):
+        raise InputError(f"{where}.scales holds a zero scale on a root joint")
+    local = source.pre[folded] @ trs_to_matrices(
+        translations[:, folded], rotations[:, folded], scales[:, folded]
+    )
+    translations[:, folded], rotations[:, folded], scales[:, folded] = decompose_matrices(local)
     times = (np.array(codes) - codes[0]) / fps
     return Clip(
         fps=fps,
         times=times,
-        rotations=make_hemisphere_continuous(r, axis=0),
-        translations=t,
-        scales=s,
+        rotations=make_hemisphere_continuous(
+            rotations / np.linalg.norm(rotations, axis=-1, keepdims=True), axis=0
+        ),
+        translations=translations,
+        scales=scales,
         joint_names=skeleton.names,
     )

@@ -43,23 +43,36 @@ _TEXT_MAGIC = b"#usda"
 _TEXT_CHUNK = 1 << 20
 _LOCATED = re.compile(r"^(?P<file>.*?):(?P<line>\d+):(?P<column>\d+): (?P<message>.*)$", re.S)
 _MESSAGE_LIMIT = 300
+#: The versioned C++ namespace usd-core's parser messages name its functions by.
+_NAMESPACE = re.compile(r"pxrInternal_v[0-9_]+__pxrReserved__::")
 
 
 @contextlib.contextmanager
-def usd_calls(error: type[SketchanimError], *, file: str) -> Iterator[None]:
-    """Calls into usd-core: its diagnostics collected and dropped, not printed; its
-    exceptions turned into ``error`` naming ``file``."""
+def usd_calls(error: type[SketchanimError], *, file: str) -> Iterator[list[str]]:
+    """Calls into usd-core: its diagnostics collected, not printed (the list yielded gets
+    its warnings, one line each and each once, when the block ends: a writer reports them,
+    a reader, which refuses what it cannot read, drops them); its exceptions turned into
+    ``error`` naming ``file``."""
     from pxr import Tf, UsdUtils
 
     delegate = UsdUtils.CoalescingDiagnosticDelegate()
+    warnings: list[str] = []
     try:
-        yield
+        yield warnings
     except Tf.ErrorException as err:
         raise error(_action(error) + pxr_message(err), file=file) from None
     except UnicodeDecodeError:
         raise error(_action(error) + "holds a name or text that is not UTF-8", file=file) from None
     finally:
-        delegate.TakeUncoalescedDiagnostics()
+        for item in delegate.TakeUncoalescedDiagnostics():
+            if item.diagnosticCode != Tf.TF_DIAGNOSTIC_WARNING_TYPE:
+                continue
+            try:
+                text = f"usd-core: {_one_line(item.commentary)}"
+            except UnicodeDecodeError:
+                continue
+            if text not in warnings:
+                warnings.append(text)
         del delegate
 
 
@@ -85,7 +98,11 @@ def pxr_message(err: BaseException) -> str:
         text = texts[0]
     else:
         text = "usd-core reported an error"
-    text = " ".join(text.split())
+    return _one_line(text)
+
+
+def _one_line(text: str) -> str:
+    text = _NAMESPACE.sub("", " ".join(str(text).split()))
     return text if len(text) <= _MESSAGE_LIMIT else text[: _MESSAGE_LIMIT - 1] + "…"
 
 
@@ -94,9 +111,9 @@ def open_stage(path: Path, limits: Limits = DEFAULT_LIMITS) -> Any:
     passed the checks of the module docstring (InputError naming the file otherwise)."""
     from pxr import Usd
 
-    check_input_file(path, limits)
     where = str(path)
     try:
+        check_input_file(path, limits)
         with usd_calls(InputError, file=where):
             layers = _composed_layers(path, limits)
             stage = Usd.Stage.Open(layers[0])
@@ -113,10 +130,10 @@ def open_stage(path: Path, limits: Limits = DEFAULT_LIMITS) -> Any:
 def _composition_error(error: Any) -> str:
     """usd-core's composition error on one line; a cycle's report names anonymous session
     layers by their memory address, so only its first words are kept."""
-    text = " ".join(str(error).split())
+    text = _one_line(str(error))
     if text.startswith("Cycle detected"):
         return "a composition arc cycles back to a layer it comes from"
-    return text if len(text) <= _MESSAGE_LIMIT else text[: _MESSAGE_LIMIT - 1] + "…"
+    return text
 
 
 def _composed_layers(path: Path, limits: Limits) -> list[Any]:
@@ -300,6 +317,8 @@ def save_layer(layer: Any, path: Path, *, where: str) -> None:
     naming ``where`` (the output) when usd-core cannot."""
     from pxr import Tf
 
+    if not path.parent.is_dir():  # usd-core would make the folder again
+        raise OutputError(f"cannot write output: {write_problem(path, '')}", file=where)
     layer.identifier = str(path)
     try:
         saved = layer.Save(force=True)
@@ -307,9 +326,14 @@ def save_layer(layer: Any, path: Path, *, where: str) -> None:
     except Tf.ErrorException as err:
         saved, problem = False, pxr_message(err)
     if not saved:
-        if not path.parent.is_dir():
-            problem = f"folder {str(path.parent)!r} vanished during the write"
-        raise OutputError(f"cannot write output: {problem}", file=where)
+        raise OutputError(f"cannot write output: {write_problem(path, problem)}", file=where)
+
+
+def write_problem(path: Path, problem: str) -> str:
+    """Why usd-core could not write ``path``: its folder vanished, else ``problem``."""
+    if not path.parent.is_dir():
+        return f"folder {str(path.parent)!r} vanished during the write"
+    return problem
 
 
 def non_finite_value(layer: Any, skip: tuple[str, ...] = ()) -> str | None:

@@ -291,6 +291,9 @@ def test_a_signal_during_a_write_leaves_no_temporary_file(tmp_path, signum, stat
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # SIGINT as a terminal delivers it, even where the suite runs as a background job
+        # (started with SIGINT ignored, which the child would inherit).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         assert proc.stdout.readline() == "writing\n"
