@@ -10,6 +10,7 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pxr", reason="usd-core is not installed")
@@ -507,3 +508,38 @@ def test_a_usd_output_is_the_same_bytes_wherever_its_input_sits(tmp_path):
     )
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Char/Skel"))
     assert len(skel.GetJointsAttr().Get()) == 5
+
+
+def test_a_zero_scale_in_the_clip_writes_without_a_warning(tmp_path):
+    """A part hidden by a zero scale in one frame, a scale half floats do not hold exactly
+    elsewhere (so translations are re-solved under the rounded scales): the frame with the
+    zero scale has no inverse to solve with and keeps its translations, the others are
+    solved; no numpy warning (the suite turns warnings into errors) and a valid file."""
+    from test_hostile_bvh import bent_clip, chain
+
+    from sketchanim.engine.clip import Clip
+    from sketchanim.formats.usd import write_clip_usd
+
+    character = chain(5)
+    clip = bent_clip(character, 4)
+    scales = np.ones((4, 5, 3))
+    scales[:, 1] = 1.1  # 1.0996 as a half float
+    scales[2, 3] = 0.0
+    clip = Clip(
+        fps=clip.fps,
+        times=clip.times,
+        rotations=clip.rotations,
+        translations=clip.translations,
+        scales=scales,
+        joint_names=clip.joint_names,
+    )
+    out = tmp_path / "out.usda"
+    write_clip_usd(out, character, clip)
+    assert validation_errors(out) == set()
+    stage = Usd.Stage.Open(str(out))  # held: a prim lives only as long as its stage
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/chain/Skeleton/SketchanimAnimation"))
+    assert np.array(anim.GetScalesAttr().Get(2))[3].tolist() == [0.0, 0.0, 0.0]
+    held = np.array(anim.GetTranslationsAttr().Get(2))
+    assert np.allclose(held, clip.translations[2], atol=1e-6)  # kept as they were
+    solved = np.array(anim.GetTranslationsAttr().Get(1))
+    assert not np.allclose(solved[2], clip.translations[1, 2], atol=1e-6)  # re-solved

@@ -25,6 +25,7 @@ import pytest
 from conftest import FIXTURES, ROOT
 from test_hostile_bvh import assert_refused, run_cli
 from test_skinning import key_line_file, write_feature_stage
+from test_usd import validation_errors
 
 import sketchanim.formats.files as files_module
 import sketchanim.formats.usd as usd_module
@@ -272,9 +273,10 @@ def converted_under_a_signal(out: Path, signum: int, delay: float) -> tuple[int,
 
 
 def written_whole(out: Path) -> bool:
+    """The whole 5,000-frame output (a USD one valid by usd-core's validators)."""
     if out.suffix == ".bvh":
         return read_character_bvh(out).source.n_frames == 5001
-    return Usd.Stage.Open(str(out)).GetEndTimeCode() == 5000
+    return Usd.Stage.Open(str(out)).GetEndTimeCode() == 5000 and validation_errors(out) == set()
 
 
 def test_a_signal_during_a_large_write_leaves_no_temporary_file(tmp_path):
