@@ -512,30 +512,32 @@ def _parse_motion(
         )
     if n_channels == 0:
         return np.zeros((n_frames, 0)), frame_time
-    for row, (number, line) in enumerate(body):
-        count = len(line.split())
-        if count != n_channels:
-            cut = row == len(rows) - cursor - 1 and count < n_channels
-            raise _error(
-                number,
-                f"{count} values, the hierarchy has {n_channels} channels"
-                + (" (the file is truncated)" if cut else ""),
-            )
     frames = np.empty((n_frames, n_channels))
     for start in range(0, n_frames, FRAME_CHUNK):
         chunk = body[start : start + FRAME_CHUNK]
-        frames[start : start + len(chunk)] = _motion_values(chunk, n_channels)
+        frames[start : start + len(chunk)] = _motion_values(chunk, n_channels, rows[-1][0])
     return frames, frame_time
 
 
-def _motion_values(rows: list[tuple[int, str]], n_channels: int) -> FloatArray:
-    """Rows of ``n_channels`` plain decimal numbers ``(len(rows), n_channels)``; the first
-    bad value is reported with its line."""
-    text = " ".join(line for _, line in rows)
+def _motion_values(rows: list[tuple[int, str]], n_channels: int, last: int) -> FloatArray:
+    """Rows of exactly ``n_channels`` plain decimal numbers, ``(len(rows), n_channels)``;
+    the first bad row or value is reported with its line (``last``: the file's last line,
+    where a short row means the file is truncated)."""
+    tokens: list[str] = []
+    for number, line in rows:
+        values = line.split()
+        if len(values) != n_channels:
+            cut = number == last and len(values) < n_channels
+            raise _error(
+                number,
+                f"{len(values)} values, the hierarchy has {n_channels} channels"
+                + (" (the file is truncated)" if cut else ""),
+            )
+        tokens.extend(values)
     values = None
-    if _NOT_NUMERIC.search(text) is None:
+    if _NOT_NUMERIC.search(" ".join(line for _, line in rows)) is None:
         try:
-            values = np.array(text.split(), dtype=np.float64).reshape(len(rows), n_channels)
+            values = np.array(tokens, dtype=np.float64).reshape(len(rows), n_channels)
         except ValueError:
             values = None
     if values is not None and np.all(np.abs(values) <= MAX_MAGNITUDE):
