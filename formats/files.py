@@ -102,20 +102,22 @@ def check_input_file(path: str | os.PathLike[str], limits: Limits = DEFAULT_LIMI
 
 def _read_within(handle: BinaryIO, limits: Limits) -> bytes:
     """All of ``handle``'s bytes, refusing more than ``limits.max_file_bytes``: a regular
-    file by its size before reading, a pipe as the bytes come; a device never."""
+    file by its size before reading, a pipe as the bytes come (and a regular file that
+    grows, or says size 0 as /proc does, so too); a device never."""
     info = os.fstat(handle.fileno())
     if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode):
         raise InputError("is a device, not a file")
-    if stat.S_ISREG(info.st_mode):
-        check_limit(limits, "max_file_bytes", info.st_size, what="the file")
-        return handle.read()
     chunks = []
     total = 0
+    if stat.S_ISREG(info.st_mode):
+        check_limit(limits, "max_file_bytes", info.st_size, what="the file")
+        chunks.append(handle.read(info.st_size))
+        total = len(chunks[0])
     while chunk := handle.read(_READ_CHUNK):
         total += len(chunk)
         check_limit(limits, "max_file_bytes", total, what="the input")
         chunks.append(chunk)
-    return b"".join(chunks)
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
