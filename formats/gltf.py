@@ -110,6 +110,7 @@ def read_character_gltf(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) ->
     character = read_input(
         path,
         lambda data: decode_character_gltf(data, name=path.stem, folder=path.parent, limits=limits),
+        limits=limits,
     )
     loader = character.mesh_loader
     assert loader is not None

@@ -101,7 +101,7 @@ def read_sketch(
         return read_input(
             path,
             lambda data: _decode_json_strokes(data, drawing, limits),
-            limit=limits.max_file_bytes,
+            limits=limits,
         )
     if drawing is not None and kind != "quickdraw":
         raise InputError("--drawing picks a drawing of a Quick, Draw! file", file=str(path))

@@ -97,7 +97,7 @@ def read_sketch_inkml(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> S
     ``limits``."""
     path = Path(path)
     return read_input(
-        path, lambda data: decode_sketch_inkml(data, limits=limits), limit=limits.max_file_bytes
+        path, lambda data: decode_sketch_inkml(data, limits=limits), limits=limits
     )
 
 

@@ -61,7 +61,7 @@ def read_sketch_json(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Sk
     ``limits``."""
     path = Path(path)
     return read_input(
-        path, lambda data: decode_sketch_json(data, limits=limits), limit=limits.max_file_bytes
+        path, lambda data: decode_sketch_json(data, limits=limits), limits=limits
     )
 
 

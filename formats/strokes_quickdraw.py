@@ -46,7 +46,7 @@ def read_sketch_quickdraw(
     return read_input(
         path,
         lambda data: decode_sketch_quickdraw(data, drawing=drawing, limits=limits),
-        limit=limits.max_file_bytes,
+        limits=limits,
     )
 
 

@@ -102,7 +102,7 @@ def read_sketch_svg(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Ske
     ``limits``."""
     path = Path(path)
     return read_input(
-        path, lambda data: decode_sketch_svg(data, limits=limits), limit=limits.max_file_bytes
+        path, lambda data: decode_sketch_svg(data, limits=limits), limits=limits
     )
 
 
