@@ -83,37 +83,37 @@ CASES: dict[str, Case] = {
         "animation",
         "written/lamp.usdc",
         ".usda",
-        "ErrorException at formats/usd.py:161",
+        "",  # was ErrorException at formats/usd.py:161
     ),
     "fuzz_animation_ErrorException_usd_172.usdc": Case(
         "animation",
         "written/lamp.usdc",
         ".usda",
-        "ErrorException at formats/usd.py:172",
+        "",  # was ErrorException at formats/usd.py:172
     ),
     "fuzz_animation_ErrorException_usd_173.usdc": Case(
         "animation",
         "written/lamp.usdc",
         ".usda",
-        "ErrorException at formats/usd.py:173",
+        "",  # was ErrorException at formats/usd.py:173
     ),
     "fuzz_animation_ErrorException_usd_189.usda": Case(
         "animation",
         "shared/openusd_skinning_test_lbs.usda",
         ".usda",
-        "ErrorException at formats/usd.py:189",
+        "",  # was ErrorException at formats/usd.py:189
     ),
     "fuzz_animation_RuntimeWarning_comparison_172.bvh": Case(
         "animation",
         "self",
         ".gltf",
-        "RuntimeWarning at engine/comparison.py:172 -> numpy/linalg/_linalg.py:2804",
+        "",  # was RuntimeWarning at engine/comparison.py:172 -> numpy/linalg/_linalg.py:2804
     ),
     "fuzz_animation_RuntimeWarning_usd_750.usda": Case(
         "animation",
         "shared/openusd_skinning_test_lbs.usda",
         ".usda",
-        "RuntimeWarning at formats/usd.py:750",
+        "",  # was RuntimeWarning at formats/usd.py:750
     ),
     "fuzz_animation_TypeError_gltf_animation_205.gltf": Case(
         "animation",
@@ -125,37 +125,37 @@ CASES: dict[str, Case] = {
         "animation",
         "shared/openusd_skinning_test_lbs.usda",
         ".usda",
-        "TypeError at formats/usd.py:712",
+        "",  # was TypeError at formats/usd.py:712
     ),
     "fuzz_animation_UnicodeDecodeError_usd_140.usda": Case(
         "animation",
         "written/lamp.usda",
         ".bvh",
-        "UnicodeDecodeError at formats/usd.py:140 -> pxr/Tf/__init__.py:172",
+        "",  # was UnicodeDecodeError at formats/usd.py:140 -> pxr/Tf/__init__.py:172
     ),
     "fuzz_animation_ValueError_skeleton_73.usda": Case(
         "animation",
         "written/lamp.usda",
         ".bvh",
-        "ValueError at engine/skeleton.py:73",
+        "",  # was ValueError at engine/skeleton.py:73
     ),
     "fuzz_bvh_RuntimeWarning_gltf_mesh_375.bvh": Case(
         "character",
         "",
         ".gltf",
-        "RuntimeWarning at formats/gltf_mesh.py:375",
+        "",  # was RuntimeWarning at formats/gltf_mesh.py:375
     ),
     "fuzz_bvh_RuntimeWarning_view_231.bvh": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at engine/view.py:231",
+        "",  # was RuntimeWarning at engine/view.py:231
     ),
     "fuzz_bvh_RuntimeWarning_view_244.bvh": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at engine/view.py:244",
+        "",  # was RuntimeWarning at engine/view.py:244
     ),
     "fuzz_glb_IndexError_gltf_442.glb": Case(
         "character",
@@ -324,68 +324,68 @@ CASES: dict[str, Case] = {
         "character",
         "",
         ".usda",
-        "NaN or infinity in a .usda output",
+        "",  # was NaN or infinity in a .usda output
         may_convert=True,
     ),
     "fuzz_usda_RuntimeWarning_transforms_82.usda": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at engine/transforms.py:82 -> numpy/linalg/_linalg.py:2804",
+        "",  # was RuntimeWarning at engine/transforms.py:82 -> numpy/linalg/_linalg.py:2804
     ),
     "fuzz_usda_RuntimeWarning_usd_620.usda": Case(
         "character",
         "",
         ".usda",
-        "RuntimeWarning at formats/usd.py:620",
+        "",  # was RuntimeWarning at formats/usd.py:620
     ),
     "fuzz_usda_RuntimeWarning_usd_mesh_284.usda": Case(
         "character",
         "",
         ".gltf",
-        "RuntimeWarning at formats/usd_mesh.py:284",
+        "",  # was RuntimeWarning at formats/usd_mesh.py:284
     ),
     "fuzz_usda_TypeError_usd_161.usda": Case(
         "character",
         "",
         ".usda",
-        "TypeError at formats/usd.py:161",
+        "",  # was TypeError at formats/usd.py:161
     ),
     "fuzz_usda_TypeError_usd_175.usda": Case(
         "character",
         "",
         ".bvh",
-        "TypeError at formats/usd.py:175",
+        "",  # was TypeError at formats/usd.py:175
     ),
     "fuzz_usda_ValueError_transforms_38.usda": Case(
         "character",
         "",
         ".usda",
-        "ValueError at engine/transforms.py:38 -> scipy/spatial/transform/_rotation_cy.pyx:490",
+        "",  # was ValueError at engine/transforms.py:38 -> scipy/spatial/transform/_rotation_cy.pyx:490
     ),
     "fuzz_usdc_ErrorException_usd_441.usdc": Case(
         "character",
         "",
         ".usda",
-        "ErrorException at formats/usd.py:441",
+        "",  # was ErrorException at formats/usd.py:441
     ),
     "fuzz_usdc_ErrorException_usd_mesh_468.usdc": Case(
         "character",
         "",
         ".gltf",
-        "ErrorException at formats/usd_mesh.py:468",
+        "",  # was ErrorException at formats/usd_mesh.py:468
     ),
     "fuzz_usdc_ErrorException_usd_mesh_525.usdc": Case(
         "character",
         "",
         ".gltf",
-        "ErrorException at formats/usd_mesh.py:525",
+        "",  # was ErrorException at formats/usd_mesh.py:525
     ),
     "fuzz_usdc_RuntimeWarning_usd_mesh_461.usdc": Case(
         "character",
         "",
         ".gltf",
-        "RuntimeWarning at formats/usd_mesh.py:461",
+        "",  # was RuntimeWarning at formats/usd_mesh.py:461
     ),
     "fuzz_usdc_killed_by_SIGSEGV_usd_441.usdc": Case(
         "character",

@@ -599,10 +599,12 @@ def test_limits_are_checked_before_anything_is_allocated(tmp_path):
         f"{rig}: nodes: the node array (every node can be a joint) asks for 28 joints; the "
         "limit is 27, set by --max-joints"
     )
+    # the file itself is refused by its size before it is read (the buffer's byteLength is
+    # checked against the same limit for a buffer in a file of its own)
     with pytest.raises(InputError) as err:
         read_character_gltf(rig, limits=Limits(max_file_bytes=len(blob) - 1))
     assert str(err.value) == (
-        f"{rig}: buffers[0]: its byteLength asks for {len(blob)} bytes; the limit is "
+        f"{rig}: the file asks for {rig.stat().st_size} bytes; the limit is "
         f"{len(blob) - 1}, set by --max-file-size"
     )
     assert read_character_gltf(rig, limits=Limits(max_joints=28)).skeleton.n_joints == 27

@@ -453,20 +453,16 @@ def test_a_doctype_naming_the_svg_dtd_reads_without_fetching_it(tmp_path, dtd_se
     assert requests == []
 
 
-# Devices and pipes that never end are read for at most --max-file-size + 1 bytes.
+# A device is refused before it is read (/dev/zero was read until memory ran out); a pipe
+# that never ends is read until it passes --max-file-size.
 
 
 @pytest.mark.parametrize("suffix", [".json", ".svg", ".inkml", ".ndjson"])
-def test_dev_zero_as_a_stroke_file_is_refused_at_the_size_limit(suffix, tmp_path):
+def test_dev_zero_as_a_stroke_file_is_refused_before_it_is_read(suffix, tmp_path):
     path = tmp_path / f"zero{suffix}"
     os.symlink("/dev/zero", path)
     result = convert(path, tmp_path, "--max-file-size", "1M")
-    assert_refused(
-        result,
-        path,
-        "the file holds more than 1048576 bytes; the limit is 1048576, set by --max-file-size",
-        tmp_path,
-    )
+    assert_refused(result, path, "is a device, not a file", tmp_path)
 
 
 def test_dev_urandom_through_the_console_script_gives_one_line(tmp_path):
@@ -480,10 +476,7 @@ def test_dev_urandom_through_the_console_script_gives_one_line(tmp_path):
         timeout=60,
     )
     assert proc.returncode == 3
-    assert proc.stderr == (
-        f"sketchanim: error: {path}: the file holds more than 65536 bytes; the limit is "
-        "65536, set by --max-file-size\n"
-    )
+    assert proc.stderr == f"sketchanim: error: {path}: is a device, not a file\n"
     assert proc.stdout == ""
 
 

@@ -101,7 +101,7 @@ def test_a_file_size_is_bytes_or_a_number_with_k_m_g_or_t(size, limit, tmp_path)
         assert_refused(
             result,
             path,
-            f"the file is {limit + 1} bytes; the limit is {limit}, set by --max-file-size",
+            f"the file asks for {limit + 1} bytes; the limit is {limit}, set by --max-file-size",
             tmp_path,
         )
     else:
