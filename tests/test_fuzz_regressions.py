@@ -361,7 +361,7 @@ CASES: dict[str, Case] = {
         "character",
         "",
         ".usda",
-        "",  # was ValueError at engine/transforms.py:38 -> scipy/spatial/transform/_rotation_cy.pyx:490
+        "",  # was ValueError at engine/transforms.py:38 -> scipy _rotation_cy.pyx:490
     ),
     "fuzz_usdc_ErrorException_usd_441.usdc": Case(
         "character",
