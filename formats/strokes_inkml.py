@@ -96,9 +96,7 @@ def read_sketch_inkml(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> S
     """Read an InkML file (InputError naming the file and the trace in it), within
     ``limits``."""
     path = Path(path)
-    return read_input(
-        path, lambda data: decode_sketch_inkml(data, limits=limits), limits=limits
-    )
+    return read_input(path, lambda data: decode_sketch_inkml(data, limits=limits), limits=limits)
 
 
 def decode_sketch_inkml(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:

@@ -60,9 +60,7 @@ def read_sketch_json(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Sk
     """Read a stroke file (InputError naming the file and the place in it), within
     ``limits``."""
     path = Path(path)
-    return read_input(
-        path, lambda data: decode_sketch_json(data, limits=limits), limits=limits
-    )
+    return read_input(path, lambda data: decode_sketch_json(data, limits=limits), limits=limits)
 
 
 def decode_sketch_json(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:

@@ -101,9 +101,7 @@ def read_sketch_svg(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Ske
     """Read an SVG stroke file (InputError naming the file and the element in it), within
     ``limits``."""
     path = Path(path)
-    return read_input(
-        path, lambda data: decode_sketch_svg(data, limits=limits), limits=limits
-    )
+    return read_input(path, lambda data: decode_sketch_svg(data, limits=limits), limits=limits)
 
 
 def decode_sketch_svg(data: bytes | str, *, limits: Limits = DEFAULT_LIMITS) -> Sketch:
