@@ -228,7 +228,11 @@ def analyse_stroke(
     length = float(raw_arc[-1])
     dt = np.diff(t)
     moving = dt > 0.0
-    median_speed = float(np.median(seg[moving] / dt[moving])) if moving.any() else 0.0
+    with np.errstate(over="ignore"):  # samples a few ulps of time apart move "instantly"
+        speeds = seg[moving] / dt[moving]
+    median_speed = float(np.median(speeds)) if moving.any() else 0.0
+    if not np.isfinite(median_speed):  # most samples at one instant: the mean speed
+        median_speed = length / max(float(t[-1] - t[0]), TINY)
 
     # Constant arc-length resampling, then a Gaussian at the jitter scale.
     n = int(np.clip(length / (RESAMPLE_STEP_FRACTION * sigma), 64, 6000))

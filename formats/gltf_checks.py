@@ -84,6 +84,7 @@ def check_document(document: GltfDocument, limits: Limits = DEFAULT_LIMITS) -> N
     for key in ("extensionsUsed", "extensionsRequired"):
         _strings(doc.get(key, []), key)
     _check_json_objects(doc, counts["bufferViews"])
+    _check_unicode(doc)
     for i, view in enumerate(document.objects("bufferViews")):
         check_view(view, i, document.buffers)
     users = _accessor_users(doc, counts)
@@ -127,6 +128,36 @@ def _check_json_objects(doc: dict[str, Any], n_views: int) -> None:
             for key, v in value.items()
             if key != "extras" and isinstance(v, (dict, list))
         )
+
+
+def _check_unicode(doc: dict[str, Any]) -> None:
+    """Every string of the document, keys and ``extras`` included, is Unicode a UTF-8
+    file can hold: JSON's ``\\ud800`` escapes decode to lone surrogates, which no writer
+    can encode. Iterative, like every walk here."""
+    stack: list[tuple[Any, Any, Any]] = [(doc, None, None)]
+    while stack:
+        entry = stack.pop()
+        value = entry[0]
+        items = enumerate(value) if isinstance(value, list) else value.items()
+        for key, item in items:
+            for text in (key, item):
+                if isinstance(text, str) and not _encodable(text):
+                    where = _path((item, entry, key))
+                    raise InputError(
+                        "holds a lone UTF-16 surrogate (a \\ud800-\\udfff escape alone), "
+                        "not Unicode text",
+                        where=where,
+                    )
+            if isinstance(item, (dict, list)):
+                stack.append((item, entry, key))
+
+
+def _encodable(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def _path(entry: tuple[Any, Any, Any]) -> str:

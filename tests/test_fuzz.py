@@ -687,19 +687,10 @@ def item_id(item) -> str:
 
 # The default run ---------------------------------------------------------------------------
 
-_USDA_UTF8 = (
-    "UnicodeDecodeError at formats/usd.py:140 -> pxr/Tf/__init__.py:172 (a non-UTF-8 byte "
-    "in a .usda; tests/data/bad/fuzz_animation_UnicodeDecodeError_usd_140.usda)"
-)
 #: The default examples that crash on the readers as they are; the lead removes an entry
-#: when the fix for its crash lands (strict: an entry that passes fails).
-KNOWN_DEFAULT_CRASHES: dict[tuple[str, str], str] = {
-    ("usda", "fixtures"): _USDA_UTF8,
-    ("usda", "shared"): _USDA_UTF8,
-    ("inkml", "fixtures"): "LookupError at formats/strokes_inkml.py:110 -> "
-    "xml/etree/ElementTree.py:1338 (an unknown encoding declared; "
-    "tests/data/bad/fuzz_inkml_LookupError_strokes_inkml_110.inkml)",
-}
+#: when the fix for its crash lands (strict: an entry that passes fails). None is left:
+#: a non-UTF-8 byte in a .usda and an unknown XML encoding are refused since issue 10.
+KNOWN_DEFAULT_CRASHES: dict[tuple[str, str], str] = {}
 
 
 def default_items():

@@ -222,7 +222,7 @@ CASES: dict[str, Case] = {
         "character",
         "",
         ".gltf",
-        "UnicodeEncodeError at formats/gltf.py:380",
+        "",  # was UnicodeEncodeError at formats/gltf.py:380
     ),
     "fuzz_inkml_LookupError_strokes_inkml_110.inkml": Case(
         "sketch",
@@ -255,7 +255,7 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/lamp.glb",
         ".bvh",
-        "RuntimeWarning at engine/analysis.py:228",
+        "",  # was RuntimeWarning at engine/analysis.py:228
     ),
     "fuzz_quickdraw_RuntimeWarning_body_line_443.ndjson": Case(
         "sketch",
