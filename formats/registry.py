@@ -4,10 +4,8 @@ svgelements: USD's import cost is paid only for USD files)."""
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
@@ -16,8 +14,6 @@ from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import Sketch
 
 from .files import read_input
-
-T = TypeVar("T")
 
 CHARACTER_SUFFIXES = {
     ".gltf": "gltf",
@@ -59,24 +55,14 @@ def read_character(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> Char
     if kind == "usd":
         from .usd import read_character_usd
 
-        return _within(read_character_usd, limits)(path)
+        return read_character_usd(path, limits=limits)
     if kind == "bvh":
         from .bvh import read_character_bvh
 
-        return _within(read_character_bvh, limits)(path)
+        return read_character_bvh(path, limits=limits)
     from .gltf import read_character_gltf
 
-    return _within(read_character_gltf, limits)(path)
-
-
-def _within(reader: Callable[..., T], limits: Limits) -> Callable[..., T]:
-    """``reader`` given ``limits=limits`` when it takes that keyword: each reader checks
-    the limits that concern it, and the character readers learn the keyword one by one."""
-    import inspect
-
-    if "limits" in inspect.signature(reader).parameters:
-        return functools.partial(reader, limits=limits)
-    return reader
+    return read_character_gltf(path, limits=limits)
 
 
 def read_sketch(
@@ -246,7 +232,7 @@ def read_animation(
         if kind == "gltf":
             from .gltf_animation import animation_clip_gltf
 
-            return character, _within(animation_clip_gltf, limits)(character, animation)
+            return character, animation_clip_gltf(character, animation, limits=limits)
         if animation != 0:
             raise InputError(f"has one animation (index 0), not {animation!r}")
         if kind == "usd":
@@ -255,12 +241,12 @@ def read_animation(
             source = character.source
             if not isinstance(source, UsdSource) or source.animation_path is None:
                 return character, None
-            return character, _within(animation_clip_usd, limits)(character, path)
+            return character, animation_clip_usd(character, path, limits=limits)
         from .bvh import BvhSource, motion_clip_bvh
 
         source = character.source
         if not isinstance(source, BvhSource) or source.n_frames == 0:
             return character, None
-        return character, _within(motion_clip_bvh, limits)(character)
+        return character, motion_clip_bvh(character, limits=limits)
     except InputError as err:
         raise err.located(file=str(path)) from None

@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from conftest import FIXTURES
 
 from sketchanim.cli.main import cli
+from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.formats import registry
 
@@ -341,22 +342,23 @@ def test_inspect_and_diff_take_the_limits(command, tmp_path):
     assert "Traceback" not in result.output
 
 
-def test_read_character_hands_the_limits_to_a_reader_that_takes_them(monkeypatch):
-    import sketchanim.formats.gltf as gltf
-
-    seen = []
-
-    def reader_with_limits(path, *, limits=DEFAULT_LIMITS):
-        seen.append(limits)
-        return "character"
-
-    def reader_without(path):
-        seen.append(None)
-        return "character"
-
-    limits = Limits(max_joints=7)
-    monkeypatch.setattr(gltf, "read_character_gltf", reader_with_limits)
-    assert registry.read_character("x.glb", limits=limits) == "character"
-    monkeypatch.setattr(gltf, "read_character_gltf", reader_without)
-    assert registry.read_character("x.glb", limits=limits) == "character"
-    assert seen == [limits, None]
+@pytest.mark.parametrize(
+    "rig", ["humanoid.glb", "humanoid.usda", "humanoid.bvh"], ids=["gltf", "usd", "bvh"]
+)
+def test_read_character_hands_the_limits_to_every_reader(rig, tmp_path):
+    """Each character reader checks the joint limit it is handed (the humanoid has 65)."""
+    path = FIXTURES / "characters" / rig
+    if not path.exists():
+        result = run(
+            "convert",
+            FIXTURES / "strokes" / "humanoid_keys.json",
+            "-c",
+            FIXTURES / "characters" / "humanoid.glb",
+            "-o",
+            tmp_path / rig,
+        )
+        assert result.exit_code == 0, result.output
+        path = tmp_path / rig
+    assert registry.read_character(path, limits=Limits(max_joints=200)).skeleton.n_joints
+    with pytest.raises(InputError, match=r"joints; the limit is 7, set by --max-joints$"):
+        registry.read_character(path, limits=Limits(max_joints=7))
