@@ -35,6 +35,7 @@ Parameters ``u`` are normalised drawing time over the kept (untrimmed) part of t
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -552,11 +553,18 @@ def _small_loops(
     )
     index = np.arange(len(pts))
     found = {}
-    for i_a, i_b, point, area in _loops(pts, raw_arc, (0, len(pts) - 1), rule):
-        t1, t2 = float(np.interp(i_a, index, times)), float(np.interp(i_b, index, times))
-        for i in up:
-            if i not in found and t1 <= float(time_at_arc[i]) <= t2:
+    for i in up:
+        # only the pen's samples drawn round the cusp, 2m resampled steps either side (a loop
+        # shorter than 2δ lies within them): the search stays local however long the stroke
+        t_lo = float(time_at_arc[max(i - 2 * m, 0)])
+        t_hi = float(time_at_arc[min(i + 2 * m, n - 1)])
+        a = max(int(np.searchsorted(times, t_lo, side="left")) - 1, 0)
+        b = min(int(np.searchsorted(times, t_hi, side="right")), len(pts) - 1)
+        for i_a, i_b, point, area in _loops(pts, raw_arc, (a, b), rule):
+            t1, t2 = float(np.interp(i_a, index, times)), float(np.interp(i_b, index, times))
+            if t1 <= float(time_at_arc[i]) <= t2:
                 found[i] = (t1, t2, point, area)
+                break
     return found
 
 
@@ -620,27 +628,38 @@ def _loops(
         tj = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / denom
     scale = np.linalg.norm(r, axis=1) * np.linalg.norm(d, axis=1)
     hit = (np.abs(denom) > PARALLEL_FRACTION * scale) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
-    i, j, ti, tj = i[hit], j[hit], ti[hit], tj[hit]
+    i, j, ti, tj, r = i[hit], j[hit], ti[hit], tj[hit], r[hit]
+    # Every candidate's arc length, enclosed area (the shoelace sum of its ring from prefix
+    # sums) and roundness at once: a scribble crossing itself a million times is filtered
+    # in numpy, and only the loops that pass are chosen one by one.
+    ia, ib = i + ti, j + tj
+    index = np.arange(len(p))
+    length = np.interp(ib, index, arc[lo : hi + 1]) - np.interp(ia, index, arc[lo : hi + 1])
+    point = a[i] + ti[:, None] * r
+    cross = np.concatenate([[0.0], np.cumsum(p[:-1, 0] * p[1:, 1] - p[1:, 0] * p[:-1, 1])])
+    area = 0.5 * (
+        cross[j] - cross[i + 1]
+        + point[:, 0] * p[i + 1, 1] - p[i + 1, 0] * point[:, 1]
+        + p[j, 0] * point[:, 1] - point[:, 0] * p[j, 1]
+    )  # fmt: skip
+    with np.errstate(divide="ignore", invalid="ignore"):
+        efficiency = 4.0 * np.pi * np.abs(area) / (length * length)
     sharp = np.concatenate([[False], np.cumsum(rule.sharp[lo : hi + 1])])
+    holds_reversal = sharp[j + 1] > sharp[i + 1]
+    keep = (
+        (length >= rule.min_length)
+        & (efficiency >= rule.efficiency)
+        & ~(holds_reversal & (efficiency < rule.hairpin_efficiency))
+    )
+    candidates = np.flatnonzero(keep)
     found: list[tuple[float, float, FloatArray, float]] = []
-    for k in np.argsort(j + tj - i - ti, kind="stable"):  # smallest loops first
-        ia, ib = i[k] + ti[k], j[k] + tj[k]
-        length = float(
-            np.interp(ib, np.arange(len(p)), arc[lo : hi + 1])
-            - np.interp(ia, np.arange(len(p)), arc[lo : hi + 1])
-        )
-        if length < rule.min_length:
-            continue
-        point = a[i[k]] + ti[k] * r[k]
-        ring = np.vstack([point, p[i[k] + 1 : j[k] + 1], point])
-        area = 0.5 * float(np.sum(ring[:-1, 0] * ring[1:, 1] - ring[1:, 0] * ring[:-1, 1]))
-        efficiency = 4.0 * np.pi * abs(area) / (length * length)
-        if efficiency < rule.efficiency:
-            continue
-        holds_reversal = sharp[j[k] + 1] > sharp[i[k] + 1]
-        if holds_reversal and efficiency < rule.hairpin_efficiency:
-            continue
-        if any(not (ib <= fa or ia >= fb) for fa, fb, _, _ in found):
-            continue
-        found.append((ia, ib, point, area))
+    starts: list[float] = []  # the chosen loops, disjoint, sorted by start
+    ends: list[float] = []
+    for k in candidates[np.argsort((ib - ia)[candidates], kind="stable")]:  # smallest first
+        at = bisect.bisect_left(starts, ia[k])
+        if (at > 0 and ends[at - 1] > ia[k]) or (at < len(starts) and starts[at] < ib[k]):
+            continue  # overlaps a smaller loop already chosen
+        starts.insert(at, float(ia[k]))
+        ends.insert(at, float(ib[k]))
+        found.append((float(ia[k]), float(ib[k]), point[k], float(area[k])))
     return [(fa + lo, fb + lo, pt, ar) for fa, fb, pt, ar in found]
