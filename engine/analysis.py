@@ -546,7 +546,7 @@ def _small_loops(
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     raw_arc = np.concatenate([[0.0], np.cumsum(seg)])
     rule = _LoopRule(
-        options.hairpin_loop_efficiency,
+        options.loop_efficiency,
         SMALL_LOOP_SIGMAS * sigma,
         np.zeros(len(pts), dtype=bool),
         options.hairpin_loop_efficiency,
