@@ -302,14 +302,15 @@ _FLOATING = re.compile(
 
 
 def new_layer(file_format: str) -> Any:
-    """A new, empty, unsaved layer of ``file_format`` (``"usda"``, ``"usdc"``) under a
-    placeholder name no file has. :func:`save_layer` names it after the file it writes:
+    """A new, empty, unsaved layer of ``file_format`` (``"usda"``, ``"usdc"``) whose
+    identifier names no file (nothing is ever written there; usd-core needs an identifier
+    to know the format). :func:`save_layer` names it after the file it writes:
     usd-core then writes that format whatever the file's suffix (a ``.part`` temporary)."""
     from pxr import Sdf
 
     name = f"sketchanim-unsaved-{os.getpid()}-{next(_UNSAVED)}.{file_format}"
-    placeholder = os.path.join(tempfile.gettempdir(), name)
-    return Sdf.Layer.New(Sdf.FileFormat.FindById(file_format), placeholder)
+    identifier = os.path.join(tempfile.gettempdir(), name)
+    return Sdf.Layer.New(Sdf.FileFormat.FindById(file_format), identifier)
 
 
 def save_layer(layer: Any, path: Path, *, where: str) -> None:
