@@ -106,14 +106,20 @@ def _one_line(text: str) -> str:
     return text if len(text) <= _MESSAGE_LIMIT else text[: _MESSAGE_LIMIT - 1] + "…"
 
 
-def open_stage(path: Path, limits: Limits = DEFAULT_LIMITS) -> Any:
+def open_stage(path: Path, limits: Limits = DEFAULT_LIMITS, *, isolated: bool = True) -> Any:
     """The composed ``Usd.Stage`` of ``path``, opened only after every layer it composes
-    passed the checks of the module docstring (InputError naming the file otherwise)."""
+    passed the checks of the module docstring and, ``isolated``, after usd-core survived
+    opening it in a child process (:mod:`.usd_isolation`); InputError naming the file
+    otherwise."""
     from pxr import Usd
+
+    from .usd_isolation import check_survivable
 
     where = str(path)
     try:
         check_input_file(path, limits)
+        if isolated:
+            check_survivable(path, limits)
         with usd_calls(InputError, file=where):
             layers = _composed_layers(path, limits)
             stage = Usd.Stage.Open(layers[0])

@@ -243,7 +243,8 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/lamp.glb",
         ".usda",
-        "RuntimeWarning at formats/strokes_inkml.py:251",
+        "",  # was RuntimeWarning at formats/strokes_inkml.py:251 (it reads as a drawing)
+        may_convert=True,
     ),
     "fuzz_json_RuntimeWarning_usd_606.json": Case(
         "sketch",
@@ -391,21 +392,22 @@ CASES: dict[str, Case] = {
         "character",
         "",
         ".usda",
-        "killed by SIGSEGV at formats/usd.py:441",
+        "",  # was killed by SIGSEGV at formats/usd.py:441
         isolate=True,
     ),
     "fuzz_usdc_killed_by_SIGSEGV_usd_mesh_525.usdc": Case(
         "character",
         "",
         ".gltf",
-        "killed by SIGSEGV at formats/usd_mesh.py:525",
+        "",  # was killed by SIGSEGV at formats/usd_mesh.py:525
         isolate=True,
     ),
     "fuzz_usdc_memory_runaway.usdc": Case(
         "character",
         "",
         ".usda",
-        "memory runaway: peak resident memory over 1 GiB (usd-core allocates what it declares)",
+        "",  # was memory runaway: peak resident memory over 1 GiB (usd-core allocates what
+        # it declares)
         may_convert=True,
         isolate=True,
     ),
