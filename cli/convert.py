@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterable
+import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import click
 
 from sketchanim.engine.body_line import is_automatic, resolve_path
+from sketchanim.engine.character import Character
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
@@ -24,11 +26,13 @@ from sketchanim.formats.registry import read_character, read_sketch, write_clip
 @dataclass(frozen=True)
 class ConvertSummary:
     """What ``convert`` tells its user: a few lines of summary, the warnings, and (for
-    ``--verbose``) the reader's notes."""
+    ``--verbose``) the reader's notes; ``timings`` are seconds spent reading the inputs,
+    in the engine and writing (what ``batch --report`` shows)."""
 
     lines: tuple[str, ...]
     warnings: tuple[str, ...]
     notes: tuple[str, ...] = ()
+    timings: tuple[tuple[str, float], ...] = ()
 
 
 def body_line_option(text: str | None, skeleton: Skeleton, sketch: Sketch) -> BodyLineRef | None:
@@ -62,9 +66,12 @@ def run_convert(
     output_format: str | None = None,
     keep_animations: bool = False,
     preview: str | None = None,
+    load_character: Callable[[Path], Character] = read_character,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
+
+    ``load_character`` reads the character (``batch`` passes one that keeps what it read).
 
     With ``preview``, also renders the result with the strokes over it (see
     :func:`preview_kind`), from what is in memory.
@@ -83,8 +90,9 @@ def run_convert(
     preview_path = Path(preview) if preview is not None else None
     for target in (output, preview_path):
         refuse_overwriting_inputs(target, inputs)
+    started = time.perf_counter()
     sketch = read_sketch(strokes, drawing=drawing)
-    character = read_character(character_path)
+    character = load_character(character_path)
     for target in (output, preview_path):
         refuse_overwriting_inputs(
             target,
@@ -98,10 +106,12 @@ def run_convert(
         default_view=view,
         default_body_line=body_line_option(body_line, character.skeleton, sketch),
     )
+    read = time.perf_counter()
     try:
         result = convert_sketch(sketch, character.skeleton, options)
     except InputError as err:
         raise err.located(file=str(strokes)) from None
+    engine = time.perf_counter()
     with contextlib.ExitStack() as stack:
         target = output if output is not None else stack.enter_context(stdout_target(f".{fmt}"))
         written = write_clip(
@@ -114,6 +124,8 @@ def run_convert(
             bvh_order=bvh_order,
             assets_beside=output is not None,
         )
+    timings = (("read", read - started), ("engine", engine - read))
+    timings += (("write", time.perf_counter() - engine),)
     clip = result.clip
     written_to = output if output is not None else STDOUT_NAME
     lines = [
@@ -141,7 +153,10 @@ def run_convert(
         lines.extend(f"  {line}" for line in rendered.lines)
         warnings = (*warnings, *rendered.warnings)
     return ConvertSummary(
-        lines=tuple(lines), warnings=tuple(dict.fromkeys(warnings)), notes=sketch.notes
+        lines=tuple(lines),
+        warnings=tuple(dict.fromkeys(warnings)),
+        notes=sketch.notes,
+        timings=timings,
     )
 
 

@@ -66,19 +66,12 @@ drawing_option = click.option(
 
 def _limits(text: str) -> tuple[float, float] | None:
     """``--stretch-limits LO,HI`` (``0 < LO < 1 < HI``) or ``none``."""
-    if text.strip().lower() == "none":
-        return None
+    from sketchanim.engine.batch import parse_stretch_limits
+
     try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise click.BadParameter(
-            f"{text!r} is not LO,HI or none", param_hint="'--stretch-limits'"
-        ) from None
-    if not 0 < lo < 1 < hi < float("inf"):
-        raise click.BadParameter(
-            f"{text!r}: the limits must be 0 < LO < 1 < HI", param_hint="'--stretch-limits'"
-        )
-    return lo, hi
+        return parse_stretch_limits(text)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="'--stretch-limits'") from None
 
 
 def reports_errors(command: F) -> F:
@@ -507,11 +500,19 @@ def render(
 
 
 @cli.command()
+@click.option(
+    "--manifest", is_flag=True, help="The schema of batch manifests (sketchanim batch) instead."
+)
 @reports_errors
-def schema() -> None:
-    """Print the JSON Schema of stroke files (version 1)."""
+def schema(manifest: bool) -> None:
+    """Print the JSON Schema of stroke files (version 1), or of batch manifests."""
     import json
 
+    if manifest:
+        from sketchanim.formats.manifest import manifest_schema
+
+        click.echo(json.dumps(manifest_schema(), indent=2))
+        return
     from sketchanim.formats.strokes_json import stroke_schema
 
     click.echo(json.dumps(stroke_schema(), indent=2))
@@ -562,6 +563,12 @@ def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool) -> None:
         click.echo(format_comparison(comparison))
     if not comparison.equal:
         sys.exit(1)
+
+
+# batch (cli/batch.py) uses the options and error handling above; imported here, after them.
+from .batch import batch  # noqa: E402
+
+cli.add_command(batch)
 
 
 def main() -> None:

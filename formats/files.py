@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import stat
 import sys
@@ -176,6 +177,40 @@ def _temporary_sibling(destination: _Destination, where: str, *, suffix: str) ->
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+
+
+#: The random part of a temporary sibling's name (``tempfile.mkstemp``'s: 8 characters).
+_RANDOM = r"[a-z0-9_]{8}"
+
+
+def remove_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove what a writer of ``path`` killed outright (SIGKILL, a lost machine) left: its
+    temporary siblings ``.<name>.<random>.part`` and ``.<name>.<random><suffix>``; returns
+    the files removed. Only for when no writer of ``path`` is running (``batch`` calls it
+    after its workers stopped)."""
+    target = Path(os.path.realpath(path))
+    suffixes = "|".join(dict.fromkeys(re.escape(s) for s in (".part", Path(path).suffix) if s))
+    pattern = re.compile(rf"\.{re.escape(target.name)}\.{_RANDOM}(?:{suffixes})")
+    return _remove_matching(target.parent, pattern)
+
+
+def remove_temporaries_in(folder: str | os.PathLike[str]) -> list[Path]:
+    """:func:`remove_temporaries` for every file of ``folder`` (a USD output's textures)."""
+    return _remove_matching(Path(folder), re.compile(rf"\..+\.{_RANDOM}(?:\.[^.]+)"))
+
+
+def _remove_matching(folder: Path, pattern: re.Pattern[str]) -> list[Path]:
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return []
+    for entry in entries:
+        if pattern.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
 
 
 def _give_permissions(tmp: Path, existing: os.stat_result | None) -> None:

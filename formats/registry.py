@@ -97,6 +97,14 @@ def read_sketch(path: str | Path, *, drawing: int | None = None) -> Sketch:
     return read_sketch_json(path)
 
 
+def is_quickdraw_file(path: str | Path) -> bool:
+    """Whether :func:`read_sketch` reads ``path`` as Quick, Draw! data (an ``.ndjson``, or a
+    ``.json`` holding a drawing or a list of them)."""
+    path = Path(path)
+    kind = SKETCH_SUFFIXES.get(path.suffix.lower())
+    return kind == "quickdraw" or (kind == "json" and _is_quickdraw_json(path))
+
+
 def _is_quickdraw_json(path: Path) -> bool:
     """A ``.json`` file holding Quick, Draw! raw data (a drawing, or a list of them)."""
     try:

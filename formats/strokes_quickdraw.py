@@ -58,10 +58,7 @@ def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
     Sketch
         One stroke per pen stroke of the drawing, on a canvas fitted to it.
     """
-    try:
-        text = data.decode("utf-8-sig") if isinstance(data, bytes) else data
-    except UnicodeDecodeError as err:
-        raise InputError(f"is not UTF-8 text ({err.reason} at byte {err.start})") from None
+    text = _text(data)
     raw, count = _pick(text, drawing)
     if not isinstance(raw, dict) or not isinstance(raw.get("drawing"), list):
         raise InputError(
@@ -99,6 +96,22 @@ def decode_sketch_quickdraw(data: bytes | str, *, drawing: int = 0) -> Sketch:
     )
 
 
+def count_drawings_quickdraw(path: str | Path) -> int:
+    """How many drawings a Quick, Draw! file holds (InputError naming the file when it
+    cannot be read or parsed)."""
+    return read_input(Path(path), count_drawings)
+
+
+def count_drawings(data: bytes | str) -> int:
+    """How many drawings a Quick, Draw! raw file holds: the length of its JSON array (one
+    object: 1), or its non-blank lines (ndjson, which is not parsed line by line)."""
+    text = _text(data)
+    document = _drawings(text)
+    if document is None:
+        return sum(1 for line in text.splitlines() if line.strip())
+    return len(document)
+
+
 def padded_canvas(points: Sequence[FloatArray]) -> tuple[tuple[float, float], FloatArray]:
     """The canvas around points in arbitrary device units, and the shift onto it.
 
@@ -130,8 +143,15 @@ def padded_canvas(points: Sequence[FloatArray]) -> tuple[tuple[float, float], Fl
     return (float(size[0]), float(size[1])), pad - low
 
 
-def _pick(text: str, drawing: int) -> tuple[Any, int]:
-    """Drawing ``drawing`` of the file and how many drawings it holds."""
+def _text(data: bytes | str) -> str:
+    try:
+        return data.decode("utf-8-sig") if isinstance(data, bytes) else data
+    except UnicodeDecodeError as err:
+        raise InputError(f"is not UTF-8 text ({err.reason} at byte {err.start})") from None
+
+
+def _drawings(text: str) -> list[Any] | None:
+    """The drawings of a JSON file (one drawing: a list of one), or None for ndjson."""
     try:
         document = json.loads(text)
     except json.JSONDecodeError as err:
@@ -139,11 +159,19 @@ def _pick(text: str, drawing: int) -> tuple[Any, int]:
             raise InputError(
                 f"is not valid JSON: {err.msg} at line {err.lineno} column {err.colno}"
             ) from None
-        return _pick_line(text, drawing)
+        return None
     if isinstance(document, dict):
         document = [document]
     if not isinstance(document, list):
         raise InputError("the top level must be a JSON array of drawings or one drawing")
+    return document
+
+
+def _pick(text: str, drawing: int) -> tuple[Any, int]:
+    """Drawing ``drawing`` of the file and how many drawings it holds."""
+    document = _drawings(text)
+    if document is None:
+        return _pick_line(text, drawing)
     _check_range(drawing, len(document))
     return document[drawing], len(document)
 

@@ -1,0 +1,472 @@
+"""Running the jobs of ``sketchanim batch``: one job in a worker (:func:`run_job`, exactly
+``convert``'s :func:`~.convert.run_convert` with the character kept between jobs), a pool
+of local worker processes (:func:`run_local`) and a Dask cluster (:func:`run_dask`).
+
+Workers import sketchanim once and convert many files; each keeps the last characters it
+read (:data:`CHARACTER_CACHE_SIZE`), checked against the files' identities so an edited
+rig is read again. A job never raises: whatever goes wrong is its :class:`JobResult`.
+A worker that dies mid-job (killed, out of memory) is replaced and its job run again, up
+to :data:`MAX_ATTEMPTS` times; outputs are written atomically, so a lost attempt leaves
+only a temporary file, which :func:`sweep_temporaries` removes once no worker runs.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import dataclasses
+import functools
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+import uuid
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from sketchanim.engine.batch import (
+    FAILED,
+    INPUT_ERROR,
+    INTERNAL_ERROR,
+    OK,
+    OUTPUT_ERROR,
+    SKIPPED,
+    Job,
+    JobResult,
+    job_key,
+)
+from sketchanim.engine.errors import InputError, OutputError, SketchanimError, UsageError
+from sketchanim.formats.batch_files import (
+    DigestCache,
+    StatKey,
+    is_up_to_date,
+    regular_file_key,
+    write_sidecar,
+)
+from sketchanim.formats.files import remove_temporaries, remove_temporaries_in
+
+from .main import Terminated, _raise_terminated
+
+if TYPE_CHECKING:
+    from sketchanim.engine.character import Character
+
+#: Characters a worker keeps (a manifest over a dozen rigs reads each once per worker).
+CHARACTER_CACHE_SIZE = 16
+#: Workers that may die running one job before it is reported as an internal error.
+MAX_ATTEMPTS = 3
+#: How long stopped workers get to remove their temporary files before they are killed.
+STOP_TIMEOUT = 10.0
+
+OnResult = Callable[[int, JobResult], None]
+
+
+# one job, in a worker -----------------------------------------------------------------------
+
+
+class CharacterCache:
+    """The last characters read, by path, each valid while its file and the files it was
+    read from keep their identity (device, inode, size, modification time). Thread-safe:
+    a Dask worker may run tasks in several threads."""
+
+    def __init__(self, size: int = CHARACTER_CACHE_SIZE):
+        self.size = size
+        self._entries: collections.OrderedDict[str, tuple[tuple[StatKey | None, ...], Character]]
+        self._entries = collections.OrderedDict()
+        self._lock = threading.Lock()
+
+    def load(self, path: Path) -> tuple[Character, bool]:
+        """The character at ``path`` and whether it came from the cache."""
+        name = os.path.realpath(path)
+        with self._lock:
+            entry = self._entries.get(name)
+            if entry is not None and entry[0] == _identities(name, entry[1]):
+                self._entries.move_to_end(name)
+                return entry[1], True
+        from sketchanim.formats.registry import read_character
+
+        main = regular_file_key(name)
+        character = read_character(path)
+        identities = (main, *(regular_file_key(p) for p in character.source_files))
+        if main is not None and None not in identities:
+            with self._lock:
+                self._entries[name] = (identities, character)
+                self._entries.move_to_end(name)
+                while len(self._entries) > self.size:
+                    self._entries.popitem(last=False)
+        return character, False
+
+
+def _identities(path: str, character: Character) -> tuple[StatKey | None, ...]:
+    return (regular_file_key(path), *(regular_file_key(p) for p in character.source_files))
+
+
+_CHARACTERS = CharacterCache()
+_DIGESTS = DigestCache()
+
+
+@functools.cache
+def sketchanim_version() -> str:
+    """The installed sketchanim's version (what an up-to-date output was written by)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("sketchanim")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def run_job(job: Job, skip_up_to_date: bool = False) -> JobResult:
+    """Run one job as ``convert`` would, returning what became of it; never raises but for
+    KeyboardInterrupt and :class:`Terminated` (the worker is being stopped).
+
+    With ``skip_up_to_date``, a job whose output's sidecar matches (see
+    :mod:`sketchanim.formats.batch_files`) is not run. After a successful job, the sidecar
+    records its key and inputs (regular files only).
+    """
+    started = time.perf_counter()
+    loaded: list[tuple[Character, bool]] = []
+
+    def load_character(path: Path) -> Character:
+        loaded.append(_CHARACTERS.load(path))
+        return loaded[-1][0]
+
+    def result(status: str, **fields: Any) -> JobResult:
+        total = (("total", time.perf_counter() - started),)
+        fields["timings"] = fields.get("timings", ()) + total
+        cached = bool(loaded) and loaded[-1][1]
+        return JobResult(status=status, character_cached=cached, **fields)
+
+    try:
+        key = job_key(_absolute(job), sketchanim_version())
+        if skip_up_to_date and is_up_to_date(job.output, key, _DIGESTS):
+            return result(SKIPPED)
+        from .convert import run_convert  # (not before: a worker that only skips is quick)
+
+        inputs = {os.path.abspath(p): _DIGESTS(p) for p in (job.strokes, job.character)}
+        with contextlib.suppress(OSError):  # (the writer says why it cannot write there)
+            os.makedirs(os.path.dirname(job.output) or ".", exist_ok=True)
+        options = job.options
+        summary = run_convert(
+            Path(job.strokes),
+            Path(job.character),
+            Path(job.output),
+            fps=options.fps,
+            stretch=options.stretch,
+            stretch_limits=options.stretch_limits,
+            preserve_volume=options.preserve_volume,
+            view=options.view,
+            body_line=options.body_line,
+            drawing=options.drawing,
+            bvh_order=options.bvh_order,
+            output_format=options.output_format,
+            keep_animations=options.keep_animations,
+            load_character=load_character,
+        )
+        if loaded:
+            inputs.update((os.path.abspath(p), _DIGESTS(p)) for p in loaded[-1][0].source_files)
+        if None not in inputs.values():
+            write_sidecar(job.output, key, {p: d for p, d in inputs.items() if d is not None})
+        return result(OK, warnings=summary.warnings, timings=summary.timings)
+    except InputError as err:
+        return result(INPUT_ERROR, message=_one_line(err))
+    except OutputError as err:
+        return result(OUTPUT_ERROR, message=_one_line(err))
+    except click.UsageError as err:  # the output is one of the inputs
+        return result(OUTPUT_ERROR, message=_one_line(err.message))
+    except SketchanimError as err:  # an option the stroke file does not allow
+        return result(INPUT_ERROR, message=_one_line(err))
+    except Exception as err:
+        message = _one_line(f"{type(err).__name__}: {err}")
+        trace = traceback.format_exc() if os.environ.get("SKETCHANIM_DEBUG") else None
+        return result(INTERNAL_ERROR, message=message, traceback=trace)
+
+
+def _absolute(job: Job) -> Job:
+    """``job`` with absolute paths: what its key is made of wherever it runs, and what a
+    remote worker is given."""
+    return dataclasses.replace(
+        job,
+        strokes=os.path.abspath(job.strokes),
+        character=os.path.abspath(job.character),
+        output=os.path.abspath(job.output),
+    )
+
+
+def _one_line(error: object) -> str:
+    return " ".join(str(error).split())
+
+
+# local worker processes ---------------------------------------------------------------------
+
+
+def _worker_main(conn: multiprocessing.connection.Connection, skip_up_to_date: bool) -> None:
+    """A worker process: run the jobs the parent sends until it sends None or goes away.
+
+    Ctrl-C reaches every process of the terminal's group; the parent decides, and stops
+    the workers with SIGTERM, which (as in ``convert``) unwinds the job under way so that
+    its temporary file is removed."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        while True:
+            try:
+                message = conn.recv()
+            except (EOFError, OSError):
+                return
+            if message is None:
+                return
+            index, job = message
+            conn.send((index, run_job(job, skip_up_to_date)))
+    except (Terminated, KeyboardInterrupt):
+        sys.exit(128 + signal.SIGTERM)
+
+
+class _Worker:
+    """A worker process, its end of the pipe and the job it is running."""
+
+    def __init__(self, context: Any, skip_up_to_date: bool):
+        parent, child = context.Pipe()
+        self.process = context.Process(
+            target=_worker_main, args=(child, skip_up_to_date), daemon=True
+        )
+        self.process.start()
+        child.close()
+        self.conn = parent
+        self.job: int | None = None
+
+    def send(self, index: int, job: Job) -> None:
+        self.job = index
+        with contextlib.suppress(OSError):  # a dead worker: its sentinel says so next
+            self.conn.send((index, job))
+
+
+def default_jobs() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_local(
+    jobs: Sequence[Job],
+    *,
+    n_workers: int,
+    skip_up_to_date: bool = False,
+    on_result: OnResult = lambda index, result: None,
+    fail_fast: bool = False,
+) -> dict[int, JobResult]:
+    """Run ``jobs`` in ``n_workers`` worker processes; the results by job index.
+
+    Jobs are handed out one at a time in list order; ``on_result`` is called in this
+    process as each finishes. ``fail_fast`` stops handing out jobs after the first failure
+    (the jobs under way finish). A worker that dies is replaced and its job run again (see
+    :data:`MAX_ATTEMPTS`). On KeyboardInterrupt or :class:`Terminated` the workers are
+    stopped (their temporary files removed) before the exception goes on.
+    """
+    # spawn: a fresh interpreter that imports what it needs (no fork of a process whose
+    # threads, usd-core's among them, could hold locks).
+    context = multiprocessing.get_context("spawn")
+    pending = collections.deque(range(len(jobs)))
+    attempts = [0] * len(jobs)
+    results: dict[int, JobResult] = {}
+    workers = [_Worker(context, skip_up_to_date) for _ in range(min(n_workers, len(jobs)))]
+    stopping = False
+
+    def finish(index: int, result: JobResult) -> None:
+        nonlocal stopping
+        results[index] = dataclasses.replace(result, attempts=attempts[index])
+        on_result(index, results[index])
+        stopping = stopping or (fail_fast and result.status in FAILED)
+
+    try:
+        while True:
+            for slot, worker in enumerate(workers):
+                if worker.job is None and pending and not stopping:
+                    if not worker.process.is_alive():
+                        workers[slot] = worker = _Worker(context, skip_up_to_date)
+                    index = pending.popleft()
+                    attempts[index] += 1
+                    worker.send(index, jobs[index])
+            busy = [w for w in workers if w.job is not None]
+            if not busy:
+                break
+            ready = multiprocessing.connection.wait(
+                [w.conn for w in busy] + [w.process.sentinel for w in busy]
+            )
+            for slot, worker in enumerate(workers):
+                if worker.job is None:
+                    continue
+                if worker.conn in ready or worker.process.sentinel in ready:
+                    message = _receive(worker)
+                    if message is not None:
+                        worker.job = None
+                        finish(*message)
+                    elif not worker.process.is_alive():
+                        index, worker.job = worker.job, None
+                        _sweep_job(jobs[index])
+                        if attempts[index] < MAX_ATTEMPTS:
+                            pending.appendleft(index)
+                        else:
+                            finish(index, _lost(attempts[index], worker.process.exitcode))
+                        worker.conn.close()
+                        if pending and not stopping:
+                            workers[slot] = _Worker(context, skip_up_to_date)
+    except BaseException:
+        _stop(workers, terminate=True)
+        sweep_temporaries(jobs)
+        raise
+    _stop(workers, terminate=False)
+    return results
+
+
+def _receive(worker: _Worker) -> tuple[int, JobResult] | None:
+    """The worker's result, or None when it has none to give (it died)."""
+    try:
+        if worker.conn.poll():
+            index, result = worker.conn.recv()
+            return int(index), result
+    except (EOFError, OSError):
+        pass
+    return None
+
+
+def _lost(attempts: int, exitcode: int | None) -> JobResult:
+    how = (
+        f"killed by signal {-exitcode}"
+        if exitcode is not None and exitcode < 0
+        else (f"exit status {exitcode}")
+    )
+    return JobResult(
+        status=INTERNAL_ERROR,
+        message=f"the worker process running it died ({how}), {attempts} times",
+        attempts=attempts,
+    )
+
+
+def _stop(workers: Sequence[_Worker], *, terminate: bool) -> None:
+    """Stop the workers: a None to each idle one; SIGTERM to those under way when
+    ``terminate``; then wait, and kill any still there after :data:`STOP_TIMEOUT`."""
+    for worker in workers:
+        if not worker.process.is_alive():
+            continue
+        if terminate and worker.job is not None:
+            worker.process.terminate()
+        else:
+            with contextlib.suppress(OSError):
+                worker.conn.send(None)
+    deadline = time.monotonic() + STOP_TIMEOUT
+    for worker in workers:
+        worker.process.join(max(0.0, deadline - time.monotonic()))
+        if worker.process.is_alive():
+            worker.process.kill()
+            worker.process.join()
+        worker.conn.close()
+
+
+def _sweep_job(job: Job) -> None:
+    remove_temporaries(job.output)
+    from sketchanim.formats.usd_material import textures_folder
+
+    output = Path(job.output)
+    remove_temporaries_in(output.parent / textures_folder(output))
+
+
+def sweep_temporaries(jobs: Sequence[Job]) -> None:
+    """Remove the temporary files that workers killed outright left beside the jobs'
+    outputs (only once none of these workers runs)."""
+    for job in jobs:
+        _sweep_job(job)
+
+
+# Dask -----------------------------------------------------------------------------------------
+
+
+def run_dask(
+    jobs: Sequence[Job],
+    *,
+    scheduler: str | None,
+    n_workers: int,
+    skip_up_to_date: bool = False,
+    on_result: OnResult = lambda index, result: None,
+    fail_fast: bool = False,
+) -> dict[int, JobResult]:
+    """Run ``jobs`` as tasks on a Dask cluster: the scheduler at ``scheduler``
+    (``tcp://host:port``), or a ``LocalCluster`` of ``n_workers`` single-threaded worker
+    processes started for the batch and closed after it.
+
+    Each task is :func:`run_job`; a worker lost mid-task has its task rerun by the scheduler
+    (``distributed.scheduler.allowed-failures``). With a remote scheduler the jobs' paths
+    are made absolute: the workers must see the files where this machine does.
+    """
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise UsageError(
+            "--dask and --scheduler need Dask: pip install 'sketchanim[dask]'"
+        ) from None
+    import logging
+
+    tasks = list(jobs) if scheduler is None else [_absolute(job) for job in jobs]
+    results: dict[int, JobResult] = {}
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=n_workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout="20s"))
+            except (OSError, TimeoutError, ValueError) as err:
+                raise UsageError(
+                    f"cannot reach the Dask scheduler {scheduler}: {_one_line(err)}"
+                ) from None
+        token = uuid.uuid4().hex
+        keys = [f"sketchanim-job-{index}-{token}" for index in range(len(tasks))]
+        futures = client.map(run_job, tasks, skip_up_to_date=skip_up_to_date, key=keys)
+        index_of = {future.key: index for index, future in enumerate(futures)}
+        cancelled = False
+        try:
+            for future in as_completed(futures):
+                index = index_of[future.key]
+                try:
+                    result = dataclasses.replace(future.result(), attempts=None)
+                except Exception as err:  # KilledWorker: its workers died every time
+                    result = JobResult(
+                        status=INTERNAL_ERROR,
+                        message=_one_line(f"the Dask workers running it died: {err}"),
+                        attempts=None,
+                    )
+                results[index] = result
+                on_result(index, result)
+                if fail_fast and result.status in FAILED:
+                    cancelled = True
+                    client.cancel([f for f in futures if not f.done()])
+                    break
+        except BaseException:
+            cancelled = True
+            client.cancel(futures)
+            raise
+        finally:
+            if scheduler is None:
+                # A closed cluster kills its workers, whatever they were writing.
+                stack.close()
+                sweep_temporaries(jobs)
+            elif not cancelled:
+                # (a cancelled task may still run on a remote worker: leave its files be)
+                sweep_temporaries(tasks)
+    return results

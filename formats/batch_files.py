@@ -1,0 +1,160 @@
+"""The files ``sketchanim batch`` writes besides the outputs: the sidecar that says what an
+output was made from (for ``--skip-up-to-date``), and the report.
+
+The sidecar of ``out/walk.glb`` is ``out/.walk.glb.sketchanim.json``, a hidden file beside
+it (the output's own bytes stay those ``convert`` writes)::
+
+    {"format": "sketchanim.batch-state", "version": 1,
+     "key": "<job_key: paths, options, sketchanim version>",
+     "inputs": {"shots/walk.json": "<sha256>", "rigs/hero.glb": "<sha256>", ...},
+     "output": "<sha256 of out/walk.glb>"}
+
+An output is up to date when its sidecar's key is the job's, every input it lists (the
+stroke file, the character and the files the character was read from) still has the
+digest it lists, and the output still has its digest: content, not modification times, so
+a touched or re-checked-out file is not redone and an edited one always is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import stat
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from sketchanim.engine.errors import OutputError
+
+from .files import write_atomically
+
+STATE_FORMAT = "sketchanim.batch-state"
+REPORT_FORMAT = "sketchanim.batch-report"
+VERSION = 1
+REPORT_SUFFIXES = (".json", ".jsonl")
+
+#: A file's identity for a digest cache: (device, inode, size, modification time in ns).
+StatKey = tuple[int, int, int, int]
+
+
+def sidecar_path(output: str | os.PathLike[str]) -> Path:
+    """``out/.walk.glb.sketchanim.json`` for ``out/walk.glb``."""
+    path = Path(output)
+    return path.with_name(f".{path.name}.sketchanim.json")
+
+
+def regular_file_key(path: str | os.PathLike[str]) -> StatKey | None:
+    """The identity of a regular file, None for anything else (or nothing): a FIFO or a
+    device cannot be digested without consuming it."""
+    try:
+        info = os.stat(path)
+    except OSError:
+        return None
+    if not stat.S_ISREG(info.st_mode):
+        return None
+    return (info.st_dev, info.st_ino, info.st_size, info.st_mtime_ns)
+
+
+def file_digest(path: str | os.PathLike[str]) -> str | None:
+    """The SHA-256 (hex) of a regular file's bytes; None when it is not one or cannot be
+    read."""
+    if regular_file_key(path) is None:
+        return None
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
+class DigestCache:
+    """File digests kept while a file's identity (:func:`regular_file_key`) is unchanged,
+    so a character a worker converts many files on is read for its digest once."""
+
+    def __init__(self) -> None:
+        self._digests: dict[str, tuple[StatKey, str]] = {}
+
+    def __call__(self, path: str) -> str | None:
+        key = regular_file_key(path)
+        if key is None:
+            return None
+        known = self._digests.get(path)
+        if known is not None and known[0] == key:
+            return known[1]
+        digest = file_digest(path)
+        if digest is not None and regular_file_key(path) == key:  # unchanged while read
+            self._digests[path] = (key, digest)
+        return digest
+
+
+def write_sidecar(output: str, key: str, inputs: Mapping[str, str]) -> None:
+    """Record that ``output`` (a regular file just written) was made by the job ``key``
+    from ``inputs`` (path -> digest). Nothing is written beside a device or FIFO."""
+    output_digest = file_digest(output)
+    if output_digest is None:
+        return
+    state = {
+        "format": STATE_FORMAT,
+        "version": VERSION,
+        "key": key,
+        "inputs": dict(inputs),
+        "output": output_digest,
+    }
+    write_atomically(sidecar_path(output), (json.dumps(state, indent=1) + "\n").encode())
+
+
+def is_up_to_date(output: str, key: str, digest: Callable[[str], str | None]) -> bool:
+    """Whether ``output`` exists and its sidecar says job ``key`` made it from inputs whose
+    digests (``digest(path)``) are unchanged; a missing or unreadable sidecar says no."""
+    try:
+        state = json.loads(sidecar_path(output).read_bytes())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        return False
+    inputs = state.get("inputs")
+    if state.get("key") != key or not isinstance(inputs, dict) or not inputs:
+        return False
+    if any(digest(str(path)) != value for path, value in inputs.items()):
+        return False
+    return file_digest(output) == state.get("output")
+
+
+def check_report_path(path: str | os.PathLike[str]) -> None:
+    """OutputError (exit status 4), before any work, when a report cannot go to ``path``:
+    its suffix is not .json/.jsonl or its folder does not exist."""
+    target = Path(path)
+    if target.suffix.lower() not in REPORT_SUFFIXES:
+        raise OutputError(
+            f"a report is {' or '.join(REPORT_SUFFIXES)}, not {target.suffix or '(no suffix)'}",
+            file=str(path),
+        )
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(
+            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
+        )
+
+
+def write_report(
+    path: str | os.PathLike[str], jobs: Sequence[Mapping[str, Any]], summary: Mapping[str, Any]
+) -> None:
+    """Write a batch report, atomically: ``.json`` one document ``{"format", "version",
+    "summary", "jobs"}``, ``.jsonl`` one job per line and a last line ``{"summary": …}``."""
+    if Path(path).suffix.lower() == ".jsonl":
+        lines = [json.dumps(job, sort_keys=False) for job in jobs]
+        lines.append(json.dumps({"summary": summary}))
+        text = "\n".join(lines) + "\n"
+    else:
+        document = {
+            "format": REPORT_FORMAT,
+            "version": VERSION,
+            "summary": summary,
+            "jobs": list(jobs),
+        }
+        text = json.dumps(document, indent=2) + "\n"
+    write_atomically(path, text.encode("utf-8"))
