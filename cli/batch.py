@@ -5,7 +5,7 @@ the worst job's exit status.
 This module parses and reports; the jobs are planned by :mod:`sketchanim.formats.manifest`
 and :mod:`sketchanim.engine.batch`, and run by :mod:`.batch_runner` (imported when the
 command runs, so ``sketchanim --help`` stays instant). :mod:`.main` imports this module
-after the options it shares with it; import the command through :mod:`.main`.
+when the command is named (it uses the options :mod:`.main` defines).
 """
 
 from __future__ import annotations

@@ -65,6 +65,8 @@ MAX_ATTEMPTS = 3
 STOP_TIMEOUT = 10.0
 
 OnResult = Callable[[int, JobResult], None]
+#: What a worker runs for each job: :func:`run_job`, or a stand-in the tests pass.
+Task = Callable[[Job, bool], JobResult]
 
 
 # one job, in a worker -----------------------------------------------------------------------
@@ -206,7 +208,9 @@ def _one_line(error: object) -> str:
 # local worker processes ---------------------------------------------------------------------
 
 
-def _worker_main(conn: multiprocessing.connection.Connection, skip_up_to_date: bool) -> None:
+def _worker_main(
+    conn: multiprocessing.connection.Connection, skip_up_to_date: bool, task: Task
+) -> None:
     """A worker process: run the jobs the parent sends until it sends None or goes away.
 
     Ctrl-C reaches every process of the terminal's group; the parent decides, and stops
@@ -223,7 +227,13 @@ def _worker_main(conn: multiprocessing.connection.Connection, skip_up_to_date: b
             if message is None:
                 return
             index, job = message
-            conn.send((index, run_job(job, skip_up_to_date)))
+            try:
+                result = task(job, skip_up_to_date)
+            except Exception as err:  # run_job never raises; a stand-in might
+                result = JobResult(
+                    INTERNAL_ERROR, message=_one_line(f"{type(err).__name__}: {err}")
+                )
+            conn.send((index, result))
     except (Terminated, KeyboardInterrupt):
         sys.exit(128 + signal.SIGTERM)
 
@@ -231,10 +241,10 @@ def _worker_main(conn: multiprocessing.connection.Connection, skip_up_to_date: b
 class _Worker:
     """A worker process, its end of the pipe and the job it is running."""
 
-    def __init__(self, context: Any, skip_up_to_date: bool):
+    def __init__(self, context: Any, skip_up_to_date: bool, task: Task):
         parent, child = context.Pipe()
         self.process = context.Process(
-            target=_worker_main, args=(child, skip_up_to_date), daemon=True
+            target=_worker_main, args=(child, skip_up_to_date, task), daemon=True
         )
         self.process.start()
         child.close()
@@ -262,6 +272,7 @@ def run_local(
     skip_up_to_date: bool = False,
     on_result: OnResult = lambda index, result: None,
     fail_fast: bool = False,
+    task: Task = run_job,
 ) -> dict[int, JobResult]:
     """Run ``jobs`` in ``n_workers`` worker processes; the results by job index.
 
@@ -277,7 +288,7 @@ def run_local(
     pending = collections.deque(range(len(jobs)))
     attempts = [0] * len(jobs)
     results: dict[int, JobResult] = {}
-    workers = [_Worker(context, skip_up_to_date) for _ in range(min(n_workers, len(jobs)))]
+    workers = [_Worker(context, skip_up_to_date, task) for _ in range(min(n_workers, len(jobs)))]
     stopping = False
 
     def finish(index: int, result: JobResult) -> None:
@@ -291,7 +302,7 @@ def run_local(
             for slot, worker in enumerate(workers):
                 if worker.job is None and pending and not stopping:
                     if not worker.process.is_alive():
-                        workers[slot] = worker = _Worker(context, skip_up_to_date)
+                        workers[slot] = worker = _Worker(context, skip_up_to_date, task)
                     index = pending.popleft()
                     attempts[index] += 1
                     worker.send(index, jobs[index])
@@ -318,7 +329,7 @@ def run_local(
                             finish(index, _lost(attempts[index], worker.process.exitcode))
                         worker.conn.close()
                         if pending and not stopping:
-                            workers[slot] = _Worker(context, skip_up_to_date)
+                            workers[slot] = _Worker(context, skip_up_to_date, task)
     except BaseException:
         _stop(workers, terminate=True)
         sweep_temporaries(jobs)

@@ -108,7 +108,25 @@ def reports_errors(command: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Commands(click.Group):
+    """The command group; the commands of :data:`LAZY_COMMANDS` live in their own modules,
+    imported when named (they use this module's options, so it cannot import them)."""
+
+    LAZY_COMMANDS = {"batch": "sketchanim.cli.batch"}
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *self.LAZY_COMMANDS})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in self.LAZY_COMMANDS and cmd_name not in self.commands:
+            import importlib
+
+            module = importlib.import_module(self.LAZY_COMMANDS[cmd_name])
+            self.add_command(getattr(module, cmd_name))
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="sketchanim", prog_name="sketchanim")
 def cli() -> None:
     """Turn sketched strokes (lines of action) into 3D character animation.
@@ -565,12 +583,6 @@ def diff(file_a: Path, file_b: Path, tolerance: float, as_json: bool) -> None:
         sys.exit(1)
 
 
-# batch (cli/batch.py) uses the options and error handling above; imported here, after them.
-from .batch import batch  # noqa: E402
-
-cli.add_command(batch)
-
-
 def main() -> None:
     """The console script: SIGTERM becomes :class:`Terminated` (exit 143) so that an output
     being written leaves no temporary file; the handler is installed here, not on import,
@@ -583,4 +595,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # ``python -m``: run the module as imported under its own name, whose Terminated and
+    # options the commands in other modules (batch) share, not this second copy.
+    from sketchanim.cli.main import main as run
+
+    run()

@@ -31,13 +31,14 @@ from .hop_motion import hop_line
 from .keyframes import interpolate_key_lines
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
-from .skeleton import Skeleton, world_matrices
+from .skeleton import Skeleton, forward_kinematics
 from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, SAME_KEY_TIME, STRETCH_WARNING, TINY
+from .transforms import quaternions_to_matrices
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
@@ -725,10 +726,17 @@ def body_line_lengths(skeleton: Skeleton, clip: Clip, path: Sequence[int]) -> Fl
     bones = zip(path[:-1], path[1:], strict=True)
     pairs = [(a, b) if int(skeleton.parents[b]) == a else (b, a) for a, b in bones]
     if not np.all(scales == scales[..., :1]):
-        positions = world_matrices(skeleton, clip.rotations, clip.translations, scales)
-        ends = positions[..., :3, 3]
+        # Forward kinematics over the path's joints and those above them only: the same
+        # numbers, for a fraction of a large rig (float32 scales are rarely exactly equal).
+        kept = sorted({a for j in path for a in skeleton.ancestors(j)})
+        index = {j: k for k, j in enumerate(kept)}
+        parents = np.array([index.get(int(skeleton.parents[j]), -1) for j in kept])
+        rotations = quaternions_to_matrices(clip.rotations[:, kept])
+        _, ends = forward_kinematics(
+            parents, rotations * scales[:, kept, None, :], clip.translations[:, kept]
+        )
         return sum(
-            (np.linalg.norm(ends[:, c] - ends[:, p], axis=-1) for p, c in pairs),
+            (np.linalg.norm(ends[:, index[c]] - ends[:, index[p]], axis=-1) for p, c in pairs),
             np.zeros(clip.n_frames),
         )
     uniform = scales[..., 0]  # (T, J)

@@ -24,8 +24,9 @@ from __future__ import annotations
 import copy
 import functools
 import json
+import pickle
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -74,13 +75,18 @@ class GltfSource:
     pre : (J, 4, 4) float
         Transform of the non-joint nodes between each joint and its skeleton parent (for a
         root joint: the world transform of its parent node); identity for most joints.
+    repacked : dict
+        The writer's re-packed document (pickled) and buffer, by ``keep_animations``, made
+        by the first write: a batch writes many files from one character.
     """
 
     document: GltfDocument
     joint_nodes: NDArray[np.int64]
     pre: FloatArray
+    repacked: dict[bool, tuple[bytes, bytes]] = field(default_factory=dict, repr=False)
 
 
+@functools.cache
 def generator() -> str:
     """``sketchanim <version>``, for ``asset.generator`` and the other formats' metadata."""
     from importlib.metadata import PackageNotFoundError, version
@@ -343,7 +349,7 @@ def encode_clip_gltf(
     source = character.source
     warnings: list[str] = []
     if character.source_format == "gltf" and isinstance(source, GltfSource):
-        document, blob = _repacked(source, keep_animations=keep_animations)
+        document, blob = _repacked_copy(source, keep_animations=keep_animations)
         joint_nodes, pre = source.joint_nodes, source.pre
     else:
         from .gltf_mesh import skeleton_document
@@ -385,6 +391,20 @@ def pack_gltf(document: dict[str, Any], blob: bytes, *, binary: bool) -> bytes:
         bin_chunk = blob + b"\x00" * (-len(blob) % 4)
         chunks += struct.pack("<I4s", len(bin_chunk), GLB_BIN) + bin_chunk
     return struct.pack("<4sII", GLB_MAGIC, 2, 12 + len(chunks)) + chunks
+
+
+def _repacked_copy(
+    source: GltfSource, *, keep_animations: bool
+) -> tuple[dict[str, Any], bytearray]:
+    """A new copy of :func:`_repacked`'s document and buffer, re-packed once per source:
+    unpickling the JSON document is several times faster than packing it again (or than
+    ``copy.deepcopy``), which a batch of many files on one character pays per file."""
+    packed = source.repacked.get(keep_animations)
+    if packed is None:
+        document, blob = _repacked(source, keep_animations=keep_animations)
+        packed = (pickle.dumps(document, protocol=pickle.HIGHEST_PROTOCOL), bytes(blob))
+        source.repacked[keep_animations] = packed
+    return pickle.loads(packed[0]), bytearray(packed[1])
 
 
 def _repacked(source: GltfSource, *, keep_animations: bool) -> tuple[dict[str, Any], bytearray]:
