@@ -84,7 +84,10 @@ def read_manifest(path: str | Path, defaults: JobOptions = DEFAULT_OPTIONS) -> l
             jobs.append(_job(row, where, folder, defaults))
         except InputError as err:
             raise err.located(file=str(path), where=where) from None
-    check_distinct_outputs(jobs)
+    try:
+        check_distinct_outputs(jobs)
+    except InputError as err:
+        raise err.located(file=str(path)) from None
     return jobs
 
 

@@ -4,11 +4,14 @@ data, and running ``sketchanim batch`` as a process."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from support import bend_polyline
 
 from sketchanim.cli.inspect import describe_character
@@ -71,3 +74,60 @@ def run_batch(*args, cwd=None, env=None, timeout=300) -> subprocess.CompletedPro
         env=env,
         timeout=timeout,
     )
+
+
+# A job held mid-run: its stroke file is a FIFO, which a worker blocks opening until the test
+# writes it. (Killing a worker blocked *reading* a FIFO can leave it half-exited on some
+# kernels; blocked in open() it dies at once.)
+
+
+def _session_processes(session: int) -> list[int]:
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == session:  # (state, ppid, pgrp, session, ...)
+            found.append(int(pid))
+    return found
+
+
+def blocked_opening(session: int, timeout: float = 60.0) -> int:
+    """The process of ``session`` (a batch started in its own session) blocked opening a
+    FIFO: the worker running the job that reads it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for pid in _session_processes(session):
+            try:
+                if Path(f"/proc/{pid}/wchan").read_text() == "wait_for_partner":
+                    return pid
+            except OSError:
+                continue
+        time.sleep(0.02)
+    pytest.fail(f"no process of session {session} opened a FIFO in {timeout} s")
+
+
+def wait_until_gone(pid: int, timeout: float = 30.0) -> None:
+    """Until ``pid`` has exited (reaped, or a zombie)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return
+        if state in ("Z", "X"):
+            return
+        time.sleep(0.02)
+    pytest.fail(f"process {pid} did not exit in {timeout} s")
+
+
+def feed_fifo(fifo: Path, data: bytes) -> None:
+    """Write ``data`` to ``fifo`` for the process blocked opening it, then close it."""
+    fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)  # a reader is waiting: no ENXIO
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view) :]
+    finally:
+        os.close(fd)

@@ -1,0 +1,615 @@
+"""``sketchanim batch`` end to end: manifests and globs, outputs byte-identical to
+``convert`` whatever ``--jobs``, failures kept to their jobs, the report and the exit
+status, ``--skip-up-to-date``, ``--shard``, ``--fail-fast``, a killed worker's job retried,
+interruptions, the progress bar; and the pure planning in ``engine/batch.py``."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from batch_support import (
+    SKETCHANIM,
+    blocked_opening,
+    feed_fifo,
+    quickdraw_lines,
+    run_batch,
+    wait_until_gone,
+)
+from click.testing import CliRunner
+from conftest import FIXTURES
+from hypothesis import given
+from hypothesis import strategies as st
+
+from sketchanim.cli.main import cli
+from sketchanim.engine.batch import (
+    INPUT_ERROR,
+    INTERNAL_ERROR,
+    OK,
+    OUTPUT_ERROR,
+    BatchSummary,
+    Job,
+    JobResult,
+    drawing_numbers,
+    parse_drawings,
+    parse_shard,
+    shard_jobs,
+    worst_exit_status,
+)
+
+CHARACTERS = FIXTURES / "characters"
+STROKES = FIXTURES / "strokes"
+HUMANOID = CHARACTERS / "humanoid.glb"
+#: Stroke files and the fixture character each is drawn for.
+PAIRS = [
+    ("humanoid_keys.json", "humanoid.glb"),
+    ("humanoid_pose.json", "humanoid.glb"),
+    ("lamp_hops.json", "lamp.glb"),
+    ("worm_roll.json", "worm.glb"),
+    ("inkscape_walk.svg", "humanoid.glb"),
+]
+ON_LINUX = sys.platform.startswith("linux")
+
+
+def invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def convert_reference(tmp_path, strokes, character, name, *extra):
+    """The output ``convert`` writes for the same job (in this process)."""
+    out = tmp_path / "reference" / name
+    out.parent.mkdir(exist_ok=True)
+    result = invoke("convert", strokes, "-c", character, "-o", out, "-q", *extra)
+    assert result.exit_code == 0, result.output
+    return out.read_bytes()
+
+
+def valid_gltf(validator, paths):
+    """Every glTF among ``paths`` passes the Khronos validator (one run for all)."""
+    gltf = [p for p in paths if p.suffix in (".glb", ".gltf")]
+    reports = validator.reports(*gltf)
+    errors = {
+        p: {k: v for k, v in reports[str(p)]["codes"].items() if k.startswith("error:")}
+        for p in gltf
+    }
+    assert errors == {p: {} for p in gltf}
+
+
+def write_csv(path, rows, columns=("strokes", "character", "output")):
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(columns)
+        writer.writerows(rows)
+    return path
+
+
+def read_report(path):
+    document = json.loads(path.read_text())
+    assert document["format"] == "sketchanim.batch-report" and document["version"] == 1
+    return document
+
+
+def leftovers(folder):
+    """Temporary files (anything but outputs and their sidecars) below ``folder``."""
+    return [p for p in folder.rglob(".*") if not p.name.endswith(".sketchanim.json")]
+
+
+# planning (engine/batch.py) ---------------------------------------------------------------
+
+
+@given(st.integers(0, 60), st.integers(1, 9))
+def test_shards_partition_the_job_list_in_balanced_slices(n_jobs, count):
+    jobs = [Job(strokes=f"s{k}", character="c", output=f"o{k}") for k in range(n_jobs)]
+    shards = [shard_jobs(jobs, index, count) for index in range(1, count + 1)]
+    assert sorted((j for s in shards for j in s), key=jobs.index) == jobs
+    assert sum(len(s) for s in shards) == n_jobs  # exactly once
+    assert max(map(len, shards)) - min(map(len, shards)) <= 1
+    assert shards == [shard_jobs(jobs, index, count) for index in range(1, count + 1)]
+
+
+def test_shard_and_drawing_options_parse_or_say_why():
+    assert parse_shard("2/5") == (2, 5)
+    for bad, why in [("0/3", "I must be 1 to N"), ("4/3", "I must be 1 to N"), ("a/b", "not I/N")]:
+        with pytest.raises(ValueError, match=why):
+            parse_shard(bad)
+    assert parse_drawings("all") == (0, None)
+    assert parse_drawings("3") == (3, 3)
+    assert parse_drawings("2-5") == (2, 5)
+    with pytest.raises(ValueError, match="B must not be less than A"):
+        parse_drawings("5-2")
+    assert drawing_numbers((0, None), 3) == range(3)
+    assert drawing_numbers((2, 9), 5) == range(2, 5)
+    assert list(drawing_numbers((7, 9), 5)) == []
+
+
+def test_the_worst_exit_status_wins_and_the_summary_counts_each_kind():
+    assert worst_exit_status([]) == 0
+    assert worst_exit_status([0, 3, 0]) == 3
+    assert worst_exit_status([3, 4, 3]) == 4
+    assert worst_exit_status([4, 1, 3]) == 1
+    results = [JobResult(OK)] * 3 + [JobResult(INPUT_ERROR)] * 2 + [JobResult(OUTPUT_ERROR)]
+    summary = BatchSummary.of(results, n_jobs=8, seconds=41.23)
+    assert summary.line() == (
+        "3 converted, 3 failed (2 input, 1 output), 0 skipped, 2 not run in 41.2 s"
+    )
+    assert summary.exit_status == 4
+    only_input = BatchSummary.of([JobResult(OK), JobResult(INPUT_ERROR)], n_jobs=2, seconds=1)
+    assert only_input.line() == "1 converted, 1 failed (input), 0 skipped in 1.0 s"
+    assert BatchSummary.of([JobResult(INTERNAL_ERROR)], n_jobs=1, seconds=0).exit_status == 1
+
+
+# the real command -----------------------------------------------------------------------------
+
+
+def test_a_manifest_gives_convert_bytes_whatever_the_number_of_workers(tmp_path, gltf_validator):
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/keys.glb", ""),
+        (STROKES / "humanoid_pose.json", HUMANOID, "out/pose.gltf", "24"),
+        (STROKES / "lamp_hops.json", CHARACTERS / "lamp.glb", "out/hops.usda", ""),
+        (STROKES / "worm_roll.json", CHARACTERS / "worm.glb", "out/roll.bvh", ""),
+        (STROKES / "inkscape_walk.svg", HUMANOID, "out/sub/walk.glb", ""),
+        (STROKES / "humanoid_5s.json", HUMANOID, "out/five.glb", ""),
+    ]
+    columns = ("strokes", "character", "output", "fps")
+    made = {}
+    for n_jobs in (1, 2):
+        folder = tmp_path / f"jobs{n_jobs}"
+        folder.mkdir()
+        manifest = write_csv(folder / "jobs.csv", rows, columns)
+        report = folder / "report.json"
+        done = run_batch("--manifest", manifest, "--jobs", n_jobs, "--report", report)
+        assert done.returncode == 0, done.stderr
+        assert done.stderr == f"{read_report(report)['summary']['line']}\n"
+        assert done.stderr.startswith("6 converted, 0 failed, 0 skipped in ")
+        made[n_jobs] = {row[2]: (folder / row[2]).read_bytes() for row in rows}
+        jobs = read_report(report)["jobs"]
+        assert [j["index"] for j in jobs] == list(range(6))
+        assert [j["status"] for j in jobs] == [OK] * 6
+        assert [j["output"] for j in jobs] == [str(folder / row[2]) for row in rows]
+        assert jobs[1]["options"]["fps"] == 24.0 and jobs[0]["options"]["fps"] is None
+        assert all(set(j["timings"]) == {"read", "engine", "write", "total"} for j in jobs)
+    assert made[1] == made[2]
+    for strokes, character, output, fps in rows:
+        extra = ("--fps", fps) if fps else ()
+        reference = convert_reference(tmp_path, strokes, character, Path(output).name, *extra)
+        assert made[1][output] == reference, output
+    valid_gltf(gltf_validator, [tmp_path / "jobs2" / row[2] for row in rows])
+    assert leftovers(tmp_path) == []
+
+
+def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_validator):
+    drawings = tmp_path / "doodles.ndjson"
+    drawings.write_text(quickdraw_lines(3))
+    characters = (HUMANOID, CHARACTERS / "lamp.glb")
+    report = tmp_path / "report.jsonl"
+    done = run_batch(
+        drawings, "-c", characters[0], "-c", characters[1], "--out-dir", tmp_path / "out",
+        "--drawings", "1-9", "--report", report, "-j", "2",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = [json.loads(line) for line in report.read_text().splitlines()]
+    assert lines[-1]["summary"]["converted"] == 4
+    jobs = lines[:-1]
+    assert [(j["drawing"], Path(j["output"]).relative_to(tmp_path / "out")) for j in jobs] == [
+        (1, Path("humanoid/doodles.d1.glb")),
+        (2, Path("humanoid/doodles.d2.glb")),
+        (1, Path("lamp/doodles.d1.glb")),
+        (2, Path("lamp/doodles.d2.glb")),
+    ]
+    for job in jobs:
+        out = Path(job["output"])
+        reference = convert_reference(
+            tmp_path, drawings, job["character"], out.name, "--drawing", job["drawing"]
+        )
+        assert out.read_bytes() == reference
+    valid_gltf(gltf_validator, [Path(j["output"]) for j in jobs])
+
+    # A glob of stroke files, one character: OUT_DIR/<stem>.<format>, in sorted order.
+    done = run_batch(STROKES / "humanoid_*.json", "-c", HUMANOID, "--out-dir",
+                     tmp_path / "flat", "--format", "usda", "-q")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in (tmp_path / "flat").iterdir()) == [
+        ".humanoid_5s.usda.sketchanim.json", ".humanoid_keys.usda.sketchanim.json",
+        ".humanoid_pose.usda.sketchanim.json",
+        "humanoid_5s.usda", "humanoid_keys.usda", "humanoid_pose.usda",
+    ]  # fmt: skip
+
+
+def test_bad_jobs_fail_alone_and_the_worst_exit_status_wins(tmp_path, gltf_validator):
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"format": "sketchanim.strokes", "version": 1, "strokes": [')
+    (tmp_path / "blocker").write_text("a file where a folder should be")
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/good1.glb"),
+        (broken, HUMANOID, "out/broken.glb"),
+        (STROKES / "lamp_hops.json", HUMANOID, "out/wrong_rig.glb"),
+        (STROKES / "humanoid_pose.json", HUMANOID, "blocker/unwritable.glb"),
+        (STROKES / "humanoid_pose.json", HUMANOID, "out/bad.xyz"),
+        (STROKES / "humanoid_5s.json", HUMANOID, "out/good2.glb"),
+    ]
+    manifest = write_csv(tmp_path / "jobs.csv", rows)
+    report = tmp_path / "report.json"
+    done = run_batch("--manifest", manifest, "-j", "2", "--report", report)
+    assert done.returncode == 4  # output errors are worse than input errors
+    summary = "2 converted, 4 failed (2 input, 2 output), 0 skipped in "
+    assert done.stderr.splitlines()[-1].startswith(summary)
+    jobs = read_report(report)["jobs"]
+    got = [(j["status"], j["exit_status"], j["message"]) for j in jobs]
+    assert got == [
+        (OK, 0, None),
+        (INPUT_ERROR, 3, f"{broken}: is not valid JSON: Expecting value at line 1 column 60"),
+        (INPUT_ERROR, 3, f"{STROKES / 'lamp_hops.json'}: stroke 'hops' (strokes[0]): unknown "
+         "joint 'Base'; closest: mixamorig:LeftToeBase, mixamorig:RightToeBase"),
+        (OUTPUT_ERROR, 4, f"{tmp_path / 'blocker/unwritable.glb'}: cannot write output: folder "
+         f"'{tmp_path / 'blocker'}' is not a folder"),
+        (OUTPUT_ERROR, 4, f"{tmp_path / 'out/bad.xyz'}: cannot tell the output format from "
+         "'.xyz'; use one of .glb, .gltf, .usda, .usdc, .usd, .usdz, .bvh"),
+        (OK, 0, None),
+    ]  # fmt: skip
+    for _, _, message in got[1:5]:
+        assert f"sketchanim: error: {message}" in done.stderr.splitlines()
+    assert "Traceback" not in done.stderr
+    good = [tmp_path / "out/good1.glb", tmp_path / "out/good2.glb"]
+    valid_gltf(gltf_validator, good)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == [
+        "good1.glb",
+        "good2.glb",
+    ]
+    assert leftovers(tmp_path) == []
+
+    # --fail-fast: no job starts after the first failure (one worker: in order).
+    done = run_batch("--manifest", manifest, "-j", "1", "--fail-fast", "--report", report, "-q")
+    assert done.returncode == 3
+    assert done.stderr.startswith("1 converted, 1 failed (input), 0 skipped, 4 not run in ")
+    assert [j["status"] for j in read_report(report)["jobs"]] == [OK, INPUT_ERROR]
+
+
+def test_skip_up_to_date_redoes_exactly_the_jobs_whose_inputs_changed(tmp_path):
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    for name in ("humanoid_keys.json", "humanoid_pose.json", "humanoid_5s.json"):
+        (shots / name).write_bytes((STROKES / name).read_bytes())
+    out = tmp_path / "out"
+    report = tmp_path / "report.json"
+
+    def batch(*extra):
+        done = run_batch(shots / "*.json", "-c", HUMANOID, "--out-dir", out, "-j", "2",
+                         "--skip-up-to-date", "--report", report, *extra)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        return {Path(j["output"]).stem: j["status"] for j in read_report(report)["jobs"]}
+
+    assert batch() == {"humanoid_5s": OK, "humanoid_keys": OK, "humanoid_pose": OK}
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    assert set(batch().values()) == {"skipped-up-to-date"}
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == stamps  # nothing written
+
+    os.utime(shots / "humanoid_pose.json")  # touched, not changed
+    assert set(batch().values()) == {"skipped-up-to-date"}
+    edited = json.loads((shots / "humanoid_keys.json").read_text())
+    edited["fps"] = 24
+    (shots / "humanoid_keys.json").write_text(json.dumps(edited))
+    assert batch() == {
+        "humanoid_5s": "skipped-up-to-date",
+        "humanoid_keys": OK,
+        "humanoid_pose": "skipped-up-to-date",
+    }
+    (out / "humanoid_5s.glb").write_bytes(b"edited by hand")
+    (out / ".humanoid_pose.glb.sketchanim.json").unlink()
+    assert batch() == {
+        "humanoid_5s": OK,
+        "humanoid_keys": "skipped-up-to-date",
+        "humanoid_pose": OK,
+    }
+    assert set(batch("--fps", "25").values()) == {OK}  # other options: another output
+
+
+def test_shards_of_a_batch_run_every_job_once(tmp_path):
+    rows = [(STROKES / s, CHARACTERS / c, f"out/{Path(s).stem}.glb") for s, c in PAIRS]
+    manifest = write_csv(tmp_path / "jobs.csv", rows)
+    indices = []
+    for index in (1, 2):
+        report = tmp_path / f"shard{index}.json"
+        done = run_batch("--manifest", manifest, "--shard", f"{index}/2", "-j", "1",
+                         "--report", report)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        jobs = read_report(report)["jobs"]
+        assert all(j["status"] == OK for j in jobs)
+        indices.append([j["index"] for j in jobs])
+    assert indices == [[0, 2, 4], [1, 3]]
+    assert sorted(p.name for p in (tmp_path / "out").glob("*.glb")) == sorted(
+        f"{Path(s).stem}.glb" for s, _ in PAIRS
+    )
+
+
+# the manifest itself ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("jobs.csv", "strokes,character,output,fsp\n",
+         "jobs.csv: line 1: unknown column 'fsp'; closest: fps"),
+        ("jobs.csv", "strokes,character\n",
+         "jobs.csv: line 1: no 'output' column; a manifest's columns include strokes, "
+         "character and output"),
+        ("jobs.csv", "strokes,character,output\n{s},{c},a.glb\n{s},{c},b.glb,extra\n",
+         "jobs.csv: row 2 (line 3): 4 cells, but the header has 3 columns"),
+        ("jobs.csv", "strokes,character,output,fps\n{s},{c},a.glb,fast\n",
+         "jobs.csv: row 1 (line 2): fps must be a number, not 'fast'"),
+        ("jobs.csv", "strokes,character,output\n{s},{c},a.glb\nmissing.json,{c},b.glb\n",
+         "jobs.csv: row 2 (line 3): strokes '{d}/missing.json': no such file"),
+        ("jobs.json", '{{"jobs": [{{"strokes": "{s}", "character": "{c}", "output": "a.glb", '
+         '"strech": "off"}}]}}',
+         "jobs.json: row 1 (jobs[0]): unknown field 'strech'; closest: stretch"),
+        ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb"}}, '
+         '{{"strokes": "{s}", "character": "{c}", "output": "./a.glb"}}]',
+         "jobs.json: row 2 ([1]): output '{d}/a.glb' is also the output of row 1 ([0])"),
+        ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb", '
+         '"preserve_volume": true}}]',
+         "jobs.json: row 1 ([0]): preserve_volume needs stretch scale"),
+        ("jobs.jsonl", '{{"strokes": "{s}", "character": "{c}", "output": "a.glb", '
+         '"stretch": "squash"}}\n',
+         "jobs.jsonl: row 1 (line 1): stretch must be one of translate, scale, off, "
+         "not 'squash'"),
+        ("jobs.jsonl", '\n{{"strokes": "{s}", "output": "a.glb"}}\n',
+         "jobs.jsonl: row 1 (line 2): no 'character'; a row needs strokes, character and "
+         "output"),
+        ("jobs.txt", "", "jobs.txt: unknown manifest format '.txt'; a manifest is .json, "
+         ".jsonl, .csv"),
+    ],
+)  # fmt: skip
+def test_a_manifest_that_is_wrong_is_refused_before_any_job(tmp_path, name, text, message):
+    fill = {"s": STROKES / "humanoid_keys.json", "c": HUMANOID, "d": tmp_path}
+    manifest = tmp_path / name
+    manifest.write_text(text.format(**fill))
+    result = invoke("batch", "--manifest", manifest)
+    assert result.exit_code == 3
+    assert result.output == f"sketchanim: error: {tmp_path}/{message.format(**fill)}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+def test_the_manifest_schema_accepts_what_the_reader_accepts(tmp_path):
+    import jsonschema
+
+    schema = json.loads(invoke("schema", "--manifest").output)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    row = {"strokes": "a.json", "character": "c.glb", "output": "o.usda"}
+    good = [
+        {"format": "sketchanim.batch", "version": 1, "jobs": [row]},
+        [row, {**row, "fps": 24, "stretch": "scale", "preserve_volume": True,
+               "stretch_limits": [0.6, 1.8], "drawing": 2, "format": "usdc",
+               "view": "side", "body_line": "Hips:Head", "bvh_order": "XYZ",
+               "keep_animations": False}],
+        [{**row, "stretch_limits": "none"}],
+    ]  # fmt: skip
+    for document in good:
+        jsonschema.validate(document, schema)
+    bad = [[{**row, "fsp": 24}], [{"strokes": "a.json"}], [{**row, "fps": 0}],
+           [{**row, "format": "fbx"}], {"jobs": [row], "extra": 1}]  # fmt: skip
+    for document in bad:
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(document, schema)
+    assert sorted(schema["$defs"]["row"]["properties"]) == sorted(
+        ["strokes", "character", "output", "fps", "stretch", "stretch_limits",
+         "preserve_volume", "view", "body_line", "drawing", "format", "bvh_order",
+         "keep_animations"]
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--manifest", "m.csv", "x.json"], "STROKES: the manifest says"),
+        ([], "give a --manifest, or STROKES files with --character and --out-dir"),
+        (["x.json", "-c", "c.glb"], "STROKES files need --character and --out-dir"),
+        (["x.json", "-c", "c.glb", "--out-dir", "o", "--preserve-volume"],
+         "--preserve-volume needs --stretch scale"),
+        (["--manifest", "m.csv", "--dask", "--scheduler", "tcp://127.0.0.1:1"],
+         "--dask starts a cluster, --scheduler uses one: not both"),
+    ],
+)  # fmt: skip
+def test_options_that_do_not_go_together_are_usage_errors(args, message):
+    result = invoke("batch", *args)
+    assert result.exit_code == 2
+    assert message in result.output
+
+
+def test_globs_that_find_nothing_and_unwritable_reports(tmp_path):
+    result = invoke("batch", tmp_path / "*.json", "-c", HUMANOID, "--out-dir", tmp_path)
+    assert (result.exit_code, result.output) == (
+        3,
+        f"sketchanim: error: no stroke file matches '{tmp_path}/*.json'\n",
+    )
+    result = invoke("batch", STROKES / "humanoid_keys.json", "-c", tmp_path / "rig.glb",
+                    "--out-dir", tmp_path)  # fmt: skip
+    assert result.output == f"sketchanim: error: {tmp_path}/rig.glb: no such file\n"
+    args = ("batch", STROKES / "humanoid_keys.json", "-c", HUMANOID, "--out-dir", tmp_path)
+    result = invoke(*args, "--report", tmp_path / "report.txt")
+    assert (result.exit_code, result.output) == (
+        4,
+        f"sketchanim: error: {tmp_path}/report.txt: a report is .json or .jsonl, not .txt\n",
+    )
+    result = invoke(*args, "--report", tmp_path / "no" / "report.json")
+    assert result.exit_code == 4 and "does not exist" in result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_a_job_that_raises_is_an_internal_error_and_the_worker_goes_on(tmp_path, monkeypatch):
+    from sketchanim.cli import batch_runner
+
+    job = Job(strokes=str(STROKES / "humanoid_keys.json"), character=str(HUMANOID),
+              output=str(tmp_path / "o.glb"))  # fmt: skip
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("division by zero\nin the engine")
+
+    monkeypatch.setattr("sketchanim.cli.convert.run_convert", broken)
+    monkeypatch.delenv("SKETCHANIM_DEBUG", raising=False)
+    result = batch_runner.run_job(job)
+    assert (result.status, result.message, result.traceback) == (
+        INTERNAL_ERROR,
+        "ZeroDivisionError: division by zero in the engine",
+        None,
+    )
+    monkeypatch.setenv("SKETCHANIM_DEBUG", "1")
+    trace = batch_runner.run_job(job).traceback
+    assert trace.startswith("Traceback") and "ZeroDivisionError" in trace
+
+    # In worker processes: a task raising anything is that job's internal error.
+    jobs = [job, Job(strokes="s", character="c", output="o"), job]
+    results = batch_runner.run_local(jobs, n_workers=2, task=_raise_for_odd_jobs)
+    assert [(r.status, r.message) for _, r in sorted(results.items())] == [
+        (OK, None),
+        (INTERNAL_ERROR, "KeyError: 's'"),
+        (OK, None),
+    ]
+
+
+def _raise_for_odd_jobs(job: Job, skip_up_to_date: bool) -> JobResult:
+    if job.strokes == "s":
+        raise KeyError("s")
+    return JobResult(OK)
+
+
+# lost workers, interruptions, the terminal ----------------------------------------------------
+
+
+def _blocking_manifest(tmp_path):
+    """A manifest whose second job reads its strokes from a FIFO (blocking until the test
+    writes it), between two ordinary jobs."""
+    fifo = tmp_path / "walk.svg"
+    os.mkfifo(fifo)
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/a.glb"),
+        (fifo, HUMANOID, "out/walk.glb"),
+        (STROKES / "humanoid_pose.json", HUMANOID, "out/b.glb"),
+    ]
+    return write_csv(tmp_path / "jobs.csv", rows), fifo
+
+
+def _start(args, cwd):
+    """``sketchanim batch`` as a process in its own session (so that the test can end it
+    and its workers, whatever happened)."""
+    return subprocess.Popen([*SKETCHANIM, "batch", *map(str, args)], cwd=cwd, text=True,
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE,
+                            start_new_session=True)  # fmt: skip
+
+
+def _end(batch):
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(batch.pid, signal.SIGKILL)
+    batch.communicate()
+
+
+@pytest.mark.skipif(not ON_LINUX, reason="finds the worker by /proc")
+def test_a_worker_killed_mid_job_has_its_job_retried(tmp_path, gltf_validator):
+    manifest, fifo = _blocking_manifest(tmp_path)
+    (tmp_path / "out").mkdir()
+    # What a writer killed outright would leave beside the output (never a whole file).
+    stale = tmp_path / "out" / ".walk.glb.k1ll3d_x.part"
+    stale.write_bytes(b"half a file")
+    batch = _start(["--manifest", manifest, "-j", "2", "--report", "report.json"], tmp_path)
+    try:
+        worker = blocked_opening(batch.pid)
+        os.kill(worker, signal.SIGKILL)
+        wait_until_gone(worker)
+        retry = blocked_opening(batch.pid)  # the job again, in another worker
+        assert retry != worker
+        feed_fifo(fifo, (STROKES / "inkscape_walk.svg").read_bytes())
+        _, stderr = batch.communicate(timeout=120)
+    finally:
+        _end(batch)
+    assert batch.returncode == 0, stderr
+    jobs = read_report(tmp_path / "report.json")["jobs"]
+    assert [(j["status"], j["attempts"]) for j in jobs] == [(OK, 1), (OK, 2), (OK, 1)]
+    outputs = [tmp_path / "out" / n for n in ("a.glb", "walk.glb", "b.glb")]
+    valid_gltf(gltf_validator, outputs)
+    same = tmp_path / "same" / "walk.svg"
+    same.parent.mkdir()
+    same.write_bytes((STROKES / "inkscape_walk.svg").read_bytes())
+    assert outputs[1].read_bytes() == convert_reference(tmp_path, same, HUMANOID, "walk.glb")
+    assert leftovers(tmp_path / "out") == []
+
+
+@pytest.mark.skipif(not ON_LINUX, reason="finds the workers by /proc")
+@pytest.mark.parametrize("signum, status, word", [(signal.SIGINT, 130, "interrupted"),
+                                                  (signal.SIGTERM, 143, "terminated")])  # fmt: skip
+def test_an_interrupted_batch_stops_its_workers_and_leaves_no_temporary_file(
+    tmp_path, signum, status, word
+):
+    manifest, fifo = _blocking_manifest(tmp_path)
+    batch = _start(["--manifest", manifest, "-j", "2", "--report", "report.json"], tmp_path)
+    try:
+        worker = blocked_opening(batch.pid)
+        os.kill(batch.pid, signum)
+        _, stderr = batch.communicate(timeout=60)
+    finally:
+        _end(batch)
+    assert batch.returncode == status
+    summary_line, last = stderr.splitlines()
+    assert last == f"sketchanim: {word}"
+    report = read_report(tmp_path / "report.json")
+    summary = report["summary"]
+    assert summary["interrupted"] is True and summary["line"] == summary_line
+    # The other worker's jobs may have finished; the FIFO's never did.
+    assert summary["not_run"] >= 1 and summary["converted"] + summary["not_run"] == 3
+    assert "walk.glb" not in {Path(j["output"]).name for j in report["jobs"]}
+    assert not Path(f"/proc/{worker}").exists()  # stopped and reaped
+    written = (
+        {p.name for p in (tmp_path / "out").iterdir()} if (tmp_path / "out").exists() else set()
+    )
+    assert written <= {".a.glb.sketchanim.json", ".b.glb.sketchanim.json", "a.glb", "b.glb"}
+
+
+@pytest.mark.skipif(not ON_LINUX, reason="needs a pseudo-terminal")
+def test_a_terminal_gets_a_progress_bar_and_a_pipe_only_the_summary(tmp_path):
+    import pty
+
+    args = [*SKETCHANIM, "batch", STROKES / "humanoid_keys.json", STROKES / "humanoid_pose.json",
+            "-c", HUMANOID, "--out-dir", tmp_path / "out", "-j", "1"]  # fmt: skip
+    leader, follower = pty.openpty()
+    env = {**os.environ, "COLUMNS": "100"}
+    proc = subprocess.Popen(
+        list(map(str, args)), stderr=follower, stdout=subprocess.DEVNULL, env=env
+    )
+    os.close(follower)
+    shown = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the terminal closed
+            break
+        if not chunk:
+            break
+        shown += chunk
+    os.close(leader)
+    assert proc.wait(timeout=60) == 0
+    text = shown.decode()
+    assert "[" + "." * 40 + "] 0/2, 0 failed, 0.0 files/s, ETA --:--" in text
+    assert "2/2, 0 failed" in text and "files/s, ETA 0:00" in text
+    assert text.rstrip().splitlines()[-1].lstrip("\r ").startswith("2 converted, 0 failed")
+    piped = run_batch(STROKES / "humanoid_keys.json", "-c", HUMANOID, "--out-dir",
+                      tmp_path / "out2")  # fmt: skip
+    assert piped.stderr.startswith("1 converted, 0 failed, 0 skipped in ")
+    assert piped.stderr.count("\n") == 1 and "\r" not in piped.stderr
+
+
+def test_batch_help_imports_nothing_heavy():
+    code = (
+        "import sys\n"
+        "from click.testing import CliRunner\n"
+        "from sketchanim.cli.main import cli\n"
+        "r = CliRunner().invoke(cli, ['batch', '--help'])\n"
+        "assert r.exit_code == 0, r.output\n"
+        "mods = ('numpy', 'scipy', 'pygltflib', 'pxr', 'dask', 'distributed')\n"
+        "print([m for m in mods if m in sys.modules])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
