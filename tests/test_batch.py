@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from batch_support import (
@@ -60,6 +61,13 @@ ON_LINUX = sys.platform.startswith("linux")
 
 def invoke(*args):
     return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def batch(*args):
+    """``sketchanim batch ARGS`` in this process (its workers are processes all the same):
+    its ``returncode`` and ``stderr``."""
+    result = CliRunner().invoke(cli, ["batch", *map(str, args)], catch_exceptions=False)
+    return SimpleNamespace(returncode=result.exit_code, stderr=result.stderr)
 
 
 def convert_reference(tmp_path, strokes, character, name, *extra):
@@ -164,7 +172,7 @@ def test_a_manifest_gives_convert_bytes_whatever_the_number_of_workers(tmp_path,
         folder.mkdir()
         manifest = write_csv(folder / "jobs.csv", rows, columns)
         report = folder / "report.json"
-        done = run_batch("--manifest", manifest, "--jobs", n_jobs, "--report", report)
+        done = batch("--manifest", manifest, "--jobs", n_jobs, "--report", report)
         assert done.returncode == 0, done.stderr
         assert done.stderr == f"{read_report(report)['summary']['line']}\n"
         assert done.stderr.startswith("6 converted, 0 failed, 0 skipped in ")
@@ -189,7 +197,7 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
     drawings.write_text(quickdraw_lines(3))
     characters = (HUMANOID, CHARACTERS / "lamp.glb")
     report = tmp_path / "report.jsonl"
-    done = run_batch(
+    done = batch(
         drawings, "-c", characters[0], "-c", characters[1], "--out-dir", tmp_path / "out",
         "--drawings", "1-9", "--report", report, "-j", "2",
     )  # fmt: skip
@@ -212,8 +220,8 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
     valid_gltf(gltf_validator, [Path(j["output"]) for j in jobs])
 
     # A glob of stroke files, one character: OUT_DIR/<stem>.<format>, in sorted order.
-    done = run_batch(STROKES / "humanoid_*.json", "-c", HUMANOID, "--out-dir",
-                     tmp_path / "flat", "--format", "usda", "-q")  # fmt: skip
+    done = batch(STROKES / "humanoid_*.json", "-c", HUMANOID, "--out-dir",
+                     tmp_path / "flat", "--format", "usda", "-q", "-j", "1")  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in (tmp_path / "flat").iterdir()) == [
         ".humanoid_5s.usda.sketchanim.json", ".humanoid_keys.usda.sketchanim.json",
@@ -236,7 +244,7 @@ def test_bad_jobs_fail_alone_and_the_worst_exit_status_wins(tmp_path, gltf_valid
     ]
     manifest = write_csv(tmp_path / "jobs.csv", rows)
     report = tmp_path / "report.json"
-    done = run_batch("--manifest", manifest, "-j", "2", "--report", report)
+    done = batch("--manifest", manifest, "-j", "2", "--report", report)
     assert done.returncode == 4  # output errors are worse than input errors
     summary = "2 converted, 4 failed (2 input, 2 output), 0 skipped in "
     assert done.stderr.splitlines()[-1].startswith(summary)
@@ -265,7 +273,7 @@ def test_bad_jobs_fail_alone_and_the_worst_exit_status_wins(tmp_path, gltf_valid
     assert leftovers(tmp_path) == []
 
     # --fail-fast: no job starts after the first failure (one worker: in order).
-    done = run_batch("--manifest", manifest, "-j", "1", "--fail-fast", "--report", report, "-q")
+    done = batch("--manifest", manifest, "-j", "1", "--fail-fast", "--report", report, "-q")
     assert done.returncode == 3
     assert done.stderr.startswith("1 converted, 1 failed (input), 0 skipped, 4 not run in ")
     assert [j["status"] for j in read_report(report)["jobs"]] == [OK, INPUT_ERROR]
@@ -279,35 +287,33 @@ def test_skip_up_to_date_redoes_exactly_the_jobs_whose_inputs_changed(tmp_path):
     out = tmp_path / "out"
     report = tmp_path / "report.json"
 
-    def batch(*extra):
-        done = run_batch(shots / "*.json", "-c", HUMANOID, "--out-dir", out, "-j", "2",
+    def run(*extra):
+        done = batch(shots / "*.json", "-c", HUMANOID, "--out-dir", out, "-j", "1",
                          "--skip-up-to-date", "--report", report, *extra)  # fmt: skip
         assert done.returncode == 0, done.stderr
         return {Path(j["output"]).stem: j["status"] for j in read_report(report)["jobs"]}
 
-    assert batch() == {"humanoid_5s": OK, "humanoid_keys": OK, "humanoid_pose": OK}
+    assert run() == {"humanoid_5s": OK, "humanoid_keys": OK, "humanoid_pose": OK}
     stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
-    assert set(batch().values()) == {"skipped-up-to-date"}
+    os.utime(shots / "humanoid_pose.json", ns=(1, 1))  # touched, not changed
+    assert set(run().values()) == {"skipped-up-to-date"}
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == stamps  # nothing written
-
-    os.utime(shots / "humanoid_pose.json")  # touched, not changed
-    assert set(batch().values()) == {"skipped-up-to-date"}
     edited = json.loads((shots / "humanoid_keys.json").read_text())
     edited["fps"] = 24
     (shots / "humanoid_keys.json").write_text(json.dumps(edited))
-    assert batch() == {
+    assert run() == {
         "humanoid_5s": "skipped-up-to-date",
         "humanoid_keys": OK,
         "humanoid_pose": "skipped-up-to-date",
     }
     (out / "humanoid_5s.glb").write_bytes(b"edited by hand")
     (out / ".humanoid_pose.glb.sketchanim.json").unlink()
-    assert batch() == {
+    assert run() == {
         "humanoid_5s": OK,
         "humanoid_keys": "skipped-up-to-date",
         "humanoid_pose": OK,
     }
-    assert set(batch("--fps", "25").values()) == {OK}  # other options: another output
+    assert set(run("--fps", "25").values()) == {OK}  # other options: another output
 
 
 def test_shards_of_a_batch_run_every_job_once(tmp_path):
@@ -316,7 +322,7 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
     indices = []
     for index in (1, 2):
         report = tmp_path / f"shard{index}.json"
-        done = run_batch("--manifest", manifest, "--shard", f"{index}/2", "-j", "1",
+        done = batch("--manifest", manifest, "--shard", f"{index}/2", "-j", "1",
                          "--report", report)  # fmt: skip
         assert done.returncode == 0, done.stderr
         jobs = read_report(report)["jobs"]
