@@ -99,13 +99,21 @@ def blocked_opening(session: int, timeout: float = 60.0) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         for pid in _session_processes(session):
-            try:
-                if Path(f"/proc/{pid}/wchan").read_text() == "wait_for_partner":
+            try:  # any thread of it (a Dask worker runs its tasks in a thread)
+                threads = os.listdir(f"/proc/{pid}/task")
+                if any(_wchan(pid, thread) == "wait_for_partner" for thread in threads):
                     return pid
             except OSError:
                 continue
         time.sleep(0.02)
     pytest.fail(f"no process of session {session} opened a FIFO in {timeout} s")
+
+
+def _wchan(pid: int, thread: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/task/{thread}/wchan").read_text()
+    except OSError:
+        return ""
 
 
 def wait_until_gone(pid: int, timeout: float = 30.0) -> None:

@@ -1,0 +1,171 @@
+"""``sketchanim batch`` on Dask: a ``LocalCluster`` (``--dask``) gives the outputs and the
+report the local workers give; a scheduler on the loopback (``--scheduler``) reruns the
+job of a worker killed mid-job, and nothing partial is left. Skipped where Dask is not
+installed (the ``dask`` extra, part of ``dev``); required under ``CI``."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from batch_support import SKETCHANIM, blocked_opening, feed_fifo, run_batch, wait_until_gone
+from click.testing import CliRunner
+from conftest import FIXTURES
+
+from sketchanim.cli.main import cli
+
+try:
+    import distributed  # noqa: F401
+except ImportError:  # pragma: no cover - the dask extra is part of dev
+    if os.environ.get("CI"):
+        pytest.fail("Dask is not installed (pip install -e '.[dev]')", pytrace=False)
+    pytest.skip("Dask is not installed (the dask extra)", allow_module_level=True)
+
+CHARACTERS = FIXTURES / "characters"
+STROKES = FIXTURES / "strokes"
+HUMANOID = CHARACTERS / "humanoid.glb"
+#: Fields of a report's job that depend on where and when it ran.
+RUN_FIELDS = ("timings", "character_cached", "attempts")
+
+
+def manifest(tmp_path, rows):
+    lines = ["strokes,character,output"] + [",".join(map(str, row)) for row in rows]
+    path = tmp_path / "jobs.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def comparable(report):
+    jobs = [{k: v for k, v in job.items() if k not in RUN_FIELDS} for job in report["jobs"]]
+    summary = {k: v for k, v in report["summary"].items() if k not in ("seconds", "line")}
+    return jobs, summary
+
+
+def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path, gltf_validator):
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/keys.glb"),
+        (STROKES / "lamp_hops.json", CHARACTERS / "lamp.glb", "out/hops.usda"),
+        (STROKES / "lamp_hops.json", HUMANOID, "out/wrong_rig.glb"),  # an input error
+        (STROKES / "worm_roll.json", CHARACTERS / "worm.glb", "out/roll.glb"),
+        (STROKES / "humanoid_pose.json", HUMANOID, "out/pose.bvh"),
+    ]
+    reports = {}
+    for mode in ("local", "dask"):
+        folder = tmp_path / mode
+        folder.mkdir()
+        jobs = manifest(folder, rows)
+        report = folder / "report.json"
+        if mode == "local":
+            done = CliRunner().invoke(
+                cli, ["batch", "--manifest", str(jobs), "-j", "2", "--report", str(report)]
+            )
+            status, stderr = done.exit_code, done.stderr
+        else:
+            done = run_batch("--manifest", jobs, "--dask", "-j", "2", "--report", report)
+            status, stderr = done.returncode, done.stderr
+        assert status == 3, stderr
+        assert stderr.splitlines()[-1].startswith("4 converted, 1 failed (input), 0 skipped in ")
+        reports[mode] = json.loads(report.read_text())
+    local, dask = (comparable(reports[m]) for m in ("local", "dask"))
+    assert [{**j, "output": j["output"].replace("/local/", "/dask/")} for j in local[0]] == dask[0]
+    assert local[1] == dask[1]
+    assert all(j["attempts"] is None for j in reports["dask"]["jobs"])
+    for _, _, output in rows[:2] + rows[3:]:
+        assert (tmp_path / "dask" / output).read_bytes() == (
+            tmp_path / "local" / output
+        ).read_bytes()
+    outputs = [tmp_path / "dask" / o for _, _, o in rows if o.endswith(".glb") and "wrong" not in o]
+    reports_by_path = gltf_validator.reports(*outputs)
+    assert all(
+        not [k for k in reports_by_path[str(p)]["codes"] if k.startswith("error:")] for p in outputs
+    )
+
+
+@contextlib.contextmanager
+def loopback_cluster(folder):
+    """A Dask scheduler on 127.0.0.1 and one single-threaded worker (with its nanny, which
+    restarts it when it dies), each process in its own session; ends them afterwards."""
+    scheduler_file = folder / "scheduler.json"
+    common = ["--no-dashboard"]
+    processes = []
+
+    def start(*args):
+        process = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_" + args[0], *args[1:], *common],
+            cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )  # fmt: skip
+        processes.append(process)
+        return process
+
+    try:
+        start("scheduler", "--host", "127.0.0.1", "--port", "0",
+              "--scheduler-file", str(scheduler_file))  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() or not scheduler_file.read_text().strip():
+            if time.monotonic() > deadline:
+                pytest.fail("the Dask scheduler did not start in 60 s")
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = start("worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
+                       "--nworkers", "1", "--host", "127.0.0.1")  # fmt: skip
+        yield address, worker
+    finally:
+        for process in processes:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the worker by /proc")
+def test_a_scheduler_reruns_the_job_of_a_worker_killed_mid_job(tmp_path, gltf_validator):
+    fifo = tmp_path / "walk.svg"
+    os.mkfifo(fifo)
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/a.glb"),
+        (fifo, HUMANOID, "out/walk.glb"),
+        (STROKES / "humanoid_pose.json", HUMANOID, "out/b.glb"),
+    ]
+    jobs = manifest(tmp_path, rows)
+    with loopback_cluster(tmp_path) as (address, worker):
+        batch = subprocess.Popen(
+            [*SKETCHANIM, "batch", "--manifest", str(jobs), "--scheduler", address,
+             "--report", "report.json"],
+            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True,
+        )  # fmt: skip
+        try:
+            reader = blocked_opening(worker.pid, timeout=120)
+            os.kill(reader, signal.SIGKILL)
+            wait_until_gone(reader)
+            assert blocked_opening(worker.pid, timeout=120) != reader  # the nanny's new one
+            feed_fifo(fifo, (STROKES / "inkscape_walk.svg").read_bytes())
+            _, stderr = batch.communicate(timeout=180)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(batch.pid, signal.SIGKILL)
+            batch.communicate()
+    assert batch.returncode == 0, stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert [j["status"] for j in report["jobs"]] == ["ok"] * 3
+    outputs = [tmp_path / o for _, _, o in rows]
+    codes = gltf_validator.reports(*outputs)
+    assert all(not [k for k in codes[str(p)]["codes"] if k.startswith("error:")] for p in outputs)
+    same = tmp_path / "same" / "walk.svg"
+    same.parent.mkdir()
+    same.write_bytes((STROKES / "inkscape_walk.svg").read_bytes())
+    reference = tmp_path / "same" / "walk.glb"
+    done = CliRunner().invoke(
+        cli, ["convert", str(same), "-c", str(HUMANOID), "-o", str(reference)]
+    )
+    assert done.exit_code == 0, done.output
+    assert (tmp_path / "out" / "walk.glb").read_bytes() == reference.read_bytes()
+    hidden = sorted(p.name for p in (tmp_path / "out").iterdir() if p.name.startswith("."))
+    assert hidden == [".a.glb.sketchanim.json", ".b.glb.sketchanim.json"]  # no temporary file
