@@ -184,12 +184,12 @@ def batch(
     itself (before any job runs), 2 usage, 130/143 interrupted.
     """
     from sketchanim.engine.batch import BatchSummary, shard_jobs
-    from sketchanim.formats.batch_files import check_report_path
+    from sketchanim.formats.batch_files import prepare_report_path
 
     if use_dask and scheduler is not None:
         raise click.UsageError("--dask starts a cluster, --scheduler uses one: not both")
     if report is not None:
-        check_report_path(report)
+        prepare_report_path(report)
     all_jobs = _plan(inputs, manifest, characters, out_dir, output_format, drawings, options)
     jobs = all_jobs if shard is None else shard_jobs(all_jobs, *shard)
     indices = list(range(len(all_jobs)))

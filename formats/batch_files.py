@@ -124,9 +124,10 @@ def is_up_to_date(output: str, key: str, digest: Callable[[str], str | None]) ->
     return file_digest(output) == state.get("output")
 
 
-def check_report_path(path: str | os.PathLike[str]) -> None:
-    """OutputError (exit status 4), before any work, when a report cannot go to ``path``:
-    its suffix is not .json/.jsonl or its folder does not exist."""
+def prepare_report_path(path: str | os.PathLike[str]) -> None:
+    """Before any work: make the report's folder (as ``batch`` makes the outputs'), or
+    raise OutputError (exit status 4) when it cannot be made or the suffix is not
+    .json/.jsonl."""
     target = Path(path)
     if target.suffix.lower() not in REPORT_SUFFIXES:
         raise OutputError(
@@ -134,10 +135,13 @@ def check_report_path(path: str | os.PathLike[str]) -> None:
             file=str(path),
         )
     folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
         raise OutputError(
-            f"cannot write output: folder {str(folder)!r} does not exist", file=str(path)
-        )
+            f"cannot write output: cannot make folder {str(folder)!r}: {err.strerror or err}",
+            file=str(path),
+        ) from None
 
 
 def write_report(

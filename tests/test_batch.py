@@ -442,9 +442,14 @@ def test_globs_that_find_nothing_and_unwritable_reports(tmp_path):
         4,
         f"sketchanim: error: {tmp_path}/report.txt: a report is .json or .jsonl, not .txt\n",
     )
-    result = invoke(*args, "--report", tmp_path / "no" / "report.json")
-    assert result.exit_code == 4 and "does not exist" in result.output
-    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    (tmp_path / "file").write_text("")
+    result = invoke(*args, "--report", tmp_path / "file" / "report.json")
+    assert (result.exit_code, result.output) == (
+        4,
+        f"sketchanim: error: {tmp_path}/file/report.json: cannot write output: cannot make "
+        f"folder '{tmp_path}/file': File exists\n",
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
 def test_a_job_that_raises_is_an_internal_error_and_the_worker_goes_on(tmp_path, monkeypatch):
