@@ -1,0 +1,186 @@
+"""``sketchanim batch`` against one ``convert`` process per file (issue 11 targets, on this
+2-core machine): on 200 small conversions of the fixtures, ``batch --jobs 1`` >= 5x faster
+than 200 ``convert`` processes, ``--jobs 2`` >= 1.7x faster than ``--jobs 1``, a Dask
+``LocalCluster`` of 2 workers within 1.3x of ``--jobs 2``; on 50 conversions over the real
+rigs of ../shared/characters (5 s of key lines each), <= 50 ms per file on a cached
+character. Each mode runs once (a round is a whole batch); the ratios and the per-file
+times are printed at the end and kept in the benchmark's extra_info.
+
+Run: python -m pytest tests/benchmarks/test_bench_batch.py --benchmark-only -s
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from batch_support import SKETCHANIM, key_line_document
+from conftest import FIXTURES, shared_or_skip
+
+#: The fixture conversions cycled through for the 200 small jobs (strokes, character).
+SMALL = [
+    ("humanoid_keys.json", "humanoid.glb"),
+    ("humanoid_pose.json", "humanoid.glb"),
+    ("humanoid_5s.json", "humanoid.glb"),
+    ("lamp_hops.json", "lamp.glb"),
+    ("lamp_side_reversed.json", "lamp.glb"),
+    ("worm_roll.json", "worm.glb"),
+    ("worm_stretch.json", "worm.glb"),
+    ("dragon_path.json", "dragon.glb"),
+    ("dragon_side.json", "dragon.glb"),
+    ("inkscape_walk.svg", "humanoid.glb"),
+]
+N_SMALL = 200
+#: Real rigs for the 50 key-line conversions (10 files each).
+RIGS = [
+    "CesiumMan.glb",
+    "Fox.glb",
+    "RiggedFigure.glb",
+    "RobotExpressive.glb",
+    "cmu_walk_cgspeed.bvh",
+]
+N_REAL = 50
+SECONDS: dict[tuple[str, str], float] = {}
+
+
+def write_manifest(path: Path, rows) -> Path:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["strokes", "character", "output"])
+        writer.writerows(rows)
+    return path
+
+
+@pytest.fixture(scope="module")
+def small_rows():
+    rows = []
+    for k in range(N_SMALL):
+        strokes, character = SMALL[k % len(SMALL)]
+        rows.append(
+            (
+                FIXTURES / "strokes" / strokes,
+                FIXTURES / "characters" / character,
+                f"out/{k:03d}_{Path(strokes).stem}.glb",
+            )
+        )
+    return rows
+
+
+@pytest.fixture(scope="module")
+def real_rows(tmp_path_factory):
+    shared = shared_or_skip()
+    folder = tmp_path_factory.mktemp("real_strokes")
+    rows = []
+    for rig in RIGS:
+        document = key_line_document(shared / "characters" / rig)
+        for k in range(N_REAL // len(RIGS)):
+            strokes = folder / f"{Path(rig).stem}_{k:02d}.json"
+            strokes.write_text(json.dumps(document))
+            rows.append((strokes, shared / "characters" / rig, f"out/{strokes.stem}.glb"))
+    return rows
+
+
+def run_batch(folder: Path, rows, *options) -> dict:
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = write_manifest(folder / "jobs.csv", rows)
+    report = folder / "report.json"
+    subprocess.run(
+        [*SKETCHANIM, "batch", "--manifest", str(manifest), "--report", str(report), "-q",
+         *options],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    result = json.loads(report.read_text())
+    assert result["summary"]["converted"] == len(rows), result["summary"]
+    return result
+
+
+def convert_processes(folder: Path, rows) -> None:
+    for strokes, character, output in rows:
+        (folder / output).parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(
+            [*SKETCHANIM, "convert", str(strokes), "-c", str(character), "-o",
+             str(folder / output), "-q"],
+            check=True, capture_output=True,
+        )  # fmt: skip
+
+
+def dask_available() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+MODES = {
+    "convert-processes": (),
+    "batch-jobs-1": ("--jobs", "1"),
+    "batch-jobs-2": ("--jobs", "2"),
+    "batch-dask-2": ("--dask", "--jobs", "2"),
+}
+
+
+def measure(benchmark, which, mode, rows, tmp_path):
+    if mode == "batch-dask-2" and not dask_available():
+        pytest.skip("Dask is not installed (the dask extra)")
+    counter = iter(range(100))
+
+    def once():
+        folder = tmp_path / f"round{next(counter)}"
+        if mode == "convert-processes":
+            return convert_processes(folder, rows)
+        return run_batch(folder, rows, *MODES[mode])
+
+    report = benchmark.pedantic(once, rounds=1, iterations=1)
+    SECONDS[which, mode] = benchmark.stats.stats.median
+    benchmark.extra_info["seconds_per_file"] = round(benchmark.stats.stats.median / len(rows), 4)
+    return report
+
+
+@pytest.mark.benchmark(group="batch: 200 small conversions (fixtures)")
+@pytest.mark.parametrize("mode", list(MODES))
+def test_small_conversions(benchmark, mode, small_rows, tmp_path):
+    measure(benchmark, "small", mode, small_rows, tmp_path)
+
+
+@pytest.mark.benchmark(group="batch: 50 real-rig conversions (5 s of key lines)")
+@pytest.mark.parametrize("mode", [m for m in MODES if m != "convert-processes"])
+def test_real_rig_conversions(benchmark, mode, real_rows, tmp_path):
+    report = measure(benchmark, "real", mode, real_rows, tmp_path)
+    cached = [j["timings"]["total"] for j in report["jobs"] if j["character_cached"]]
+    by_rig: dict[str, list[float]] = {}
+    for job in report["jobs"]:
+        if job["character_cached"]:
+            by_rig.setdefault(Path(job["character"]).name, []).append(job["timings"]["total"])
+    medians = {rig: round(statistics.median(t) * 1000, 1) for rig, t in by_rig.items()}
+    benchmark.extra_info["cached_ms_median"] = round(statistics.median(cached) * 1000, 1)
+    benchmark.extra_info["cached_ms_by_rig"] = medians
+    print(f"\n{mode}: per file on a cached character, median ms: {medians}")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def print_the_ratios():
+    """After the module's benchmarks: the issue's ratios from their runs."""
+    yield
+    targets = [
+        ("convert-processes", "batch-jobs-1", "convert processes / batch -j1", ">= 5"),
+        ("batch-jobs-1", "batch-jobs-2", "batch -j1 / batch -j2", ">= 1.7"),
+        ("batch-dask-2", "batch-jobs-2", "dask 2 / batch -j2", "<= 1.3"),
+    ]
+    lines = []
+    for which in ("small", "real"):
+        for slow, fast, label, target in targets:
+            a, b = SECONDS.get((which, slow)), SECONDS.get((which, fast))
+            if a and b:
+                lines.append(f"{which}: {label} = {a / b:.2f} (target {target})")
+    if lines:
+        print("\n" + "\n".join(lines))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "--benchmark-only", "-s"]))
