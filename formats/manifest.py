@@ -31,7 +31,6 @@ from sketchanim.engine.batch import (
     drawing_numbers,
     parse_stretch_limits,
 )
-from sketchanim.engine.clip import STRETCH_MODES
 from sketchanim.engine.errors import InputError
 
 from .files import read_input
@@ -257,6 +256,8 @@ def _option(name: str, value: Any) -> Any:
         return _stretch_limits(value)
     if text is None:
         raise InputError(f"{name} must be a string, not {value!r}")
+    from sketchanim.engine.clip import STRETCH_MODES
+
     choices = {
         "stretch": STRETCH_MODES,
         "format": tuple(dict.fromkeys(OUTPUT_FORMATS.values())),

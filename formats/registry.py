@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from sketchanim.engine.character import Character
-from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
-from sketchanim.engine.sketch import Sketch
+
+if TYPE_CHECKING:  # (not imported for the suffix tables: batch's planning stays light)
+    from sketchanim.engine.character import Character
+    from sketchanim.engine.clip import Clip
+    from sketchanim.engine.sketch import Sketch
 
 CHARACTER_SUFFIXES = {
     ".gltf": "gltf",
