@@ -219,6 +219,7 @@ def _worker_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _raise_terminated)
     try:
+        _terminate_with_parent()
         while True:
             try:
                 message = conn.recv()
@@ -236,6 +237,21 @@ def _worker_main(
             conn.send((index, result))
     except (Terminated, KeyboardInterrupt):
         sys.exit(128 + signal.SIGTERM)
+
+
+def _terminate_with_parent() -> None:
+    """On Linux, have the kernel send this worker SIGTERM when the batch process dies,
+    however it dies (a SIGKILL included): a worker waiting on a slow input would otherwise
+    outlive it."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    parent = os.getppid()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # it died before the request was made
+        raise Terminated
 
 
 class _Worker:

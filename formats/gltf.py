@@ -83,7 +83,9 @@ class GltfSource:
     document: GltfDocument
     joint_nodes: NDArray[np.int64]
     pre: FloatArray
-    repacked: dict[bool, tuple[bytes, bytes]] = field(default_factory=dict, repr=False)
+    repacked: dict[bool, tuple[bytes, bytes]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
 
 @functools.cache
