@@ -3,8 +3,8 @@
 than 200 ``convert`` processes, ``--jobs 2`` >= 1.7x faster than ``--jobs 1``, a Dask
 ``LocalCluster`` of 2 workers within 1.3x of ``--jobs 2``; on 50 conversions over the real
 rigs of ../shared/characters (5 s of key lines each), <= 50 ms per file on a cached
-character. Each mode runs once (a round is a whole batch); the ratios and the per-file
-times are printed at the end and kept in the benchmark's extra_info.
+character. A round is a whole batch (three for each batch mode, the fastest kept); the
+ratios and the per-file times are printed at the end and kept in the extra_info.
 
 Run: python -m pytest tests/benchmarks/test_bench_batch.py --benchmark-only -s
 """
@@ -136,9 +136,12 @@ def measure(benchmark, which, mode, rows, tmp_path):
             return convert_processes(folder, rows)
         return run_batch(folder, rows, *MODES[mode])
 
-    report = benchmark.pedantic(once, rounds=1, iterations=1)
-    SECONDS[which, mode] = benchmark.stats.stats.median
-    benchmark.extra_info["seconds_per_file"] = round(benchmark.stats.stats.median / len(rows), 4)
+    # A whole batch a round; three of them (one for the 200 processes, ~2 minutes), and
+    # the fastest kept: the machine is shared, and others' work only ever adds time.
+    rounds = 1 if mode == "convert-processes" else 3
+    report = benchmark.pedantic(once, rounds=rounds, iterations=1)
+    SECONDS[which, mode] = benchmark.stats.stats.min
+    benchmark.extra_info["seconds_per_file"] = round(benchmark.stats.stats.min / len(rows), 4)
     return report
 
 
