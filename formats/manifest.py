@@ -197,6 +197,8 @@ def _job(row: dict[str, Any], where: str, folder: Path, defaults: JobOptions) ->
     for name in PATH_FIELDS:
         if name not in row:
             raise InputError(f"no {name!r}; a row needs strokes, character and output")
+    if row["output"] == "-":
+        raise InputError("output '-' (standard output) is for convert; a batch writes files")
     paths = {name: _path(row[name], name, folder) for name in PATH_FIELDS}
     for name in ("strokes", "character"):
         reason = _missing(paths[name])

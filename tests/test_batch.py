@@ -367,6 +367,9 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
         ("jobs.jsonl", '\n{{"strokes": "{s}", "output": "a.glb"}}\n',
          "jobs.jsonl: row 1 (line 2): no 'character'; a row needs strokes, character and "
          "output"),
+        ("jobs.csv", "strokes,character,output\n{s},{c},-\n",
+         "jobs.csv: row 1 (line 2): output '-' (standard output) is for convert; a batch "
+         "writes files"),
         ("jobs.txt", "", "jobs.txt: unknown manifest format '.txt'; a manifest is .json, "
          ".jsonl, .csv"),
     ],
