@@ -191,10 +191,10 @@ def batch(
     if report is not None:
         prepare_report_path(report)
     all_jobs = _plan(inputs, manifest, characters, out_dir, output_format, drawings, options)
-    jobs = all_jobs if shard is None else shard_jobs(all_jobs, *shard)
     indices = list(range(len(all_jobs)))
     if shard is not None:
-        indices = indices[shard[0] - 1 :: shard[1]]
+        indices = shard_jobs(indices, *shard)
+    jobs = [all_jobs[i] for i in indices]
 
     from .batch_runner import default_jobs, run_dask, run_local
 

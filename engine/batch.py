@@ -15,8 +15,11 @@ import json
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 from .stretch_limits import DEFAULT_STRETCH_LIMITS
+
+T = TypeVar("T")
 
 # A job's status, and the exit status ``convert`` would have had for it.
 OK = "ok"
@@ -167,7 +170,7 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
-def shard_jobs(jobs: Sequence[Job], index: int, count: int) -> list[Job]:
+def shard_jobs(jobs: Sequence[T], index: int, count: int) -> list[T]:
     """Shard ``index`` (1-based) of ``count``: every ``count``-th job from the ``index``-th.
 
     Dealt like cards, so shards differ in length by at most one and jobs of one kind (a
