@@ -3,6 +3,7 @@ data, and running ``sketchanim batch`` as a process."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -17,6 +18,41 @@ from support import bend_polyline
 from sketchanim.cli.inspect import describe_character
 
 SKETCHANIM = [sys.executable, "-m", "sketchanim.cli.main"]
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+
+
+def write_manifest(path: Path, rows, columns=("strokes", "character", "output")) -> Path:
+    """A CSV manifest of ``rows`` (cells in the order of ``columns``)."""
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(columns)
+        writer.writerows(rows)
+    return path
+
+
+def fifo_rows(folder: Path) -> tuple[list[tuple], Path]:
+    """Three jobs on the humanoid, the second reading its strokes from a FIFO made in
+    ``folder`` (so that its worker waits until the test writes it), and that FIFO."""
+    fifo = folder / "walk.svg"
+    os.mkfifo(fifo)
+    humanoid = FIXTURES / "characters" / "humanoid.glb"
+    rows = [
+        (FIXTURES / "strokes" / "humanoid_keys.json", humanoid, "out/a.glb"),
+        (fifo, humanoid, "out/walk.glb"),
+        (FIXTURES / "strokes" / "humanoid_pose.json", humanoid, "out/b.glb"),
+    ]
+    return rows, fifo
+
+
+def gltf_errors(validator, paths) -> dict:
+    """The Khronos validator's error codes of each glTF among ``paths`` (one run for all):
+    ``{path: {}}`` for files without errors."""
+    gltf = [Path(p) for p in paths if Path(p).suffix in (".glb", ".gltf")]
+    reports = validator.reports(*gltf)
+    return {
+        p: {k: v for k, v in reports[str(p)]["codes"].items() if k.startswith("error:")}
+        for p in gltf
+    }
 
 
 def key_line_document(character: Path, *, seconds: float = 5.0, n_keys: int = 6) -> dict:

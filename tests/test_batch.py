@@ -6,7 +6,6 @@ interruptions, the progress bar; and the pure planning in ``engine/batch.py``.""
 from __future__ import annotations
 
 import contextlib
-import csv
 import json
 import os
 import signal
@@ -20,9 +19,12 @@ from batch_support import (
     SKETCHANIM,
     blocked_opening,
     feed_fifo,
+    fifo_rows,
+    gltf_errors,
     quickdraw_lines,
     run_batch,
     wait_until_gone,
+    write_manifest,
 )
 from click.testing import CliRunner
 from conftest import FIXTURES
@@ -80,22 +82,9 @@ def convert_reference(tmp_path, strokes, character, name, *extra):
 
 
 def valid_gltf(validator, paths):
-    """Every glTF among ``paths`` passes the Khronos validator (one run for all)."""
-    gltf = [p for p in paths if p.suffix in (".glb", ".gltf")]
-    reports = validator.reports(*gltf)
-    errors = {
-        p: {k: v for k, v in reports[str(p)]["codes"].items() if k.startswith("error:")}
-        for p in gltf
-    }
-    assert errors == {p: {} for p in gltf}
-
-
-def write_csv(path, rows, columns=("strokes", "character", "output")):
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(columns)
-        writer.writerows(rows)
-    return path
+    """Every glTF among ``paths`` passes the Khronos validator."""
+    errors = gltf_errors(validator, paths)
+    assert errors == {p: {} for p in errors}
 
 
 def read_report(path):
@@ -170,7 +159,7 @@ def test_a_manifest_gives_convert_bytes_whatever_the_number_of_workers(tmp_path,
     for n_jobs in (1, 2):
         folder = tmp_path / f"jobs{n_jobs}"
         folder.mkdir()
-        manifest = write_csv(folder / "jobs.csv", rows, columns)
+        manifest = write_manifest(folder / "jobs.csv", rows, columns)
         report = folder / "report.json"
         done = batch("--manifest", manifest, "--jobs", n_jobs, "--report", report)
         assert done.returncode == 0, done.stderr
@@ -242,7 +231,7 @@ def test_bad_jobs_fail_alone_and_the_worst_exit_status_wins(tmp_path, gltf_valid
         (STROKES / "humanoid_pose.json", HUMANOID, "out/bad.xyz"),
         (STROKES / "humanoid_5s.json", HUMANOID, "out/good2.glb"),
     ]
-    manifest = write_csv(tmp_path / "jobs.csv", rows)
+    manifest = write_manifest(tmp_path / "jobs.csv", rows)
     report = tmp_path / "report.json"
     done = batch("--manifest", manifest, "-j", "2", "--report", report)
     assert done.returncode == 4  # output errors are worse than input errors
@@ -318,7 +307,7 @@ def test_skip_up_to_date_redoes_exactly_the_jobs_whose_inputs_changed(tmp_path):
 
 def test_shards_of_a_batch_run_every_job_once(tmp_path):
     rows = [(STROKES / s, CHARACTERS / c, f"out/{Path(s).stem}.glb") for s, c in PAIRS]
-    manifest = write_csv(tmp_path / "jobs.csv", rows)
+    manifest = write_manifest(tmp_path / "jobs.csv", rows)
     indices = []
     for index in (1, 2):
         report = tmp_path / f"shard{index}.json"
@@ -496,16 +485,8 @@ def _raise_for_odd_jobs(job: Job, skip_up_to_date: bool) -> JobResult:
 
 
 def _blocking_manifest(tmp_path):
-    """A manifest whose second job reads its strokes from a FIFO (blocking until the test
-    writes it), between two ordinary jobs."""
-    fifo = tmp_path / "walk.svg"
-    os.mkfifo(fifo)
-    rows = [
-        (STROKES / "humanoid_keys.json", HUMANOID, "out/a.glb"),
-        (fifo, HUMANOID, "out/walk.glb"),
-        (STROKES / "humanoid_pose.json", HUMANOID, "out/b.glb"),
-    ]
-    return write_csv(tmp_path / "jobs.csv", rows), fifo
+    rows, fifo = fifo_rows(tmp_path)
+    return write_manifest(tmp_path / "jobs.csv", rows), fifo
 
 
 def _start(args, cwd):

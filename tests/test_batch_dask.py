@@ -14,7 +14,16 @@ import sys
 import time
 
 import pytest
-from batch_support import SKETCHANIM, blocked_opening, feed_fifo, run_batch, wait_until_gone
+from batch_support import (
+    SKETCHANIM,
+    blocked_opening,
+    feed_fifo,
+    fifo_rows,
+    gltf_errors,
+    run_batch,
+    wait_until_gone,
+    write_manifest,
+)
 from click.testing import CliRunner
 from conftest import FIXTURES
 
@@ -32,13 +41,6 @@ STROKES = FIXTURES / "strokes"
 HUMANOID = CHARACTERS / "humanoid.glb"
 #: Fields of a report's job that depend on where and when it ran.
 RUN_FIELDS = ("timings", "character_cached", "attempts")
-
-
-def manifest(tmp_path, rows):
-    lines = ["strokes,character,output"] + [",".join(map(str, row)) for row in rows]
-    path = tmp_path / "jobs.csv"
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 def comparable(report):
@@ -59,7 +61,7 @@ def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path,
     for mode in ("local", "dask"):
         folder = tmp_path / mode
         folder.mkdir()
-        jobs = manifest(folder, rows)
+        jobs = write_manifest(folder / "jobs.csv", rows)
         report = folder / "report.json"
         if mode == "local":
             done = CliRunner().invoke(
@@ -80,11 +82,9 @@ def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path,
         assert (tmp_path / "dask" / output).read_bytes() == (
             tmp_path / "local" / output
         ).read_bytes()
-    outputs = [tmp_path / "dask" / o for _, _, o in rows if o.endswith(".glb") and "wrong" not in o]
-    reports_by_path = gltf_validator.reports(*outputs)
-    assert all(
-        not [k for k in reports_by_path[str(p)]["codes"] if k.startswith("error:")] for p in outputs
-    )
+    written = [tmp_path / "dask" / o for _, _, o in rows if "wrong" not in o]
+    errors = gltf_errors(gltf_validator, written)
+    assert errors == {tmp_path / "dask/out/keys.glb": {}, tmp_path / "dask/out/roll.glb": {}}
 
 
 @contextlib.contextmanager
@@ -126,14 +126,8 @@ def loopback_cluster(folder):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the worker by /proc")
 def test_a_scheduler_reruns_the_job_of_a_worker_killed_mid_job(tmp_path, gltf_validator):
-    fifo = tmp_path / "walk.svg"
-    os.mkfifo(fifo)
-    rows = [
-        (STROKES / "humanoid_keys.json", HUMANOID, "out/a.glb"),
-        (fifo, HUMANOID, "out/walk.glb"),
-        (STROKES / "humanoid_pose.json", HUMANOID, "out/b.glb"),
-    ]
-    jobs = manifest(tmp_path, rows)
+    rows, fifo = fifo_rows(tmp_path)
+    jobs = write_manifest(tmp_path / "jobs.csv", rows)
     with loopback_cluster(tmp_path) as (address, worker):
         batch = subprocess.Popen(
             [*SKETCHANIM, "batch", "--manifest", str(jobs), "--scheduler", address,
@@ -156,8 +150,7 @@ def test_a_scheduler_reruns_the_job_of_a_worker_killed_mid_job(tmp_path, gltf_va
     report = json.loads((tmp_path / "report.json").read_text())
     assert [j["status"] for j in report["jobs"]] == ["ok"] * 3
     outputs = [tmp_path / o for _, _, o in rows]
-    codes = gltf_validator.reports(*outputs)
-    assert all(not [k for k in codes[str(p)]["codes"] if k.startswith("error:")] for p in outputs)
+    assert gltf_errors(gltf_validator, outputs) == {p: {} for p in outputs}
     same = tmp_path / "same" / "walk.svg"
     same.parent.mkdir()
     same.write_bytes((STROKES / "inkscape_walk.svg").read_bytes())

@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 import pytest
+from batch_support import gltf_errors
 from conftest import FIXTURES, ROOT
 
 SHOTS = ("humanoid_keys.json", "humanoid_pose.json", "humanoid_5s.json")
@@ -45,8 +46,7 @@ def test_the_batch_makefile_converts_with_make_j2_and_with_batch(tmp_path, gltf_
     made = make("-j2")
     assert made.returncode == 0, made.stdout + made.stderr
     assert sorted(out.glob("*.glb")) == outputs
-    codes = gltf_validator.reports(*outputs)
-    assert all(not [k for k in codes[str(p)]["codes"] if k.startswith("error:")] for p in outputs)
+    assert gltf_errors(gltf_validator, outputs) == {p: {} for p in outputs}
     by_make = {p.name: p.read_bytes() for p in outputs}
     assert make("-q").returncode == 0  # up to date
 

@@ -11,7 +11,6 @@ Run: python -m pytest tests/benchmarks/test_bench_batch.py --benchmark-only -s
 
 from __future__ import annotations
 
-import csv
 import json
 import statistics
 import subprocess
@@ -19,7 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from batch_support import SKETCHANIM, key_line_document
+from batch_support import SKETCHANIM, key_line_document, write_manifest
 from conftest import FIXTURES, shared_or_skip
 
 #: The fixture conversions cycled through for the 200 small jobs (strokes, character).
@@ -46,14 +45,6 @@ RIGS = [
 ]
 N_REAL = 50
 SECONDS: dict[tuple[str, str], float] = {}
-
-
-def write_manifest(path: Path, rows) -> Path:
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["strokes", "character", "output"])
-        writer.writerows(rows)
-    return path
 
 
 @pytest.fixture(scope="module")
