@@ -139,19 +139,12 @@ def limit_options(command: F) -> F:
 
 def _limits(text: str) -> tuple[float, float] | None:
     """``--stretch-limits LO,HI`` (``0 < LO < 1 < HI``) or ``none``."""
-    if text.strip().lower() == "none":
-        return None
+    from sketchanim.engine.batch import parse_stretch_limits
+
     try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise click.BadParameter(
-            f"{text!r} is not LO,HI or none", param_hint="'--stretch-limits'"
-        ) from None
-    if not 0 < lo < 1 < hi < float("inf"):
-        raise click.BadParameter(
-            f"{text!r}: the limits must be 0 < LO < 1 < HI", param_hint="'--stretch-limits'"
-        )
-    return lo, hi
+        return parse_stretch_limits(text)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="'--stretch-limits'") from None
 
 
 def reports_errors(command: F) -> F:
@@ -188,7 +181,25 @@ def reports_errors(command: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Commands(click.Group):
+    """The command group; the commands of :data:`LAZY_COMMANDS` live in their own modules,
+    imported when named (they use this module's options, so it cannot import them)."""
+
+    LAZY_COMMANDS = {"batch": "sketchanim.cli.batch"}
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*super().list_commands(ctx), *self.LAZY_COMMANDS})
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in self.LAZY_COMMANDS and cmd_name not in self.commands:
+            import importlib
+
+            module = importlib.import_module(self.LAZY_COMMANDS[cmd_name])
+            self.add_command(getattr(module, cmd_name))
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="sketchanim", prog_name="sketchanim")
 def cli() -> None:
     """Turn sketched strokes (lines of action) into 3D character animation.
@@ -595,11 +606,19 @@ def render(
 
 
 @cli.command()
+@click.option(
+    "--manifest", is_flag=True, help="The schema of batch manifests (sketchanim batch) instead."
+)
 @reports_errors
-def schema() -> None:
-    """Print the JSON Schema of stroke files (version 1)."""
+def schema(manifest: bool) -> None:
+    """Print the JSON Schema of stroke files (version 1), or of batch manifests."""
     import json
 
+    if manifest:
+        from sketchanim.formats.manifest import manifest_schema
+
+        click.echo(json.dumps(manifest_schema(), indent=2))
+        return
     from sketchanim.formats.strokes_json import stroke_schema
 
     click.echo(json.dumps(stroke_schema(), indent=2))
@@ -665,4 +684,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # ``python -m``: run the module as imported under its own name, whose Terminated and
+    # options the commands in other modules (batch) share, not this second copy.
+    from sketchanim.cli.main import main as run
+
+    run()

@@ -5,13 +5,15 @@ svgelements: USD's import cost is paid only for USD files)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sketchanim.engine.character import Character
-from sketchanim.engine.clip import Clip
 from sketchanim.engine.errors import InputError, OutputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
-from sketchanim.engine.sketch import Sketch
+
+if TYPE_CHECKING:  # (not imported for the suffix tables: batch's planning stays light)
+    from sketchanim.engine.character import Character
+    from sketchanim.engine.clip import Clip
+    from sketchanim.engine.sketch import Sketch
 
 from .files import read_input
 
@@ -102,6 +104,20 @@ def read_sketch(
     from .strokes_quickdraw import read_sketch_quickdraw
 
     return read_sketch_quickdraw(path, drawing=drawing or 0, limits=limits)
+
+
+def is_quickdraw_file(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> bool:
+    """Whether :func:`read_sketch` reads ``path`` as Quick, Draw! data (an ``.ndjson``, or a
+    ``.json`` holding a drawing or a list of them); False for a file it cannot read (its
+    reading says why)."""
+    path = Path(path)
+    kind = SKETCH_SUFFIXES.get(path.suffix.lower())
+    if kind != "json":
+        return kind == "quickdraw"
+    try:
+        return read_input(path, _is_quickdraw_json, limits=limits)
+    except InputError:
+        return False
 
 
 def _decode_json_strokes(data: bytes, drawing: int | None, limits: Limits) -> Sketch:
