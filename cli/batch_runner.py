@@ -16,6 +16,7 @@ import collections
 import contextlib
 import dataclasses
 import functools
+import itertools
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -62,6 +63,8 @@ if TYPE_CHECKING:
 CHARACTER_CACHE_SIZE = 16
 #: Workers that may die running one job before it is reported as an internal error.
 MAX_ATTEMPTS = 3
+#: How far down the job list a free worker looks for a job on a character it has read.
+LOOK_AHEAD = 64
 #: How long stopped workers get to remove their temporary files before they are killed.
 STOP_TIMEOUT = 10.0
 
@@ -271,9 +274,12 @@ class _Worker:
         child.close()
         self.conn = parent
         self.job: int | None = None
+        #: The characters of the jobs it was sent (those its cache holds, or will).
+        self.characters: set[str] = set()
 
     def send(self, index: int, job: Job) -> None:
         self.job = index
+        self.characters.add(job.character)
         with contextlib.suppress(OSError):  # a dead worker: its sentinel says so next
             self.conn.send((index, job))
 
@@ -297,7 +303,9 @@ def run_local(
 ) -> dict[int, JobResult]:
     """Run ``jobs`` in ``n_workers`` worker processes; the results by job index.
 
-    Jobs are handed out one at a time in list order; ``on_result`` is called in this
+    Jobs are handed out one at a time, in list order but for :func:`_next_job`'s look
+    ahead (two workers do not both read a character one of them holds); ``on_result`` is
+    called in this
     process as each finishes. ``fail_fast`` stops handing out jobs after the first failure
     (the jobs under way finish). A worker that dies is replaced and its job run again (see
     :data:`MAX_ATTEMPTS`). On KeyboardInterrupt or :class:`Terminated` the workers are
@@ -324,7 +332,7 @@ def run_local(
                 if worker.job is None and pending and not stopping:
                     if not worker.process.is_alive():
                         workers[slot] = worker = _Worker(context, skip_up_to_date, task)
-                    index = pending.popleft()
+                    index = _next_job(pending, jobs, worker, workers)
                     attempts[index] += 1
                     worker.send(index, jobs[index])
             busy = [w for w in workers if w.job is not None]
@@ -357,6 +365,28 @@ def run_local(
         raise
     _stop(workers, terminate=False)
     return results
+
+
+def _next_job(
+    pending: collections.deque[int], jobs: Sequence[Job], worker: _Worker, workers: list[_Worker]
+) -> int:
+    """The job ``worker`` runs next, taken out of ``pending``: the first of the next
+    :data:`LOOK_AHEAD` jobs on a character it has read, else the first on a character no
+    other worker has read, else the first. A worker so reads each character once where
+    another would read it again (a real rig's read costs as much as several conversions);
+    with one worker the order is the list's (``--fail-fast`` stops where the list fails)."""
+    if len(workers) > 1:
+        others = set().union(*(w.characters for w in workers if w is not worker))
+        window = list(itertools.islice(pending, LOOK_AHEAD))
+        for wanted in (
+            lambda c: c in worker.characters,
+            lambda c: c not in others,
+        ):
+            for index in window:
+                if wanted(jobs[index].character):
+                    pending.remove(index)
+                    return index
+    return pending.popleft()
 
 
 def _receive(worker: _Worker) -> tuple[int, JobResult] | None:

@@ -654,3 +654,30 @@ def test_batch_help_imports_nothing_heavy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_free_worker_takes_a_job_on_a_character_it_has_read():
+    import collections
+
+    from sketchanim.cli.batch_runner import _next_job
+
+    jobs = [Job(f"s{k}.json", rig, f"o{k}.glb") for k, rig in enumerate("AABBABC")]
+    first, second = SimpleNamespace(characters=set()), SimpleNamespace(characters=set())
+    pending = collections.deque(range(len(jobs)))
+
+    def take(worker):
+        index = _next_job(pending, jobs, worker, [first, second])
+        worker.characters.add(jobs[index].character)
+        return index
+
+    assert take(first) == 0  # the head
+    assert take(second) == 2  # the first job on a character the other has not read
+    assert take(second) == 3  # B again
+    assert take(first) == 1  # A again
+    assert take(first) == 4
+    assert take(first) == 6  # no A left: C, which nobody has read
+    assert take(second) == 5
+    assert not pending
+    # One worker keeps the list's order (--fail-fast stops where the list fails).
+    pending = collections.deque(range(len(jobs)))
+    assert [_next_job(pending, jobs, first, [first]) for _ in jobs] == list(range(len(jobs)))
