@@ -65,6 +65,10 @@ CHARACTER_CACHE_SIZE = 16
 MAX_ATTEMPTS = 3
 #: How far down the job list a free worker looks for a job on a character it has read.
 LOOK_AHEAD = 64
+#: Dask tasks per worker (the scheduler balances the workers with them) and the most jobs
+#: one task runs.
+CHUNKS_PER_WORKER = 4
+MAX_CHUNK = 32
 #: How long stopped workers get to remove their temporary files before they are killed.
 STOP_TIMEOUT = 10.0
 
@@ -196,6 +200,32 @@ def run_job(job: Job, skip_up_to_date: bool = False) -> JobResult:
         message = _one_line(f"{type(err).__name__}: {err}")
         trace = traceback.format_exc() if os.environ.get("SKETCHANIM_DEBUG") else None
         return result(INTERNAL_ERROR, message=message, traceback=trace)
+
+
+def run_jobs(
+    jobs: Sequence[Job], skip_up_to_date: bool = False, fail_fast: bool = False
+) -> list[JobResult]:
+    """:func:`run_job` on each of ``jobs`` in turn (a Dask task); with ``fail_fast``, none
+    after the first that fails (its results end there)."""
+    results = []
+    for job in jobs:
+        results.append(run_job(job, skip_up_to_date))
+        if fail_fast and results[-1].status in FAILED:
+            break
+    return results
+
+
+def dask_chunks(jobs: Sequence[Job], n_workers: int) -> list[list[int]]:
+    """The jobs' indices cut into Dask tasks: about :data:`CHUNKS_PER_WORKER` a worker,
+    each at most :data:`MAX_CHUNK` jobs, each of one character where the list allows (its
+    jobs in list order, the characters in the order they first appear): a worker so reads
+    few characters, and the scheduler still has tasks to balance the workers with."""
+    size = max(1, min(MAX_CHUNK, -(-len(jobs) // (n_workers * CHUNKS_PER_WORKER))))
+    by_character: dict[str, list[int]] = {}
+    for index, job in enumerate(jobs):
+        by_character.setdefault(job.character, []).append(index)
+    ordered = [index for indices in by_character.values() for index in indices]
+    return [ordered[k : k + size] for k in range(0, len(ordered), size)]
 
 
 def _absolute(job: Job) -> Job:
@@ -464,9 +494,11 @@ def run_dask(
     (``tcp://host:port``), or a ``LocalCluster`` of ``n_workers`` single-threaded worker
     processes started for the batch and closed after it.
 
-    Each task is :func:`run_job`; a worker lost mid-task has its task rerun by the scheduler
-    (``distributed.scheduler.allowed-failures``). With a remote scheduler the jobs' paths
-    are made absolute: the workers must see the files where this machine does.
+    Each task is :func:`run_jobs` on a chunk of jobs (:func:`dask_chunks`: a task's round
+    trip through the scheduler costs about 2 ms, as much as a small conversion); a worker
+    lost mid-task has its task rerun by the scheduler (``distributed.scheduler.allowed-
+    failures``; the jobs are idempotent). With a remote scheduler the jobs' paths are made
+    absolute: the workers must see the files where this machine does.
     """
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -498,24 +530,34 @@ def run_dask(
                     f"cannot reach the Dask scheduler {scheduler}: {_one_line(err)}"
                 ) from None
         token = uuid.uuid4().hex
-        keys = [f"sketchanim-job-{index}-{token}" for index in range(len(tasks))]
-        futures = client.map(run_job, tasks, skip_up_to_date=skip_up_to_date, key=keys)
-        index_of = {future.key: index for index, future in enumerate(futures)}
+        workers = n_workers if scheduler is None else len(client.scheduler_info()["workers"])
+        chunks = dask_chunks(tasks, max(workers, 1))
+        keys = [f"sketchanim-jobs-{chunk[0]}-{token}" for chunk in chunks]
+        futures = client.map(
+            run_jobs,
+            [[tasks[i] for i in chunk] for chunk in chunks],
+            skip_up_to_date=skip_up_to_date,
+            fail_fast=fail_fast,
+            key=keys,
+        )
+        chunk_of = {future.key: chunk for future, chunk in zip(futures, chunks, strict=True)}
         cancelled = False
         try:
             for future in as_completed(futures):
-                index = index_of[future.key]
+                chunk = chunk_of[future.key]
                 try:
-                    result = dataclasses.replace(future.result(), attempts=None)
+                    done = [dataclasses.replace(r, attempts=None) for r in future.result()]
                 except Exception as err:  # KilledWorker: its workers died every time
-                    result = JobResult(
+                    lost = JobResult(
                         status=INTERNAL_ERROR,
                         message=_one_line(f"the Dask workers running it died: {err}"),
                         attempts=None,
                     )
-                results[index] = result
-                on_result(index, result)
-                if fail_fast and result.status in FAILED:
+                    done = [lost] * len(chunk)
+                for index, result in zip(chunk, done, strict=False):
+                    results[index] = result
+                    on_result(index, result)
+                if fail_fast and any(r.status in FAILED for r in done):
                     cancelled = True
                     client.cancel([f for f in futures if not f.done()])
                     break

@@ -3,9 +3,11 @@ data, and running ``sketchanim batch`` as a process."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -175,3 +177,42 @@ def feed_fifo(fifo: Path, data: bytes) -> None:
             view = view[os.write(fd, view) :]
     finally:
         os.close(fd)
+
+
+@contextlib.contextmanager
+def loopback_cluster(folder, n_workers=1):
+    """A Dask scheduler on 127.0.0.1 and ``n_workers`` single-threaded workers (with their
+    nannies, which restart them when they die), each process in its own session, the
+    workers started (not waited for); ends them afterwards. Yields the scheduler's address
+    and the workers' process."""
+    scheduler_file = folder / "scheduler.json"
+    common = ["--no-dashboard"]
+    processes = []
+
+    def start(*args):
+        process = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_" + args[0], *args[1:], *common],
+            cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )  # fmt: skip
+        processes.append(process)
+        return process
+
+    try:
+        start("scheduler", "--host", "127.0.0.1", "--port", "0",
+              "--scheduler-file", str(scheduler_file))  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() or not scheduler_file.read_text().strip():
+            if time.monotonic() > deadline:
+                pytest.fail("the Dask scheduler did not start in 60 s")
+            time.sleep(0.1)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = start("worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
+                       "--nworkers", str(n_workers), "--host", "127.0.0.1")  # fmt: skip
+        yield address, worker
+    finally:
+        for process in processes:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()

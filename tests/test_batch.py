@@ -681,3 +681,20 @@ def test_a_free_worker_takes_a_job_on_a_character_it_has_read():
     # One worker keeps the list's order (--fail-fast stops where the list fails).
     pending = collections.deque(range(len(jobs)))
     assert [_next_job(pending, jobs, first, [first]) for _ in jobs] == list(range(len(jobs)))
+
+
+def test_dask_tasks_are_chunks_of_one_character_in_list_order():
+    from sketchanim.cli.batch_runner import MAX_CHUNK, dask_chunks, run_jobs
+
+    jobs = [Job(f"s{k}.json", rig, f"o{k}.glb") for k, rig in enumerate("ABABABCA")]
+    # 8 jobs, 1 worker: chunks of 2, each of one character where the list allows.
+    assert dask_chunks(jobs, 1) == [[0, 2], [4, 7], [1, 3], [5, 6]]
+    assert dask_chunks(jobs, 4) == [[k] for k in (0, 2, 4, 7, 1, 3, 5, 6)]
+    many = [Job(f"s{k}.json", "A", f"o{k}.glb") for k in range(1000)]
+    chunks = dask_chunks(many, 2)
+    assert {len(c) for c in chunks[:-1]} == {MAX_CHUNK}
+    assert sorted(i for c in chunks for i in c) == list(range(1000))
+    # A chunk with --fail-fast runs no job after its first failure.
+    missing = [Job(str(FIXTURES / "none.json"), str(HUMANOID), "o.glb")] * 3
+    assert [r.status for r in run_jobs(missing, fail_fast=True)] == [INPUT_ERROR]
+    assert [r.status for r in run_jobs(missing)] == [INPUT_ERROR] * 3

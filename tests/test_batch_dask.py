@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from batch_support import (
@@ -20,6 +19,7 @@ from batch_support import (
     feed_fifo,
     fifo_rows,
     gltf_errors,
+    loopback_cluster,
     run_batch,
     wait_until_gone,
     write_manifest,
@@ -85,43 +85,6 @@ def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path,
     written = [tmp_path / "dask" / o for _, _, o in rows if "wrong" not in o]
     errors = gltf_errors(gltf_validator, written)
     assert errors == {tmp_path / "dask/out/keys.glb": {}, tmp_path / "dask/out/roll.glb": {}}
-
-
-@contextlib.contextmanager
-def loopback_cluster(folder):
-    """A Dask scheduler on 127.0.0.1 and one single-threaded worker (with its nanny, which
-    restarts it when it dies), each process in its own session; ends them afterwards."""
-    scheduler_file = folder / "scheduler.json"
-    common = ["--no-dashboard"]
-    processes = []
-
-    def start(*args):
-        process = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_" + args[0], *args[1:], *common],
-            cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            start_new_session=True,
-        )  # fmt: skip
-        processes.append(process)
-        return process
-
-    try:
-        start("scheduler", "--host", "127.0.0.1", "--port", "0",
-              "--scheduler-file", str(scheduler_file))  # fmt: skip
-        deadline = time.monotonic() + 60
-        while not scheduler_file.exists() or not scheduler_file.read_text().strip():
-            if time.monotonic() > deadline:
-                pytest.fail("the Dask scheduler did not start in 60 s")
-            time.sleep(0.1)
-        address = json.loads(scheduler_file.read_text())["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        worker = start("worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
-                       "--nworkers", "1", "--host", "127.0.0.1")  # fmt: skip
-        yield address, worker
-    finally:
-        for process in processes:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the worker by /proc")

@@ -1,7 +1,8 @@
 """``sketchanim batch`` against one ``convert`` process per file (issue 11 targets, on this
 2-core machine): on 200 small conversions of the fixtures, ``batch --jobs 1`` >= 5x faster
 than 200 ``convert`` processes, ``--jobs 2`` >= 1.7x faster than ``--jobs 1``, a Dask
-``LocalCluster`` of 2 workers within 1.3x of ``--jobs 2``; on 50 conversions over the real
+``LocalCluster`` of 2 workers within 1.3x of ``--jobs 2`` (``--dask``, which starts one for
+the batch, and ``--scheduler`` of one already running); on 50 conversions over the real
 rigs of ../shared/characters (5 s of key lines each), <= 50 ms per file on a cached
 character. A round is a whole batch (three for each batch mode, the fastest kept); the
 ratios and the per-file times are printed at the end and kept in the extra_info.
@@ -18,7 +19,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from batch_support import SKETCHANIM, key_line_document, write_manifest
+from batch_support import SKETCHANIM, key_line_document, loopback_cluster, write_manifest
 from conftest import FIXTURES, shared_or_skip
 
 #: The fixture conversions cycled through for the 200 small jobs (strokes, character).
@@ -113,19 +114,38 @@ MODES = {
     "batch-jobs-1": ("--jobs", "1"),
     "batch-jobs-2": ("--jobs", "2"),
     "batch-dask-2": ("--dask", "--jobs", "2"),
+    "batch-dask-running-2": (),  # --scheduler of a cluster already running (module fixture)
 }
+DASK_MODES = ("batch-dask-2", "batch-dask-running-2")
 
 
-def measure(benchmark, which, mode, rows, tmp_path):
-    if mode == "batch-dask-2" and not dask_available():
+@pytest.fixture(scope="module")
+def running_cluster(tmp_path_factory):
+    """A Dask scheduler and 2 single-threaded workers on the loopback, up before the first
+    round (as a deployed cluster is): the address, started once for the module."""
+    if not dask_available():
         pytest.skip("Dask is not installed (the dask extra)")
+    from distributed import Client
+
+    with loopback_cluster(tmp_path_factory.mktemp("cluster"), n_workers=2) as (address, _):
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+
+
+def measure(benchmark, which, mode, rows, tmp_path, request):
+    if mode in DASK_MODES and not dask_available():
+        pytest.skip("Dask is not installed (the dask extra)")
+    options = MODES[mode]
+    if mode == "batch-dask-running-2":
+        options = ("--scheduler", request.getfixturevalue("running_cluster"))
     counter = iter(range(100))
 
     def once():
         folder = tmp_path / f"round{next(counter)}"
         if mode == "convert-processes":
             return convert_processes(folder, rows)
-        return run_batch(folder, rows, *MODES[mode])
+        return run_batch(folder, rows, *options)
 
     # A whole batch a round; three of them (one for the 200 processes, ~2 minutes), and
     # the fastest kept: the machine is shared, and others' work only ever adds time.
@@ -138,14 +158,14 @@ def measure(benchmark, which, mode, rows, tmp_path):
 
 @pytest.mark.benchmark(group="batch: 200 small conversions (fixtures)")
 @pytest.mark.parametrize("mode", list(MODES))
-def test_small_conversions(benchmark, mode, small_rows, tmp_path):
-    measure(benchmark, "small", mode, small_rows, tmp_path)
+def test_small_conversions(benchmark, mode, small_rows, tmp_path, request):
+    measure(benchmark, "small", mode, small_rows, tmp_path, request)
 
 
 @pytest.mark.benchmark(group="batch: 50 real-rig conversions (5 s of key lines)")
 @pytest.mark.parametrize("mode", [m for m in MODES if m != "convert-processes"])
-def test_real_rig_conversions(benchmark, mode, real_rows, tmp_path):
-    report = measure(benchmark, "real", mode, real_rows, tmp_path)
+def test_real_rig_conversions(benchmark, mode, real_rows, tmp_path, request):
+    report = measure(benchmark, "real", mode, real_rows, tmp_path, request)
     cached = [j["timings"]["total"] for j in report["jobs"] if j["character_cached"]]
     by_rig: dict[str, list[float]] = {}
     for job in report["jobs"]:
@@ -165,6 +185,7 @@ def print_the_ratios():
         ("convert-processes", "batch-jobs-1", "convert processes / batch -j1", ">= 5"),
         ("batch-jobs-1", "batch-jobs-2", "batch -j1 / batch -j2", ">= 1.7"),
         ("batch-dask-2", "batch-jobs-2", "dask 2 / batch -j2", "<= 1.3"),
+        ("batch-dask-running-2", "batch-jobs-2", "running dask 2 / batch -j2", "<= 1.3"),
     ]
     lines = []
     for which in ("small", "real"):
