@@ -46,6 +46,7 @@ from sketchanim.engine.transforms import (
     trs_to_matrices,
 )
 
+from .files import MAX_MAGNITUDE as MAX_DISTANCE
 from .files import read_input, write_atomically
 from .gltf_checks import MAX_MAGNITUDE, check_document, singular_linear_parts
 from .gltf_document import (
@@ -219,9 +220,11 @@ def _check_rest_invertible(
 
 def _check_world_scales(skeleton: Skeleton, order: list[int]) -> None:
     """Refuse a joint whose rest world transform scales by less or more than
-    :data:`WORLD_SCALE_RANGE`, or moves it beyond ±:data:`MAX_MAGNITUDE` (products of
-    locals that each pass the checks but compound over a chain). Walks the joints
-    parents first, so every product is of checked factors and cannot overflow."""
+    :data:`WORLD_SCALE_RANGE` (products of locals that each pass the checks but compound
+    over a chain), or whose rest transform, local or world, moves it beyond
+    ±:data:`MAX_DISTANCE` (1e9: what the USD and BVH readers read, so that an output reads
+    back). Walks the joints parents first, so every product is of checked factors and
+    cannot overflow."""
     lo, hi = WORLD_SCALE_RANGE
     local = skeleton.rest_local_matrices()
     world = np.empty_like(local)
@@ -229,14 +232,17 @@ def _check_world_scales(skeleton: Skeleton, order: list[int]) -> None:
         world[j] = local[j] if p < 0 else world[p] @ local[j]
         s = np.linalg.svd(world[j, :3, :3], compute_uv=False)
         far = float(np.max(np.abs(world[j, :3, 3])))
-        if not (lo <= s[-1] and s[0] <= hi and far <= MAX_MAGNITUDE):
-            if far > MAX_MAGNITUDE:
-                what = f"moves it {far:.3g} away"
+        near = float(np.max(np.abs(local[j, :3, 3])))
+        if not (lo <= s[-1] and s[0] <= hi and max(far, near) <= MAX_DISTANCE):
+            if near > MAX_DISTANCE:
+                what = f"rest transform moves it {near:.3g} from its parent"
+            elif far > MAX_DISTANCE:
+                what = f"rest world transform moves it {far:.3g} away"
             else:
-                what = f"scales it by {s[-1]:.3g} to {s[0]:.3g}"
+                what = f"rest world transform scales it by {s[-1]:.3g} to {s[0]:.3g}"
             raise InputError(
-                f"joint {skeleton.names[j]!r}: its rest world transform {what}; sketchanim "
-                f"reads scales from {lo:g} to {hi:g} and distances up to {MAX_MAGNITUDE:g}",
+                f"joint {skeleton.names[j]!r}: its {what}; sketchanim reads scales from "
+                f"{lo:g} to {hi:g} and distances up to {MAX_DISTANCE:g}",
                 where=f"nodes[{order[j]}]",
             )
 

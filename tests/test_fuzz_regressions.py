@@ -212,6 +212,19 @@ CASES: dict[str, Case] = {
         ".usda",
         "",  # was RuntimeWarning at engine/matcher.py:513
     ),
+    "fuzz_glb_a_usda_output_does_not_read_back_InputError_usd_308.glb": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was a .usda output not reading back (a joint 4.29e9 from its parent: the USD
+        # reader reads distances up to 1e9, the glTF reader then read them up to 1e30)
+    ),
+    "fuzz_gltf_a_usda_output_does_not_read_back_InputError_usd_308.gltf": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was a .usda output not reading back (the same, in SimpleSkin.gltf)
+    ),
     "fuzz_gltf_TypeError_gltf_document_270.gltf": Case(
         "character",
         "",

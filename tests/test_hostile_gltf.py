@@ -299,7 +299,12 @@ CHARACTER_CASES = {
     "scales that compound beyond the range": (
         _compounding_scales,
         "nodes[2]: joint 'mixamorig:Spine1': its rest world transform scales it by 1e+14 to "
-        "1e+14; sketchanim reads scales from 1e-12 to 1e+12 and distances up to 1e+30",
+        "1e+14; sketchanim reads scales from 1e-12 to 1e+12 and distances up to 1e+09",
+    ),
+    "a joint's translation beyond the distances the USD reader reads": (
+        _set(("nodes", 6, "translation"), [0.0, 4294967296.0, 0.0]),
+        "nodes[6]: joint 'mixamorig:HeadTop_End': its rest transform moves it 4.29e+09 from "
+        "its parent; sketchanim reads scales from 1e-12 to 1e+12 and distances up to 1e+09",
     ),
     "a translation beyond the magnitude sketchanim reads": (
         _set(("nodes", 6, "translation"), [0.0, 2e30, 0.0]),
