@@ -224,6 +224,8 @@ def analyse_stroke(
     # walk; merging each crowd into its centroid first keeps the arc length honest, and the
     # time each crowd lasts is how long the pen rested there.
     pts, t, rest = _merge_crowds(pts, t, 3.0 * sigma)
+    # (a crowd's mean time can round an ulp past the next sample's, on repeated stamps)
+    ordered = bool(np.all(t[1:] >= t[:-1]))
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     raw_arc = np.concatenate([[0.0], np.cumsum(seg)])
     length = float(raw_arc[-1])
@@ -262,7 +264,8 @@ def analyse_stroke(
         i
         for i in corners
         if turn[i] >= options.cusp_turn_deg
-        or _rest_at(pts, t, rest, smooth[i], float(time_at_arc[i]), radius) >= least_rest
+        or _rest_at(pts, t, rest, smooth[i], float(time_at_arc[i]), radius, ordered=ordered)
+        >= least_rest
     ]
     hook_len = max(options.hook_fraction * length, 2.0 * delta)
     start_i, end_i = 0, n - 1
@@ -307,7 +310,9 @@ def analyse_stroke(
 
     cusps = []
     for i in kept:
-        t_in, t_out = _contact_interval(pts, t, smooth[i], float(time_at_arc[i]), radius, rest)
+        t_in, t_out = _contact_interval(
+            pts, t, smooth[i], float(time_at_arc[i]), radius, rest, ordered=ordered
+        )
         middle = 0.5 * (t_in + t_out)
         cusps.append(
             Cusp(u=u_of(middle), time=middle, t_in=t_in, t_out=t_out, point=smooth[i].copy())
@@ -398,9 +403,7 @@ def _merge_crowds(
     step = np.linalg.norm(np.diff(points, axis=0), axis=1)
     if np.all(step > radius):
         return points, times, np.zeros(len(points))
-    out_p = [points[0]]
-    out_t = [times[0]]
-    out_rest = [0.0]
+    starts, ends = [], []
     start = 1
     n = len(points)
     xs, ys = points[:, 0].tolist(), points[:, 1].tolist()
@@ -413,14 +416,21 @@ def _merge_crowds(
                 break
             sx, sy, count = sx + xs[end], sy + ys[end], count + 1
             end += 1
-        out_p.append(points[start:end].mean(axis=0))
-        out_t.append(times[start:end].mean())
-        out_rest.append(float(times[end - 1] - times[start]))
+        starts.append(start)
+        ends.append(end)
         start = end
-    out_p.append(points[-1])
-    out_t.append(times[-1])
-    out_rest.append(0.0)
-    return np.array(out_p), np.array(out_t), np.array(out_rest)
+    first, stop = np.array(starts, dtype=np.intp), np.array(ends, dtype=np.intp)
+    # A run of one sample is that sample (its mean, exactly); only real crowds are averaged.
+    out_p, out_t = points[first], times[first]
+    for k in np.flatnonzero(stop - first > 1):
+        out_p[k] = points[first[k] : stop[k]].mean(axis=0)
+        out_t[k] = times[first[k] : stop[k]].mean()
+    out_rest = times[stop - 1] - times[first]
+    return (
+        np.concatenate([points[:1], out_p, points[-1:]]),
+        np.concatenate([times[:1], out_t, times[-1:]]),
+        np.concatenate([[0.0], out_rest, [0.0]]),
+    )
 
 
 def _gaussian_smooth(points: FloatArray, sigma: float) -> FloatArray:
@@ -487,12 +497,24 @@ def _rest_at(
     corner: FloatArray,
     corner_time: float,
     radius: float,
+    *,
+    ordered: bool,
 ) -> float:
     """The longest the pen rested (a merged crowd's duration) while in contact with
-    ``corner`` (within ``radius`` of it, around ``corner_time``)."""
-    t_in, t_out = _contact_interval(points, times, corner, corner_time, radius)
+    ``corner`` (within ``radius`` of it, around ``corner_time``); ``ordered``: see
+    :func:`_contact_interval`."""
+    t_in, t_out = _contact_interval(points, times, corner, corner_time, radius, ordered=ordered)
+    if ordered:  # the samples between two times are the ones between two indices
+        lo = int(np.searchsorted(times, t_in, side="left"))
+        hi = int(np.searchsorted(times, t_out, side="right"))
+        return float(rest[lo:hi].max()) if hi > lo else 0.0
     during = (times >= t_in) & (times <= t_out)
     return float(rest[during].max()) if during.any() else 0.0
+
+
+#: Samples either side of a cusp's time that :func:`_contact_run` reads first (doubled
+#: until they hold the answer).
+CONTACT_WINDOW = 32
 
 
 def _contact_interval(
@@ -502,23 +524,63 @@ def _contact_interval(
     cusp_time: float,
     radius: float,
     rest: FloatArray | None = None,
+    *,
+    ordered: bool,
 ) -> tuple[float, float]:
     """When the pen comes within ``radius`` of the cusp and when it leaves, around
     ``cusp_time``. ``rest`` (per sample, the time a merged crowd lasted about its mean
-    time) extends the interval by the first and last samples' own rests."""
-    near = np.linalg.norm(points - cusp, axis=1) <= radius
-    if not near.any():
+    time) extends the interval by the first and last samples' own rests. ``ordered`` says
+    ``times`` never decrease, so the search can stay round the cusp's time."""
+    run = _contact_run(points, times, cusp, cusp_time, radius, ordered=ordered)
+    if run is None:
         return cusp_time, cusp_time
-    centre = int(np.argmin(np.where(near, np.abs(times - cusp_time), np.inf)))
-    lo = centre
-    while lo > 0 and near[lo - 1]:
-        lo -= 1
-    hi = centre
-    while hi < len(points) - 1 and near[hi + 1]:
-        hi += 1
+    lo, hi = run
     if rest is None:
         return float(times[lo]), float(times[hi])
     return float(times[lo] - 0.5 * rest[lo]), float(times[hi] + 0.5 * rest[hi])
+
+
+def _contact_run(
+    points: FloatArray,
+    times: FloatArray,
+    cusp: FloatArray,
+    cusp_time: float,
+    radius: float,
+    *,
+    ordered: bool,
+) -> tuple[int, int] | None:
+    """The first and last indices of the run of samples within ``radius`` of ``cusp`` that
+    holds the one nearest ``cusp_time`` (the first of equally near ones), or None when no
+    sample is that close.
+
+    With ``ordered`` times the samples are read in a window round ``cusp_time``, doubled
+    until no sample outside it can be nearer in time and the run ends inside it: the same
+    answer as reading them all, at a cost that grows with the run, not with the stroke."""
+    n = len(points)
+    pos = int(np.searchsorted(times, cusp_time)) if ordered else 0
+    width = CONTACT_WINDOW if ordered else n
+    while True:
+        a, b = max(pos - width, 0), min(pos + width, n)
+        near = np.linalg.norm(points[a:b] - cusp, axis=1) <= radius
+        if near.any():
+            gap = np.where(near, np.abs(times[a:b] - cusp_time), np.inf)
+            centre = int(np.argmin(gap))
+            # times before the window are earlier, after it later: none nearer (a tie
+            # after the window loses to the first found)
+            settled = (a == 0 or abs(times[a - 1] - cusp_time) > gap[centre]) and (
+                b == n or abs(times[b] - cusp_time) >= gap[centre]
+            )
+            if settled:
+                lo = hi = centre
+                while lo > 0 and near[lo - 1]:
+                    lo -= 1
+                while hi < len(near) - 1 and near[hi + 1]:
+                    hi += 1
+                if (lo > 0 or a == 0) and (hi < len(near) - 1 or b == n):
+                    return a + lo, a + hi
+        elif a == 0 and b == n:
+            return None
+        width *= 2
 
 
 def _small_loops(
@@ -551,7 +613,6 @@ def _small_loops(
         np.zeros(len(pts), dtype=bool),
         options.hairpin_loop_efficiency,
     )
-    index = np.arange(len(pts))
     found = {}
     for i in up:
         # only the pen's samples drawn round the cusp, 2m resampled steps either side (a loop
@@ -560,8 +621,9 @@ def _small_loops(
         t_hi = float(time_at_arc[min(i + 2 * m, n - 1)])
         a = max(int(np.searchsorted(times, t_lo, side="left")) - 1, 0)
         b = min(int(np.searchsorted(times, t_hi, side="right")), len(pts) - 1)
+        index, around = np.arange(a, b + 1, dtype=np.float64), times[a : b + 1]
         for i_a, i_b, point, area in _loops(pts, raw_arc, (a, b), rule):
-            t1, t2 = float(np.interp(i_a, index, times)), float(np.interp(i_b, index, times))
+            t1, t2 = float(np.interp(i_a, index, around)), float(np.interp(i_b, index, around))
             if t1 <= float(time_at_arc[i]) <= t2:
                 found[i] = (t1, t2, point, area)
                 break
@@ -600,6 +662,11 @@ class _LoopRule:
     hairpin_efficiency: float
 
 
+#: Candidate segment pairs :func:`_loops` tests at once: a scribble whose every segment
+#: reaches every other gives millions of pairs, tested a block at a time in bounded memory.
+PAIR_BLOCK = 1 << 18
+
+
 def _loops(
     points: FloatArray, arc: FloatArray, kept_range: tuple[int, int], rule: _LoopRule
 ) -> list[tuple[float, float, FloatArray, float]]:
@@ -617,45 +684,33 @@ def _loops(
     pairs = cKDTree(mid).query_pairs(2.0 * half + NEIGHBOUR_SLACK_PX, output_type="ndarray")
     if len(pairs) == 0:
         return []
-    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-    far = j > i + 1
-    i, j = i[far], j[far]
-    r, d = b[i] - a[i], b[j] - a[j]
-    denom = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]
-    q = a[j] - a[i]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ti = (q[:, 0] * d[:, 1] - q[:, 1] * d[:, 0]) / denom
-        tj = (q[:, 0] * r[:, 1] - q[:, 1] * r[:, 0]) / denom
-    scale = np.linalg.norm(r, axis=1) * np.linalg.norm(d, axis=1)
-    hit = (np.abs(denom) > PARALLEL_FRACTION * scale) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
-    i, j, ti, tj, r = i[hit], j[hit], ti[hit], tj[hit], r[hit]
-    # Every candidate's arc length, enclosed area (the shoelace sum of its ring from prefix
-    # sums) and roundness at once: a scribble crossing itself a million times is filtered
-    # in numpy, and only the loops that pass are chosen one by one.
-    ia, ib = i + ti, j + tj
-    index = np.arange(len(p))
-    length = np.interp(ib, index, arc[lo : hi + 1]) - np.interp(ia, index, arc[lo : hi + 1])
-    point = a[i] + ti[:, None] * r
-    cross = np.concatenate([[0.0], np.cumsum(p[:-1, 0] * p[1:, 1] - p[1:, 0] * p[:-1, 1])])
-    area = 0.5 * (
-        cross[j] - cross[i + 1]
-        + point[:, 0] * p[i + 1, 1] - p[i + 1, 0] * point[:, 1]
-        + p[j, 0] * point[:, 1] - point[:, 0] * p[j, 1]
-    )  # fmt: skip
-    with np.errstate(divide="ignore", invalid="ignore"):
-        efficiency = 4.0 * np.pi * np.abs(area) / (length * length)
-    sharp = np.concatenate([[False], np.cumsum(rule.sharp[lo : hi + 1])])
-    holds_reversal = sharp[j + 1] > sharp[i + 1]
-    keep = (
-        (length >= rule.min_length)
-        & (efficiency >= rule.efficiency)
-        & ~(holds_reversal & (efficiency < rule.hairpin_efficiency))
+    # Every candidate's crossing, arc length, enclosed area (the shoelace sum of its ring
+    # from prefix sums) and roundness at once, a block of pairs at a time: a scribble
+    # crossing itself a million times is filtered in numpy, and only the loops that pass
+    # are chosen one by one.
+    segments = _Segments(
+        p=p,
+        arc=arc[lo : hi + 1],
+        ax=np.ascontiguousarray(a[:, 0]),
+        ay=np.ascontiguousarray(a[:, 1]),
+        rx=b[:, 0] - a[:, 0],
+        ry=b[:, 1] - a[:, 1],
+        length=np.linalg.norm(b - a, axis=1),
+        cross=np.concatenate([[0.0], np.cumsum(p[:-1, 0] * p[1:, 1] - p[1:, 0] * p[:-1, 1])]),
+        sharp=np.concatenate([[0], np.cumsum(rule.sharp[lo : hi + 1])]),
     )
-    candidates = np.flatnonzero(keep)
+    blocks = [
+        _loop_candidates(pairs[k : k + PAIR_BLOCK], segments, rule)
+        for k in range(0, len(pairs), PAIR_BLOCK)
+    ]
+    ia = np.concatenate([blk[0] for blk in blocks])
+    ib = np.concatenate([blk[1] for blk in blocks])
+    point = np.concatenate([blk[2] for blk in blocks])
+    area = np.concatenate([blk[3] for blk in blocks])
     found: list[tuple[float, float, FloatArray, float]] = []
     starts: list[float] = []  # the chosen loops, disjoint, sorted by start
     ends: list[float] = []
-    for k in candidates[np.argsort((ib - ia)[candidates], kind="stable")]:  # smallest first
+    for k in np.argsort(ib - ia, kind="stable"):  # smallest first
         at = bisect.bisect_left(starts, ia[k])
         if (at > 0 and ends[at - 1] > ia[k]) or (at < len(starts) and starts[at] < ib[k]):
             continue  # overlaps a smaller loop already chosen
@@ -663,3 +718,59 @@ def _loops(
         ends.insert(at, float(ib[k]))
         found.append((float(ia[k]), float(ib[k]), point[k], float(area[k])))
     return [(fa + lo, fb + lo, pt, ar) for fa, fb, pt, ar in found]
+
+
+@dataclass(frozen=True)
+class _Segments:
+    """The segments of a polyline ``p (N, 2)`` as :func:`_loop_candidates` reads them:
+    starts ``(ax, ay)``, vectors ``(rx, ry)`` and lengths ``(N − 1,)``; its arc length and
+    the prefix sums of its shoelace terms and of a rule's ``sharp`` ``(N,)``."""
+
+    p: FloatArray
+    arc: FloatArray
+    ax: FloatArray
+    ay: FloatArray
+    rx: FloatArray
+    ry: FloatArray
+    length: FloatArray
+    cross: FloatArray
+    sharp: NDArray[np.intp]
+
+
+def _loop_candidates(
+    pairs: NDArray[np.intp], seg: _Segments, rule: _LoopRule
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The pairs of segments (``(K, 2)`` indices) that cross and close a loop by ``rule``:
+    the crossing's fractional indices on the first and second pass, its point and the
+    loop's signed area."""
+    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    far = j > i + 1
+    i, j = i[far], j[far]
+    rx, ry, dx, dy = seg.rx[i], seg.ry[i], seg.rx[j], seg.ry[j]
+    denom = rx * dy - ry * dx
+    qx, qy = seg.ax[j] - seg.ax[i], seg.ay[j] - seg.ay[i]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ti = (qx * dy - qy * dx) / denom
+        tj = (qx * ry - qy * rx) / denom
+    scale = seg.length[i] * seg.length[j]
+    hit = (np.abs(denom) > PARALLEL_FRACTION * scale) & (ti >= 0) & (ti < 1) & (tj >= 0) & (tj < 1)
+    i, j, ti, tj = i[hit], j[hit], ti[hit], tj[hit]
+    p = seg.p
+    ia, ib = i + ti, j + tj
+    index = np.arange(len(p))
+    length = np.interp(ib, index, seg.arc) - np.interp(ia, index, seg.arc)
+    point = p[i] + ti[:, None] * np.stack([seg.rx[i], seg.ry[i]], axis=1)
+    area = 0.5 * (
+        seg.cross[j] - seg.cross[i + 1]
+        + point[:, 0] * p[i + 1, 1] - p[i + 1, 0] * point[:, 1]
+        + p[j, 0] * point[:, 1] - point[:, 0] * p[j, 1]
+    )  # fmt: skip
+    with np.errstate(divide="ignore", invalid="ignore"):
+        efficiency = 4.0 * np.pi * np.abs(area) / (length * length)
+    holds_reversal = seg.sharp[j + 1] > seg.sharp[i + 1]
+    keep = (
+        (length >= rule.min_length)
+        & (efficiency >= rule.efficiency)
+        & ~(holds_reversal & (efficiency < rule.hairpin_efficiency))
+    )
+    return ia[keep], ib[keep], point[keep], area[keep]

@@ -332,13 +332,26 @@ class _ArcLength:
     def __init__(self, curve: SpaceTimeCurve, jitter_px: float) -> None:
         points = curve.points
         radius = 2.0 * jitter_px
-        arc = np.zeros(len(points))
-        anchor, anchor_arc = points[0], 0.0
-        for i in range(1, len(points)):
-            gap = float(np.hypot(*(points[i] - anchor)))
-            if gap >= radius:
-                anchor, anchor_arc = points[i], anchor_arc + gap
-            arc[i] = anchor_arc
+        n = len(points)
+        xs, ys = points[:, 0], points[:, 1]
+        step = np.hypot(np.diff(xs), np.diff(ys)).tolist()
+        arc = np.zeros(n)
+        anchor, anchor_arc = 0, 0.0
+        i = 1
+        while i < n:
+            if anchor == i - 1:  # the pen moving on: one step from the last counted sample
+                if step[anchor] >= radius:
+                    anchor, anchor_arc = i, anchor_arc + step[anchor]
+                arc[i] = anchor_arc
+                i += 1
+                continue
+            # the pen near the last counted sample: the samples until it leaves share its arc
+            away, gap = _first_away(xs, ys, anchor, i, radius)
+            arc[i:away] = anchor_arc
+            if away < n:
+                anchor, anchor_arc = away, anchor_arc + gap
+                arc[away] = anchor_arc
+            i = away + 1
         total = max(float(arc[-1]), ZERO_LENGTH_PX)
         self.u = curve.u
         self.arc = arc + ARC_SLOPE * total * np.arange(len(points)) / max(len(points) - 1, 1)
@@ -353,6 +366,22 @@ class _ArcLength:
 
     def points_at_arc(self, a: FloatArray) -> FloatArray:
         return self.curve.at(self.u_at(a))
+
+
+def _first_away(
+    xs: FloatArray, ys: FloatArray, anchor: int, start: int, radius: float
+) -> tuple[int, float]:
+    """The first sample from ``start`` on at least ``radius`` from sample ``anchor``, and
+    its distance (``len(xs)`` and 0 when none is), read a doubling block at a time."""
+    n, block = len(xs), 16
+    while start < n:
+        stop = min(start + block, n)
+        gap = np.hypot(xs[start:stop] - xs[anchor], ys[start:stop] - ys[anchor])
+        away = np.flatnonzero(gap >= radius)
+        if len(away):
+            return start + int(away[0]), float(gap[away[0]])
+        start, block = stop, 2 * block
+    return n, 0.0
 
 
 def _window(

@@ -13,6 +13,7 @@ linear between samples), so the speed it was drawn at becomes squash and stretch
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,10 +50,14 @@ class SpaceTimeCurve:
 
     def at(self, u: FloatArray | float) -> FloatArray:
         q = np.asarray(u, dtype=np.float64)
-        return np.stack(
-            [np.interp(q, self.u, self.points[:, 0]), np.interp(q, self.u, self.points[:, 1])],
-            axis=-1,
-        )
+        x, y = self._columns
+        return np.stack([np.interp(q, self.u, x), np.interp(q, self.u, y)], axis=-1)
+
+    @cached_property
+    def _columns(self) -> tuple[FloatArray, FloatArray]:
+        """The points' x and y, each contiguous: ``np.interp`` copies a strided column on
+        every call, which made each look-up cost the whole stroke."""
+        return np.ascontiguousarray(self.points[:, 0]), np.ascontiguousarray(self.points[:, 1])
 
     def clip_time(self, u: FloatArray | float) -> FloatArray:
         """Clip time (seconds) at curve parameter ``u``."""
