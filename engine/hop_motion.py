@@ -91,16 +91,105 @@ class _Key:
     tip_u: float  # where the lower tip stands on the curve
 
 
-def hop_line(
+@dataclass(frozen=True)
+class HopMotion:
+    """The bouncing and rolling dynamic line of a stroke split into hops (see the module
+    docstring), planned once whatever the output times: the keys (their times and points),
+    the contacts, the keys' polar interpolant and each roll's path through its loops.
+    :meth:`at` gives the line at any times; a conversion that adds output samples where
+    the body turns fast evaluates it again rather than planning it again.
+
+    Attributes
+    ----------
+    curve : the space-time curve the hops are on
+    s_tip : (S,) distance from the lower tip along the line
+    tip_index : the line sample at the lower tip
+    hops, keys, contacts : a take-off and a landing key per hop, a contact between hops
+    keyed : the polar interpolant (angles, lengths, origin) through the keys
+    rolls : per roll hop (by index), its path through the loops
+    """
+
+    curve: SpaceTimeCurve
+    analysis: StrokeAnalysis
+    s_tip: FloatArray
+    tip_index: int
+    hops: tuple[Hop, ...]
+    keys: tuple[_Key, ...]
+    contacts: tuple[_Contact, ...]
+    keyed: _KeyInterpolant
+    rolls: dict[int, _RollPath]
+
+    def at(self, times: FloatArray) -> FloatArray:
+        """The dynamic line ``(T, S, 2)`` at ``times`` (clip seconds)."""
+        curve, s_tip, keys = self.curve, self.s_tip, self.keys
+        n_seg = len(s_tip) - 1
+        values = self.keyed(times)
+        theta = values[:, :n_seg]
+        length = values[:, n_seg : 2 * n_seg]
+        origin = values[:, 2 * n_seg :]
+
+        # Rolls: blend the path through the loops with the keys (eq 5.8).
+        # (The origins stay keyed: the roll's trajectory is set by its centre of mass below.)
+        for roll in self.rolls.values():
+            sel, w, r_theta, r_length = roll.at(times)
+            theta[sel] = w[:, None] * theta[sel] + (1 - w[:, None]) * r_theta
+            length[sel] = w[:, None] * length[sel] + (1 - w[:, None]) * r_length
+        points = reconstruct_polar(theta, np.maximum(length, 0.0), origin)
+
+        # Trajectory: contacts hold the tip on the pen, flights follow ballistic arcs.
+        correction = np.zeros((len(times), 2))
+        for h, hop in enumerate(self.hops):
+            up, down = keys[2 * h], keys[2 * h + 1]
+            sel = (times > up.time) & (times < down.time)
+            if not np.any(sel):
+                continue
+            t_sel = times[sel]
+            if h in self.rolls:
+                loops = _hop_loops(self.analysis, hop)
+                u_air = 0.5 * (loops[0].u1 + loops[-1].u2)
+                centre = _centroid(points[sel])
+                p1 = _centroid(up.points[None])[0]
+                p2 = _centroid(down.points[None])[0]
+                t_air = float(curve.clip_time(u_air))
+                target = _ballistic(t_sel, up.time, t_air, down.time, p1, curve.at(u_air), p2)
+                correction[sel] = target - centre
+                continue
+            u_air = 0.5 * (up.tip_u + down.tip_u)
+            s1 = _flight_point(curve, up.tip_u, u_air)
+            s2 = _flight_point(curve, down.tip_u, u_air)
+            tau = (t_sel - up.time) / (down.time - up.time)
+            s_star = (1.0 - tau) * s1 + tau * s2  # along the line from the tip
+            on_line = _sample_along(points[sel], s_tip, s_star)
+            p1 = _sample_along(up.points[None], s_tip, np.array([s1]))[0]
+            p2 = _sample_along(down.points[None], s_tip, np.array([s2]))[0]
+            offset_air = 0.5 * ((p1 - curve.at(up.tip_u)) + (p2 - curve.at(down.tip_u)))
+            target = _ballistic(
+                t_sel,
+                up.time,
+                float(curve.clip_time(u_air)),
+                down.time,
+                p1,
+                curve.at(u_air) + offset_air,
+                p2,
+            )
+            correction[sel] = target - on_line
+        for k, contact in enumerate(self.contacts):
+            arrive, leave = keys[2 * k + 1].time, keys[2 * k + 2].time
+            sel = (times >= arrive) & (times <= leave)
+            if np.any(sel):
+                correction[sel] = contact.point - points[sel, self.tip_index]
+        return points + correction[:, None, :]
+
+
+def plan_hop_motion(
     curve: SpaceTimeCurve,
     analysis: StrokeAnalysis,
     hops: Sequence[Hop],
     line: BodyLine,
     s: FloatArray,
-    times: FloatArray,
-) -> FloatArray:
-    """Bouncing and rolling dynamic line ``(T, S, 2)`` of a stroke split into hops (see the
-    module docstring)."""
+) -> HopMotion:
+    """The keys, contacts and roll paths of a stroke split into hops, for the line
+    sampled at ``s`` (see :class:`HopMotion`)."""
     arc = _ArcLength(curve, analysis.smoothing_px)
     body_px = max(line.projected_length, ZERO_LENGTH_PX)
     dwell = sum(c.dwell for c in analysis.cusps)
@@ -133,13 +222,12 @@ def hop_line(
             keys.append(_Key(float(curve.clip_time(u_key)), points, tip))
     flights = [key_u[2 * h + 1] - key_u[2 * h] for h in range(len(hops))]  # in u
 
-    polar = [decompose_polar(k.points) for k in keys]
-    angles = [p[0] for p in polar]
-    lengths = [p[1] for p in polar]
-    origins = [p[2] for p in polar]
+    # every key at once (each line's polar form is its own)
+    all_angles, all_lengths, all_origins = decompose_polar(np.stack([k.points for k in keys]))
+    angles, lengths, origins = list(all_angles), list(all_lengths), list(all_origins)
     upright = -np.pi / 2 if tip_from else np.pi / 2  # canvas y is down
 
-    rolls: dict[int, tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray]] = {}
+    rolls: dict[int, _RollPath] = {}
     holds: list[tuple[float, int]] = []  # (time, key): a roll's keys held through its loops
     for h, hop in enumerate(hops):
         i_up, i_down = 2 * h, 2 * h + 1
@@ -152,16 +240,16 @@ def hop_line(
             # angles negatively).
             turning = sum(loop.turn for loop in loops)
             spin = -float(np.sign(turning)) if turning else -1.0
-            rolled = _roll_path(curve, arc, loops, between, body_px, s_tip, joints,
-                                angles[i_up], times, keys[i_up].time, keys[i_down].time,
-                                spin)  # fmt: skip
-            rolls[h] = rolled[:4]
-            holds.append((rolled[5], i_up))  # the keys wait for the loops: no dip before
-            holds.append((rolled[6], i_down))
+            roll = _roll_path(curve, arc, loops, between, body_px, s_tip, joints,
+                              angles[i_up], keys[i_up].time, keys[i_down].time,
+                              spin)  # fmt: skip
+            rolls[h] = roll
+            holds.append((roll.t1w, i_up))  # the keys wait for the loops: no dip before
+            holds.append((roll.t2w, i_down))
             # The landing after a roll: one revolution per loop from the take-off, never
             # turning back from where the path through them ends.
             angles[i_down] = _landing_winding(
-                angles[i_down], angles[i_up], rolled[4], spin, max(abs(turning), 1)
+                angles[i_down], angles[i_up], roll.angles[-1], spin, max(abs(turning), 1)
             )
         else:
             angles[i_down] = _through_up(angles[i_up], angles[i_down], upright)
@@ -169,7 +257,6 @@ def hop_line(
     # Contacts: a squash key halfway, its winding between the landing's and the take-off's.
     key_times = [k.time for k in keys]
     stacked = [np.concatenate([angles[i], lengths[i], origins[i]]) for i in range(len(keys))]
-    n_seg = len(s) - 1
     extra_times: list[float] = []
     extra_values: list[FloatArray] = []
     for k, contact in enumerate(contacts):
@@ -190,61 +277,17 @@ def hop_line(
     all_times = np.array(key_times + extra_times)
     all_values = np.stack(stacked + extra_values)
     order = np.argsort(all_times, kind="stable")
-    values = _interpolate(all_times[order], all_values[order], times)
-    theta = values[:, :n_seg]
-    length = values[:, n_seg : 2 * n_seg]
-    origin = values[:, 2 * n_seg :]
-
-    # Rolls: blend the path through the loops with the keys (eq 5.8).
-    # (The origins stay keyed: the roll's trajectory is set by its centre of mass below.)
-    for sel, w, r_theta, r_length in rolls.values():
-        theta[sel] = w[:, None] * theta[sel] + (1 - w[:, None]) * r_theta
-        length[sel] = w[:, None] * length[sel] + (1 - w[:, None]) * r_length
-    points = reconstruct_polar(theta, np.maximum(length, 0.0), origin)
-
-    # Trajectory: contacts hold the tip on the pen, flights follow ballistic arcs.
-    correction = np.zeros((len(times), 2))
-    for h, hop in enumerate(hops):
-        up, down = keys[2 * h], keys[2 * h + 1]
-        sel = (times > up.time) & (times < down.time)
-        if not np.any(sel):
-            continue
-        t_sel = times[sel]
-        if h in rolls:
-            loops = _hop_loops(analysis, hop)
-            u_air = 0.5 * (loops[0].u1 + loops[-1].u2)
-            centre = _centroid(points[sel])
-            p1 = _centroid(up.points[None])[0]
-            p2 = _centroid(down.points[None])[0]
-            t_air = float(curve.clip_time(u_air))
-            target = _ballistic(t_sel, up.time, t_air, down.time, p1, curve.at(u_air), p2)
-            correction[sel] = target - centre
-            continue
-        u_air = 0.5 * (up.tip_u + down.tip_u)
-        s1 = _flight_point(curve, up.tip_u, u_air)
-        s2 = _flight_point(curve, down.tip_u, u_air)
-        tau = (t_sel - up.time) / (down.time - up.time)
-        s_star = (1.0 - tau) * s1 + tau * s2  # along the line from the tip
-        on_line = _sample_along(points[sel], s_tip, s_star)
-        p1 = _sample_along(up.points[None], s_tip, np.array([s1]))[0]
-        p2 = _sample_along(down.points[None], s_tip, np.array([s2]))[0]
-        offset_air = 0.5 * ((p1 - curve.at(up.tip_u)) + (p2 - curve.at(down.tip_u)))
-        target = _ballistic(
-            t_sel,
-            up.time,
-            float(curve.clip_time(u_air)),
-            down.time,
-            p1,
-            curve.at(u_air) + offset_air,
-            p2,
-        )
-        correction[sel] = target - on_line
-    for k, contact in enumerate(contacts):
-        arrive, leave = keys[2 * k + 1].time, keys[2 * k + 2].time
-        sel = (times >= arrive) & (times <= leave)
-        if np.any(sel):
-            correction[sel] = contact.point - points[sel, tip_index]
-    return points + correction[:, None, :]
+    return HopMotion(
+        curve=curve,
+        analysis=analysis,
+        s_tip=s_tip,
+        tip_index=tip_index,
+        hops=tuple(hops),
+        keys=tuple(keys),
+        contacts=tuple(contacts),
+        keyed=_KeyInterpolant(all_times[order], all_values[order]),
+        rolls=rolls,
+    )
 
 
 # contacts ---------------------------------------------------------------------------------
@@ -414,19 +457,28 @@ def _window(
 # polar interpolation and windings --------------------------------------------------------
 
 
-def _interpolate(key_times: FloatArray, values: FloatArray, times: FloatArray) -> FloatArray:
+class _KeyInterpolant:
     """eq 5.3 with monotone cubic Hermite tangents (PCHIP): between two keys each value
-    moves one way only, so no overshoot. Keys at equal times are nudged apart."""
-    t = np.array(key_times, dtype=np.float64)
-    for i in range(1, len(t)):
-        if t[i] <= t[i - 1]:
-            t[i] = t[i - 1] + KEY_TIME_NUDGE
-    query = np.clip(np.asarray(times, dtype=np.float64), t[0], t[-1])
-    if len(t) == 1:
-        return np.broadcast_to(values[0], (len(query), values.shape[1])).copy()
-    from scipy.interpolate import PchipInterpolator  # 90 ms to import: bounces only
+    moves one way only, so no overshoot. Keys at equal times are nudged apart. Built once,
+    evaluated at any times (clamped to the keys' span)."""
 
-    return np.asarray(PchipInterpolator(t, values, axis=0)(query))
+    def __init__(self, key_times: FloatArray, values: FloatArray) -> None:
+        t = np.array(key_times, dtype=np.float64)
+        for i in range(1, len(t)):
+            if t[i] <= t[i - 1]:
+                t[i] = t[i - 1] + KEY_TIME_NUDGE
+        self.t, self.values = t, values
+        self.pchip = None
+        if len(t) > 1:
+            from scipy.interpolate import PchipInterpolator  # 90 ms to import: bounces only
+
+            self.pchip = PchipInterpolator(t, values, axis=0)
+
+    def __call__(self, times: FloatArray) -> FloatArray:
+        query = np.clip(np.asarray(times, dtype=np.float64), self.t[0], self.t[-1])
+        if self.pchip is None:
+            return np.broadcast_to(self.values[0], (len(query), self.values.shape[1])).copy()
+        return np.asarray(self.pchip(query))
 
 
 def _nearest_winding(
@@ -508,21 +560,18 @@ def _roll_path(
     s_tip: FloatArray,
     joints: NDArray[np.intp],
     start_angles: FloatArray,
-    times: FloatArray,
     t_up: float,
     t_down: float,
     spin: float,
-) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray, FloatArray, float, float]:
-    """The path-following line through a hop's loops at the output times of the hop: which
-    times ``sel``, the keys' blending weight there (eq 5.8), and the line's segment angles
-    and lengths — its winding continuous in time from ``start_angles`` (the take-off key),
-    scaled to the body's length — its angles at landing, and when the body turns through
-    the loops (see :func:`_spread_roll`).
+) -> _RollPath:
+    """The path-following line through a hop's loops from take-off ``t_up`` to landing
+    ``t_down`` (clip seconds): its segment angles and lengths on a dense time grid — its
+    winding continuous in time from ``start_angles`` (the take-off key), scaled to the
+    body's length — and when the body turns through the loops (see :func:`_spread_roll`).
 
     The window is centred on the pen and spans the body's length, but at most
     :data:`LOOP_WINDOW_FRACTION` of the loop the pen is in, so it always travels round a
     loop and turns the body once with it."""
-    sel = (times >= t_up) & (times <= t_down)
     grid_t = np.linspace(t_up, t_down, ROLL_GRID)
     t1 = float(curve.clip_time(loops[0].u1))
     t2 = float(curve.clip_time(loops[-1].u2))
@@ -562,11 +611,40 @@ def _roll_path(
     angles += _held_back(angles.mean(axis=1), spin)[:, None]
     scale = body_px / np.maximum(bone_length(window, joints)[:, None], ZERO_LENGTH_PX)
     lengths = lengths * scale
-    t_sel = times[sel]
-    theta = np.stack([np.interp(t_sel, grid_t, angles[:, i]) for i in range(angles.shape[1])], 1)
-    length = np.stack([np.interp(t_sel, grid_t, lengths[:, i]) for i in range(lengths.shape[1])], 1)
-    weight = _roll_key_weight(t_sel, t_up, t1w, t2w, t_down)
-    return sel, weight, theta, length, angles[-1], t1w, t2w
+    return _RollPath(grid_t, angles, lengths, t_up, t_down, t1w, t2w)
+
+
+@dataclass(frozen=True)
+class _RollPath:
+    """A roll's path-following line through its loops: segment ``angles`` and ``lengths``
+    ``(G, S − 1)`` at the times ``grid_t (G,)`` from take-off ``t_up`` to landing
+    ``t_down``; the body turns through the loops over ``[t1w, t2w]``."""
+
+    grid_t: FloatArray
+    angles: FloatArray
+    lengths: FloatArray
+    t_up: float
+    t_down: float
+    t1w: float
+    t2w: float
+
+    def at(self, times: FloatArray) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray]:
+        """At the output times of the hop, which times ``sel``: the keys' blending weight
+        there (eq 5.8) and the line's segment angles and lengths."""
+        sel = (times >= self.t_up) & (times <= self.t_down)
+        t_sel = times[sel]
+        grid_t, angles, lengths = self.grid_t, self.angles, self.lengths
+        if not len(t_sel):  # a hop between two frames (a scribble has thousands)
+            none = np.zeros((0, angles.shape[1]))
+            return sel, np.zeros(0), none, none.copy()
+        theta = np.stack(
+            [np.interp(t_sel, grid_t, angles[:, i]) for i in range(angles.shape[1])], 1
+        )
+        length = np.stack(
+            [np.interp(t_sel, grid_t, lengths[:, i]) for i in range(lengths.shape[1])], 1
+        )
+        weight = _roll_key_weight(t_sel, self.t_up, self.t1w, self.t2w, self.t_down)
+        return sel, weight, theta, length
 
 
 def _time_warp(knots: list[float], values: list[float], at: FloatArray) -> FloatArray:

@@ -28,7 +28,7 @@ from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
 from .errors import InputError
 from .facing import front_end, looks_along_up, turned_around, yawed_strokes
-from .hop_motion import hop_line
+from .hop_motion import HopMotion, plan_hop_motion
 from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .matcher import LineTargets, MatchedPose, match_skeleton
@@ -460,13 +460,18 @@ def build_dynamic_lines(
     line_samples: int,
     stretch_limits: tuple[float, float] | None = None,
     warnings: list[str] | None = None,
+    hop_plans: dict[int, HopMotion] | None = None,
 ) -> list[DynamicLine]:
     """Each line's dynamic line over ``times``: its key strokes interpolated in polar form
     (eq 5.3), or its space-time curve's path, bounce or roll (§5.2.2), its length held
     within ``stretch_limits`` of the body's (a warning added to ``warnings`` when the
-    strokes ask for more)."""
+    strokes ask for more).
+
+    ``hop_plans`` keeps the bounces' and rolls' plans by line index between calls on the
+    same ``lines`` and ``line_samples`` at other times (what a line's hops are does not
+    depend on the times it is sampled at)."""
     out = []
-    for planned in lines:
+    for index, planned in enumerate(lines):
         s = line_parameters(planned.line, line_samples)
         anchor = int(np.argmin(np.abs(s - planned.line.s[planned.line.root_group])))
         if planned.curve is not None:
@@ -479,9 +484,14 @@ def build_dynamic_lines(
                         curve, planned.line, s, times, as_drawn=as_drawn, lead_to=planned.lead_to
                     )
                 else:
-                    analysis = planned.curve.analysis
-                    assert analysis is not None
-                    points = hop_line(curve, analysis, hops, planned.line, s, times)
+                    motion = hop_plans.get(index) if hop_plans is not None else None
+                    if motion is None:
+                        analysis = planned.curve.analysis
+                        assert analysis is not None
+                        motion = plan_hop_motion(curve, analysis, hops, planned.line, s)
+                        if hop_plans is not None:
+                            hop_plans[index] = motion
+                    points = motion.at(times)
                     # a hop's lower tip stands on its contacts
                     anchor = 0 if lower_tip_is_from(planned.line) else len(s) - 1
             except InputError as err:
@@ -614,12 +624,14 @@ def convert_sketch(
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
     held = options.stretch_limits if options.stretch != STRETCH_OFF else None
+    hop_plans: dict[int, HopMotion] = {}  # planned once, sampled at each pass's times
     dynamic = build_dynamic_lines(
         lines,
         times,
         line_samples=options.line_samples,
         stretch_limits=held,
         warnings=warnings,
+        hop_plans=hop_plans,
     )
     # Where the drawing turns the body fast between two frames (a loop dashed off, keys
     # milliseconds apart), samples are added between them, so that a client interpolating
@@ -637,7 +649,11 @@ def convert_sketch(
         )
         times = np.union1d(times, extra)
         dynamic = build_dynamic_lines(
-            lines, times, line_samples=options.line_samples, stretch_limits=held
+            lines,
+            times,
+            line_samples=options.line_samples,
+            stretch_limits=held,
+            hop_plans=hop_plans,
         )
     targets = [
         LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))

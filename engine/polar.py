@@ -30,29 +30,45 @@ def decompose_polar(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatAr
     """
     p = np.asarray(points, dtype=np.float64)
     d = np.diff(p, axis=-2)
-    lengths = np.linalg.norm(d, axis=-1)
-    angles = np.arctan2(d[..., 1], d[..., 0])
+    dx, dy = d[..., 0], d[..., 1]
+    lengths = np.sqrt(dx * dx + dy * dy)  # np.linalg.norm's sum, without its slow reduce
+    angles = np.arctan2(dy, dx)
     degenerate = lengths <= DEGENERATE_SEGMENT_FRACTION * np.maximum(
         np.max(lengths, axis=-1, keepdims=True), TINY
     )
     if np.any(degenerate):
         angles = _fill_degenerate(angles, degenerate)
-    return np.unwrap(angles, axis=-1), lengths, p[..., 0, :].copy()
+    return _unwrap(angles), lengths, p[..., 0, :].copy()
+
+
+def _unwrap(angles: FloatArray) -> FloatArray:
+    """``np.unwrap(angles, axis=-1)``, the same numbers, with the wrapping worked out only
+    where consecutive angles jump by π or more (a roll's window unwraps a hundred thousand
+    angles, of which a handful jump)."""
+    jump = np.diff(angles, axis=-1)
+    big = ~(np.abs(jump) < np.pi)  # NaN too, as np.unwrap does
+    correction = np.zeros_like(jump)
+    if np.any(big):
+        dd = jump[big]
+        wrapped = np.mod(dd + np.pi, 2 * np.pi) - np.pi
+        np.copyto(wrapped, np.pi, where=(wrapped == -np.pi) & (dd > 0))
+        correction[big] = wrapped - dd
+    out = angles.copy()
+    out[..., 1:] = angles[..., 1:] + correction.cumsum(axis=-1)
+    return out
 
 
 def _fill_degenerate(angles: FloatArray, degenerate: NDArray[np.bool_]) -> FloatArray:
-    """Carry the last defined angle forward over zero-length segments (backward at the start)."""
-    flat = angles.reshape(-1, angles.shape[-1]).copy()
+    """Carry the last defined angle forward over zero-length segments (backward at the start);
+    a line with no defined angle gets 0. All lines at once: a roll's window is hundreds."""
+    flat = angles.reshape(-1, angles.shape[-1])
     mask = degenerate.reshape(flat.shape)
-    for row, bad in zip(flat, mask, strict=True):
-        good = np.flatnonzero(~bad)
-        if good.size == 0:
-            row[:] = 0.0
-            continue
-        idx = np.maximum.accumulate(np.where(bad, 0, np.arange(row.size)))
-        idx[: good[0]] = good[0]
-        row[:] = row[idx]
-    return flat.reshape(angles.shape)
+    column = np.arange(flat.shape[1])
+    idx = np.maximum.accumulate(np.where(mask, 0, column), axis=1)
+    first = np.argmax(~mask, axis=1)[:, None]  # the first defined angle of each line
+    out = np.take_along_axis(flat, np.where(column < first, first, idx), axis=1)
+    out[mask.all(axis=1)] = 0.0
+    return out.reshape(angles.shape)
 
 
 def reconstruct_polar(angles: FloatArray, lengths: FloatArray, origin: FloatArray) -> FloatArray:
