@@ -447,11 +447,9 @@ class Placed:
         for batch in _batches(dense_counts):
             size = dense_counts[batch]
             t = _ranks(size) / np.repeat(size - 1, size)
-            which = np.repeat(self.curves[batch], size)
-            dense = self._evaluate(which, t)
             # One table for the batch: the curves' chords end to end, a gap of 1 between
             # curves so each query falls inside its own curve's part.
-            step = np.linalg.norm(np.diff(dense, axis=0), axis=1)
+            step = self._chords(self.curves[batch], size, t)
             starts_of = np.concatenate([[0], np.cumsum(size)[:-1]])
             step[starts_of[1:] - 1] = 1.0
             table = np.concatenate([[0.0], np.cumsum(step)])
@@ -473,6 +471,22 @@ class Placed:
             np.concatenate(counts),
             np.concatenate(lengths),
         )
+
+    def _chords(
+        self, curves: NDArray[np.int64], size: NDArray[np.int64], t: FloatArray
+    ) -> FloatArray:
+        """The lengths of the chords between consecutive points of curves ``curves`` at
+        parameters ``t`` (``size`` of them each, curve after curve), the points made
+        :data:`BATCH_POINTS` at a time: a batch is one curve when that curve alone is
+        longer, and its dense points are never all held at once."""
+        ends = np.cumsum(size)
+        step = np.empty(max(len(t) - 1, 0))
+        for k in range(0, len(t) - 1, BATCH_POINTS):
+            stop = min(k + BATCH_POINTS + 1, len(t))
+            which = curves[np.searchsorted(ends, np.arange(k, stop), side="right")]
+            dense = self._evaluate(which, t[k:stop])
+            step[k : stop - 1] = np.linalg.norm(np.diff(dense, axis=0), axis=1)
+        return step
 
     def _evaluate(self, which: NDArray[np.int64], t: FloatArray) -> FloatArray:
         """Canvas points of curves ``which`` (segment indices) at parameters ``t``."""

@@ -316,7 +316,7 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/humanoid.glb",
         ".gltf",
-        "memory runaway: peak resident memory over 1 GiB, 13 s",
+        "",  # was memory runaway: peak resident memory over 1 GiB, 13 s
         may_convert=True,
         isolate=True,
     ),
