@@ -13,7 +13,9 @@ from .tolerances import DUPLICATE_TOLERANCE_PX
 
 FloatArray = NDArray[np.float64]
 
-#: Two consecutive samples closer than this (pixels) are one sample.
+#: Samples further than this many duplicate tolerances from the one before them cannot
+#: repeat the sample kept before them (they are checked without a loop).
+NEAR_REPEAT = 4.0
 
 
 def clean_stroke(stroke: Stroke) -> Stroke:
@@ -44,15 +46,19 @@ def clean_stroke(stroke: Stroke) -> Stroke:
             "the stroke has a single sample; a line needs at least two points", where=stroke.where
         )
     keep = np.ones(n, dtype=bool)
-    last = points[0]
     # A run of repeats must compare with the sample kept, not with its predecessor.
     step_len = np.linalg.norm(np.diff(points, axis=0), axis=1)
     if np.any(step_len <= DUPLICATE_TOLERANCE_PX):
-        for i in range(1, n):
-            if np.linalg.norm(points[i] - last) <= DUPLICATE_TOLERANCE_PX:
+        # Only a sample near the one before it can repeat the sample kept: one further
+        # from its predecessor than NEAR_REPEAT tolerances is further than the tolerance
+        # from whatever was kept (its predecessor, or one within a tolerance of that), so
+        # the others are kept without a look.
+        last = 0  # the last sample kept
+        for i in (np.flatnonzero(step_len <= NEAR_REPEAT * DUPLICATE_TOLERANCE_PX) + 1).tolist():
+            if keep[i - 1]:
+                last = i - 1
+            if np.linalg.norm(points[i] - points[last]) <= DUPLICATE_TOLERANCE_PX:
                 keep[i] = False
-            else:
-                last = points[i]
     if keep.sum() < 2:
         raise InputError(
             "the stroke has no length (all its samples are at one point)", where=stroke.where
