@@ -583,6 +583,13 @@ def _contact_run(
         width *= 2
 
 
+#: The most pen samples the small-loop search round one cusp reads: every pair of them is
+#: tested, and a stroke so long that its analysis resamples it coarser than its chord
+#: scale puts hundreds of samples of a scribble in a cusp's few steps (a loop that
+#: smoothing closes holds a few dozen).
+SMALL_LOOP_SAMPLES = 384
+
+
 def _small_loops(
     pts: FloatArray,
     times: FloatArray,
@@ -621,6 +628,10 @@ def _small_loops(
         t_hi = float(time_at_arc[min(i + 2 * m, n - 1)])
         a = max(int(np.searchsorted(times, t_lo, side="left")) - 1, 0)
         b = min(int(np.searchsorted(times, t_hi, side="right")), len(pts) - 1)
+        if b - a + 1 > SMALL_LOOP_SAMPLES:  # the samples drawn nearest the cusp's time
+            c = int(np.searchsorted(times, float(time_at_arc[i])))
+            a = min(max(a, c - SMALL_LOOP_SAMPLES // 2), b - SMALL_LOOP_SAMPLES + 1)
+            b = a + SMALL_LOOP_SAMPLES - 1
         index, around = np.arange(a, b + 1, dtype=np.float64), times[a : b + 1]
         for i_a, i_b, point, area in _loops(pts, raw_arc, (a, b), rule):
             t1, t2 = float(np.interp(i_a, index, around)), float(np.interp(i_b, index, around))
