@@ -48,6 +48,7 @@ from .keyframes import hermite_basis
 from .polar import decompose_polar, reconstruct_polar
 from .space_time import SpaceTimeCurve, lower_tip_is_from, window_scale
 from .tolerances import (
+    APEX_TIME_MARGIN,
     FLAT_PARABOLA,
     KEY_TIME_NUDGE,
     MIN_DURATION,
@@ -773,8 +774,17 @@ def _ballistic(
     n = float(np.linalg.norm(travel))
     along = travel / n if n > ZERO_TRAVEL_PX else np.array([1.0, 0.0])
     across = np.array([-along[1], along[0]])
+    duration = t2 - t1
+    if not duration > APEX_TIME_MARGIN * max(abs(t1), abs(t2), 1.0):
+        # A hop drawn in no time: no parabola through three instants; the straight move.
+        if duration > 0:
+            part = np.interp(times, [t1, t2], [0.0, 1.0])
+        else:
+            part = (times >= t2).astype(np.float64)
+        return part[:, None] * travel + p1
     ts = np.array([t1, t_air, t2])
-    if not (t1 < t_air < t2):
+    margin = APEX_TIME_MARGIN * duration
+    if not (t1 + margin < t_air < t2 - margin):
         ts[1] = 0.5 * (t1 + t2)
     pts = np.stack([p1, p_air, p2])
     a_vals, c_vals = pts @ along, pts @ across

@@ -78,6 +78,12 @@ FLAT_PARABOLA = 1e-12
 """Pixels per second squared: a ballistic fit whose quadratic term is this small is a
 straight, uniform motion (it has no turning point to check)."""
 
+APEX_TIME_MARGIN = 1e-6
+"""The least part of a hop's duration between its apex and a contact: an apex drawn closer
+(a few ulps of time after a take-off) has no time of its own, and the parabola through it
+would be a numerically singular fit; it is placed at the hop's middle. A hop shorter than
+this part of its own time stamps is drawn in no time: it moves straight."""
+
 TIE_RAD = 1e-9
 """Radians: two windings of a bounce key whose costs differ by less are a tie (the first,
 the nearest, wins)."""

@@ -334,6 +334,15 @@ CASES: dict[str, Case] = {
         may_convert=True,
         isolate=True,
     ),
+    "fuzz_svg_memory_runaway_delfem2.svg": Case(
+        "sketch",
+        "fixtures/humanoid.glb",
+        ".usda",
+        "",  # was memory runaway: over 1 GiB (a cubic of delfem2's shape0 ending 10^6 px out,
+        # sampled whole at once; found by the 15-minute fuzz)
+        may_convert=True,
+        isolate=True,
+    ),
     "fuzz_usda_NaN_or_infinity_in_a_usda_output.usda": Case(
         "character",
         "",

@@ -130,3 +130,21 @@ def test_the_stretch_limits_measure_the_bones_not_the_arc():
     bone = float(np.linalg.norm(limited[0, -1] - limited[0, 0]))
     assert 0.5 * 100.0 < bone < 0.6 * 100.0 and bone > chord
     assert np.allclose(limited[0, 0], line[0, 0])  # scaled about the anchor, shape kept
+
+
+def test_a_hop_whose_apex_is_drawn_at_its_take_off_flies_without_a_singular_fit():
+    import warnings
+
+    from sketchanim.engine.hop_motion import _ballistic
+
+    t1, t2 = 0.5384898824430423, 0.5414999158878584  # a random scribble's: apex 1 ulp late
+    p1, p_air, p2 = np.array([70.95, 74.44]), np.array([69.09, 89.92]), np.array([834.0, 517.8])
+    times = np.linspace(t1, t2, 7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's RankWarning was printed
+        path = _ballistic(times, t1, np.nextafter(t1, 1.0), t2, p1, p_air, p2)
+        # A hop drawn in no time moves straight (and jumps at its one instant).
+        still = _ballistic(np.array([t1 - 1, t1, t1 + 1]), t1, t1, t1, p1, p_air, p2)
+    np.testing.assert_allclose(path[[0, -1]], [p1, p2], atol=1e-9)
+    assert np.all(np.isfinite(path))
+    np.testing.assert_array_equal(still, [p1, p2, p2])
