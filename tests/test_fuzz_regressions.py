@@ -212,6 +212,19 @@ CASES: dict[str, Case] = {
         ".usda",
         "",  # was RuntimeWarning at engine/matcher.py:513
     ),
+    "fuzz_glb_a_usda_output_does_not_read_back_InputError_usd_308.glb": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was a .usda output not reading back (a joint 4.29e9 from its parent: the USD
+        # reader reads distances up to 1e9, the glTF reader then read them up to 1e30)
+    ),
+    "fuzz_gltf_a_usda_output_does_not_read_back_InputError_usd_308.gltf": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was a .usda output not reading back (the same, in SimpleSkin.gltf)
+    ),
     "fuzz_gltf_TypeError_gltf_document_270.gltf": Case(
         "character",
         "",
@@ -317,7 +330,16 @@ CASES: dict[str, Case] = {
         "sketch",
         "fixtures/humanoid.glb",
         ".gltf",
-        "memory runaway: peak resident memory over 1 GiB, 13 s",
+        "",  # was memory runaway: peak resident memory over 1 GiB, 13 s
+        may_convert=True,
+        isolate=True,
+    ),
+    "fuzz_svg_memory_runaway_delfem2.svg": Case(
+        "sketch",
+        "fixtures/humanoid.glb",
+        ".usda",
+        "",  # was memory runaway: over 1 GiB (a cubic of delfem2's shape0 ending 10^6 px out,
+        # sampled whole at once; found by the 15-minute fuzz)
         may_convert=True,
         isolate=True,
     ),
