@@ -4,6 +4,8 @@ view whose camera the render uses, and the joints they drove.
 - a key stroke is drawn bold at its key time and faintly at other times;
 - a space-time curve is drawn solid up to the pen's position at the frame time and faintly
   beyond it, with a dot at the pen;
+- a wave is drawn in its own colour, with a dot at the part of it at the line's ``from``
+  end at the frame time (§5.3.2: the wave travels from there the way it was drawn);
 - the body line's joints, projected, are dots joined by a thin line, so that how well the
   body follows the stroke shows at a glance.
 """
@@ -20,6 +22,7 @@ from .pipeline import PlannedLine, line_curve
 from .scene import Dots2D, ImageCamera, Overlay, Stroke2D
 from .space_time import SpaceTimeCurve
 from .tolerances import TIME_TOLERANCE
+from .wave import WaveLayer, periodic_points
 
 FloatArray = NDArray[np.float64]
 
@@ -27,6 +30,7 @@ KEY_COLOR = (0.80, 0.16, 0.10)
 CURVE_COLOR = (0.90, 0.45, 0.05)
 PEN_COLOR = (0.75, 0.05, 0.05)
 BODY_COLOR = (0.05, 0.60, 0.30)
+WAVE_COLOR = (0.15, 0.35, 0.85)
 CANVAS_COLOR = (0.55, 0.55, 0.55)
 FAINT = 0.28
 
@@ -41,11 +45,13 @@ class DrawnLine:
     curve : SpaceTimeCurve or None
     joints : tuple of int
         The body line's joints, in the rendered skeleton.
+    waves : tuple of WaveLayer
     """
 
     keys: tuple[tuple[FloatArray, float], ...]
     curve: SpaceTimeCurve | None
     joints: tuple[int, ...]
+    waves: tuple[WaveLayer, ...] = ()
 
 
 def drawn_lines(lines: Sequence[PlannedLine], view: str) -> list[DrawnLine]:
@@ -58,7 +64,7 @@ def drawn_lines(lines: Sequence[PlannedLine], view: str) -> list[DrawnLine]:
             (np.asarray(k.points, dtype=np.float64), float(k.key_time or 0.0)) for k in planned.keys
         )
         curve = line_curve(planned) if planned.curve is not None else None
-        out.append(DrawnLine(keys, curve, tuple(planned.line.joints)))
+        out.append(DrawnLine(keys, curve, tuple(planned.line.joints), planned.waves))
     return out
 
 
@@ -109,6 +115,11 @@ def stroke_overlay(
             strokes.extend(_curve_strokes(line.curve, camera, time))
             pen = line.curve.at(line.curve.u_at(np.array([time])))
             dots.append(Dots2D(camera.canvas_to_image(pen), PEN_COLOR, 6.0 + 4.0 * scale))
+        for wave in line.waves:
+            strokes.append(Stroke2D(camera.canvas_to_image(wave.points), WAVE_COLOR, 2.0, 0.9))
+            phase = wave.direction * (time - wave.start) / wave.period
+            at_from = periodic_points(wave, np.array([-phase - np.floor(-phase)]))
+            dots.append(Dots2D(camera.canvas_to_image(at_from), WAVE_COLOR, 5.0 + 3.0 * scale))
         body = camera.project(joints[list(line.joints)])
         if np.all(np.isfinite(body)):
             strokes.append(Stroke2D(body, BODY_COLOR, 1.0, 0.7))

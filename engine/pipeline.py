@@ -34,19 +34,37 @@ from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .skeleton import Skeleton, forward_kinematics
-from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
+from .sketch import (
+    AUTO,
+    KEY,
+    KINDS,
+    ORIENT_AS_DRAWN,
+    SPACE_TIME,
+    SPEED_UNIFORM,
+    WAVE,
+    BodyLineRef,
+    Sketch,
+    Stroke,
+)
 from .smoothing import fit_hermite_curve
-from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
+from .space_time import (
+    SpaceTimeCurve,
+    lower_tip_is_from,
+    path_line,
+    space_time_curve,
+    uniform_speed,
+)
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, GRID_ROUNDING, SAME_KEY_TIME, STRETCH_WARNING, TINY
 from .transforms import quaternions_to_matrices
 from .view import BUILTIN_VIEWS, View, framing_view
+from .wave import WaveLayer, apply_waves, plan_wave, rest_motion, sub_line_span
 
 FloatArray = NDArray[np.float64]
 
 #: Kinds of stroke this version turns into motion.
-SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
+SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO, WAVE)
 
 
 @dataclass(frozen=True)
@@ -66,6 +84,8 @@ class PlannedLine:
     lead_to : bool or None
         For a path: whether its ``to`` end leads (set where the character turns to face
         its travel, :func:`face_travel`); None leaves it to the orientation rule.
+    waves : tuple of WaveLayer
+        The waves layered on its motion (§5.3.2, engine/wave.py).
     """
 
     line: BodyLine
@@ -74,6 +94,7 @@ class PlannedLine:
     order: int
     curve: StrokeClassification | None = None
     lead_to: bool | None = None
+    waves: tuple[WaveLayer, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -208,6 +229,7 @@ def _plan(
     by_key: dict[frozenset[int], _LineDraft] = {}
     plans: list[StrokePlan] = []
     warnings: list[str] = []
+    waves: list[_WaveDraft] = []  # placed once every other stroke has found its line
 
     for order, raw in enumerate(strokes):
         ref = raw.body_line or default_body_line
@@ -238,6 +260,9 @@ def _plan(
         raw = dataclasses.replace(raw, body_line=ref)
         used = raw if stroke.kind != KEY else stroke
         if skeleton is None or rest is None:
+            if stroke.kind == WAVE:  # a layer, not a key or a curve
+                plans.append(StrokePlan(raw))
+                continue
             classified = classify_stroke(used)
             warnings.extend(classified.warnings)
             _check_key_time(stroke, classified)
@@ -257,6 +282,10 @@ def _plan(
                 path = resolve_path(skeleton, ref, sketch.body_lines)
         except InputError as err:
             raise err.located(where=stroke.where) from None
+        if stroke.kind == WAVE:
+            waves.append(_WaveDraft(len(plans), stroke, raw, path, view_name, order, by_default))
+            plans.append(StrokePlan(raw))
+            continue
         key = frozenset(path)
         draft = by_key.get(key)
         if draft is None:
@@ -325,10 +354,12 @@ def _plan(
         if is_reversed(stroke, line):
             warnings.append(reversed_key_warning(stroke, line, skeleton))
 
+    if skeleton is not None and rest is not None:
+        _place_waves(waves, by_key, plans, warnings, skeleton, views, rest)
     depths = skeleton.depths() if skeleton is not None else None
     planned: list[PlannedLine] = []
     for draft in by_key.values():
-        if not draft.keys and draft.curve is None:
+        if not draft.keys and draft.curve is None and not draft.waves:
             continue  # every stroke that landed on it was passed over
         view = views[draft.view]
         line = draft.line
@@ -339,7 +370,8 @@ def _plan(
             )
             continue
         keys = tuple(sorted(draft.keys, key=_key_time))
-        planned.append(PlannedLine(line, view, keys, draft.order, draft.curve))
+        waves_on = tuple(draft.waves)
+        planned.append(PlannedLine(line, view, keys, draft.order, draft.curve, waves=waves_on))
     if depths is not None:
         planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
     return plans, planned, warnings
@@ -386,6 +418,79 @@ class _LineDraft:
     order: int
     keys: list[Stroke] = field(default_factory=list)
     curve: StrokeClassification | None = None
+    waves: list[WaveLayer] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _WaveDraft:
+    """A wave stroke waiting for the line it rides on (engine/wave.py)."""
+
+    plan: int  # its place in the plans
+    stroke: Stroke
+    raw: Stroke
+    path: list[int]
+    view: str
+    order: int
+    by_default: bool
+
+
+def _place_waves(
+    waves: Sequence[_WaveDraft],
+    by_key: dict[frozenset[int], _LineDraft],
+    plans: list[StrokePlan],
+    warnings: list[str],
+    skeleton: Skeleton,
+    views: dict[str, View],
+    rest: FloatArray,
+) -> None:
+    """Put each wave on the line it rides on: the line of its own joints, else the first
+    line (in file order) its body line lies along, else a line of its own, which only
+    waves move (over its rest pose). A wave drawn in another view than that line's is
+    passed over by the rule of :func:`_plan`."""
+    for wave in waves:
+        view = views[wave.view]
+        try:
+            own = plan_body_line(skeleton, wave.path, view, rest)
+        except InputError as err:
+            raise err.located(where=wave.stroke.where) from None
+        host = by_key.get(own.key)
+        span = sub_line_span(host.line, wave.path) if host is not None else None
+        if span is None:
+            host = next(
+                (
+                    d
+                    for d in by_key.values()
+                    if (d.keys or d.curve is not None) and sub_line_span(d.line, wave.path)
+                ),
+                None,
+            )
+            span = sub_line_span(host.line, wave.path) if host is not None else None
+        if host is None or span is None:
+            host = by_key[own.key] = _LineDraft(line=own, view=wave.view, order=wave.order)
+            span = (0.0, 1.0)
+        if host.view != wave.view:
+            _pass_over(
+                plans,
+                warnings,
+                wave.raw,
+                wave.by_default,
+                f"the wave rides on body line {host.line.label}, drawn in view {host.view!r} "
+                f"by an earlier stroke, and is drawn in view {wave.view!r}; a wave is drawn "
+                "in its line's view",
+                "the stroke is skipped",
+                line=host.line,
+            )
+            plans[wave.plan] = plans.pop()
+            continue
+        alone = not host.keys and host.curve is None
+        groups = [g[0] for g in host.line.groups]
+        rest_px = view.project(rest[groups]) if alone else None
+        try:
+            layer = plan_wave(wave.stroke, own, span, rest_px)
+        except InputError as err:
+            raise err.located(where=wave.stroke.where) from None
+        host.waves.append(layer)
+        plans[wave.plan] = StrokePlan(wave.raw, None, host.line)
 
 
 def _key_time(stroke: Stroke) -> float:
@@ -480,11 +585,18 @@ def build_dynamic_lines(
             hops = planned.curve.hops
             try:
                 if hops[0].behaviour == PATH:
+                    if planned.curve.stroke.speed == SPEED_UNIFORM:
+                        curve = uniform_speed(curve)
                     as_drawn = planned.curve.stroke.orient == ORIENT_AS_DRAWN
                     points = path_line(
                         curve, planned.line, s, times, as_drawn=as_drawn, lead_to=planned.lead_to
                     )
                 else:
+                    if planned.curve.stroke.speed == SPEED_UNIFORM:
+                        raise InputError(
+                            "speed 'uniform' applies to paths and waves; a bounce or roll is "
+                            "timed by the pen (its contacts by the time spent at them)"
+                        )
                     motion = hop_plans.get(index) if hop_plans is not None else None
                     if motion is None:
                         analysis = planned.curve.analysis
@@ -497,10 +609,13 @@ def build_dynamic_lines(
                     anchor = 0 if lower_tip_is_from(planned.line) else len(s) - 1
             except InputError as err:
                 raise err.located(where=planned.curve.stroke.where) from None
-        else:
+        elif planned.keys:
             key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
             key_times = np.array([_key_time(k) for k in planned.keys])
             points = interpolate_key_lines(key_times, key_points, times)
+        else:  # only waves move it: they ride on its rest pose
+            points = rest_motion(planned.waves[0], planned.line, s, len(times))
+        points = apply_waves(points, planned.waves, s, times, anchor)  # §5.3.2
         if stretch_limits is not None:
             points, low, high = limit_stretch(
                 points,
@@ -575,6 +690,8 @@ def output_times(
         if planned.curve is not None:
             curve = line_curve(planned)
             extra += [(curve.start, planned.curve.stroke), (curve.end, planned.curve.stroke)]
+    if not any(t > 0 for t, _ in extra):  # nothing else spans time: one period of each wave
+        extra += [(w.period, w.stroke) for p in lines for w in p.waves]
     marks = np.array([t for t, _ in extra])
     end = float(marks.max()) if len(marks) else 0.0
     if extra:
@@ -722,6 +839,7 @@ def _turned_with(
     """The strokes of every line but the primary path turned with the character
     (:func:`~sketchanim.engine.facing.yawed_strokes`), about the primary line's root."""
     keep = [primary.curve.stroke] if primary.curve is not None else list(primary.keys)
+    keep += [w.stroke for w in primary.waves]  # drawn over the line, not the character
     pivot = skeleton.rest_positions()[primary.line.root]
     return yawed_strokes(strokes, keep, views, default_view, pivot)
 

@@ -24,6 +24,12 @@ KINDS = (KEY, SPACE_TIME, WAVE, TWIST, REFERENCE, AUTO)
 ORIENT_AUTO = "auto"
 ORIENT_AS_DRAWN = "as-drawn"
 
+# Space-time parameterisation (§5.2.2): the drawing's speed is squash and stretch, or the
+# stroke is played as if drawn at constant speed (parameterised by arc length).
+SPEED_AS_DRAWN = "as-drawn"
+SPEED_UNIFORM = "uniform"
+SPEEDS = (SPEED_AS_DRAWN, SPEED_UNIFORM)
+
 
 @dataclass(frozen=True)
 class BodyLineRef:
@@ -87,6 +93,14 @@ class Stroke:
         Clip time (seconds) a space-time curve starts playing at.
     time_scale : float
         A space-time curve plays over its drawing duration times this.
+    period : float or None
+        Seconds a ``wave`` takes to travel once through its body line (None: its drawing
+        duration).
+    gain : float
+        A ``wave``'s amplitude scale: its angle offsets are multiplied by it (0: no wave).
+    speed : ``"as-drawn"`` or ``"uniform"``
+        How a space-time curve or a wave is parameterised: by drawing time (the pen's speed
+        is squash and stretch) or by arc length (as if drawn at constant speed, §5.2.2).
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     sample_where : callable (int -> str) or None
@@ -113,6 +127,10 @@ class Stroke:
     behaviour: str | None = None
     start: float = 0.0
     time_scale: float = 1.0
+    # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
+    period: float | None = None
+    gain: float = 1.0
+    speed: str = SPEED_AS_DRAWN
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 

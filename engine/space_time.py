@@ -12,7 +12,7 @@ linear between samples), so the speed it was drawn at becomes squash and stretch
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -96,6 +96,20 @@ def space_time_curve(
     tt = np.concatenate([[t0], t[inside], [t1]])
     pp = np.vstack([ends_p[:1], p[inside], ends_p[1:]])
     return SpaceTimeCurve(pp, (tt - t0) / (t1 - t0), t0, t1, start, time_scale)
+
+
+def uniform_speed(curve: SpaceTimeCurve) -> SpaceTimeCurve:
+    """The curve played as if drawn at constant speed (``"speed": "uniform"``, §5.2.2):
+    ``u`` re-parameterised by normalised arc length, so a path's moving window spans the
+    same arc length — the body's — at every time; its timing on the clip is kept (it plays
+    from ``start`` over its drawing duration times ``time_scale``). Samples the pen paused
+    on (no arc length between them) are merged into the first."""
+    step = np.linalg.norm(np.diff(curve.points, axis=0), axis=1)
+    keep = np.concatenate([[True], step > 0])
+    points = curve.points[keep]
+    arc = np.concatenate([[0.0], np.cumsum(step[step > 0])])
+    u = arc / max(arc[-1], TINY)
+    return replace(curve, points=points, u=u)
 
 
 def window_scale(line: BodyLine, curve: SpaceTimeCurve) -> float:

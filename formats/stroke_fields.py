@@ -25,6 +25,8 @@ from sketchanim.engine.sketch import (
     KINDS,
     ORIENT_AS_DRAWN,
     ORIENT_AUTO,
+    SPEED_AS_DRAWN,
+    SPEEDS,
     BodyLineRef,
     FloatArray,
 )
@@ -53,8 +55,14 @@ MAX_JSON_DEPTH = 500
 #: with ``-`` for ``_``).
 FIELDS = (
     "kind", "body_line", "view", "key_time", "orient", "smooth", "behaviour", "start",
-    "time_scale", "influence", "period",
+    "time_scale", "influence",
+    # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
+    "period", "gain", "speed",
 )  # fmt: skip
+
+#: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
+#: by it, and a hundred times a drawn wave is already a line wound round many turns.
+MAX_GAIN = 100.0
 
 #: Where a field is in the file, for messages: called with the field's JSON name.
 Place = Callable[[str], str]
@@ -78,8 +86,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     -------
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
-        ``behaviour``, ``start``, ``time_scale`` (``influence`` and ``period``, fields of
-        kinds not animated yet, are checked but not kept).
+        ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``
+        (``influence``, a field of a use not animated yet, is checked but not kept).
 
     Raises
     ------
@@ -116,9 +124,32 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
         fields["start"] = _not_negative(values["start"], "start", place, text)
     if "time_scale" in values:
         fields["time_scale"] = positive(values["time_scale"], place("time_scale"), text=text)
-    for key in ("influence", "period"):
-        if key in values:
-            positive(values[key], place(key), text=text)
+    if "influence" in values:
+        positive(values["influence"], place("influence"), text=text)
+    fields.update(_wave_fields(values, place, text))
+    return fields
+
+
+def _wave_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[str, Any]:
+    """``period`` (seconds, > 0), ``gain`` (a number within ±:data:`MAX_GAIN`) and
+    ``speed`` (``as-drawn`` or ``uniform``), where given."""
+    fields: dict[str, Any] = {}
+    if "period" in values:
+        fields["period"] = positive(values["period"], place("period"), text=text)
+    if "gain" in values:
+        gain = finite_number(values["gain"], place("gain"), text=text)
+        if abs(gain) > MAX_GAIN:
+            raise InputError(
+                f"gain must be within ±{MAX_GAIN:g} (got {gain:.6g})", where=place("gain")
+            )
+        fields["gain"] = gain
+    speed = values.get("speed", SPEED_AS_DRAWN)
+    speed = speed.strip() if text and isinstance(speed, str) else speed
+    if speed not in SPEEDS:
+        raise InputError(
+            f"speed must be one of {', '.join(SPEEDS)} (got {speed!r})", where=place("speed")
+        )
+    fields["speed"] = speed
     return fields
 
 

@@ -46,6 +46,8 @@ STROKE_KEYS = {
     "id", "kind", "points", "body_line", "view", "key_time", "orient", "smooth", "influence",
     "start", "time_scale", "behaviour", "period", "target", "s", "time", "u", "angle_deg",
     "extras",
+    # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
+    "gain", "speed",
 }  # fmt: skip
 
 

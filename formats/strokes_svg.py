@@ -78,6 +78,8 @@ ATTRIBUTES = (
     "data-id", "data-kind", "data-body-line", "data-key-time", "data-view", "data-times",
     "data-duration", "data-pressure", "data-behaviour", "data-start", "data-time-scale",
     "data-orient", "data-smooth",
+    # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
+    "data-period", "data-gain", "data-speed",
 )  # fmt: skip
 #: The arc-length spacing (canvas pixels) curve segments are sampled at.
 SAMPLE_SPACING_PX = 2.0

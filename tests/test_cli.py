@@ -174,7 +174,7 @@ SKETCHANIM = (sys.executable, "-m", "sketchanim.cli.main")  # the console script
         (key_doc(points=[[1, 2, 0]]), "the stroke has a single sample"),
         (key_doc(points=[[1, 2, 0], [3, 4, -1]]), "times decrease"),
         (key_doc(points=[[5, 5, 0], [5, 5, 1]]), "no length"),
-        (key_doc(kind="wave"), "kind 'wave' is not supported by this version"),
+        (key_doc(kind="twist"), "kind 'twist' is not supported by this version"),
         (key_doc(view="diagonal"), "unknown view 'diagonal'"),
     ],
 )
