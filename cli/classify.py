@@ -9,6 +9,7 @@ from sketchanim.engine.classification import StrokeClassification
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.pipeline import classify_strokes
+from sketchanim.engine.sketch import WAVE, Stroke
 from sketchanim.formats.registry import read_character, read_sketch
 
 from .convert import body_line_option
@@ -46,6 +47,8 @@ def describe_strokes(
         entry: dict[str, Any] = {"id": stroke.id, "where": stroke.where}
         if plan.classification is not None:
             entry.update(_classification(plan.classification))
+        elif stroke.kind == WAVE:
+            entry.update(_wave(stroke, plan.line.label if plan.line is not None else None))
         else:
             entry["kind"] = stroke.kind
             if not plan.skipped:
@@ -61,6 +64,22 @@ def describe_strokes(
 
 def _r(x: float, digits: int = 4) -> float:
     return round(float(x), digits)
+
+
+def _wave(stroke: Stroke, label: str | None) -> dict[str, Any]:
+    """A wave stroke's entry: what it is layered on and how it travels (§5.3.2)."""
+    drawn = float(stroke.times[-1] - stroke.times[0])
+    period = stroke.period if stroke.period is not None else drawn
+    own = stroke.body_line.describe() if stroke.body_line is not None else "its body line"
+    on = f" on body line {label}" if label is not None else ""
+    return {
+        "kind": WAVE,
+        "period_s": _r(period),
+        "gain": stroke.gain,
+        "speed": stroke.speed,
+        "note": f"a wave of {own} layered{on}: it travels through the line once every "
+        f"{period:.4g} s, the way it was drawn, gain {stroke.gain:g}",
+    }
 
 
 def _classification(c: StrokeClassification) -> dict[str, Any]:

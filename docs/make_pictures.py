@@ -37,6 +37,19 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "worm.glb",
         ["--sheet", "5x2", "--size", "320x240"],
     ),
+    # A wave travelling down the tail (§5.3.2): eight frames over one period (0.75 s).
+    "dragon_tail_wave_sheet.png": (
+        "dragon_tail_wave.json",
+        "dragon.glb",
+        [
+            "--sheet",
+            "4x2",
+            "--size",
+            "400x300",
+            "--frames",
+            ",".join(f"{1.0 + k * 0.75 / 8:g}" for k in range(8)),
+        ],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",
