@@ -47,7 +47,7 @@ def describe_strokes(
         entry: dict[str, Any] = {"id": stroke.id, "where": stroke.where}
         if plan.classification is not None:
             entry.update(_classification(plan.classification))
-        elif stroke.kind == WAVE:
+        elif stroke.kind == WAVE and not plan.skipped:
             entry.update(_wave(stroke, plan.line.label if plan.line is not None else None))
         else:
             entry["kind"] = stroke.kind

@@ -100,12 +100,8 @@ def worm_wave(**extra) -> Stroke:
     return wave_stroke(sine_wave((480, 800), (520, 200), 60.0), **extra)
 
 
-def lamp_wave(sketch: Sketch, **extra) -> Stroke:
-    return wave_stroke(
-        sine_wave((300, 700), (300, 300), 40.0),
-        line=("Base", "HeadTip"),
-        **{"view": "side", **extra},
-    )
+def drawn_wave(line, view, **extra) -> Stroke:
+    return wave_stroke(sine_wave((300, 700), (300, 300), 40.0), line=line, view=view, **extra)
 
 
 def dragon_base() -> tuple[Sketch, Stroke]:
@@ -116,15 +112,18 @@ def dragon_base() -> tuple[Sketch, Stroke]:
 
 
 def layered_cases():
-    """(name, skeleton, sketch below, wave stroke) for a wave on keys, a path and a bounce."""
+    """(name, skeleton, sketch below, wave stroke) for a wave on keys, a path, a bounce
+    and a roll."""
     dragon = read_character_gltf(CHARACTERS / "dragon.glb").skeleton
     lamp = read_character_gltf(CHARACTERS / "lamp.glb").skeleton
     hops = read_sketch_json(STROKES / "lamp_hops.json")
+    roll = read_sketch_json(STROKES / "worm_roll.json")
     flight, tail = dragon_base()
     return [
         ("keys", worm(), worm_keys(), worm_wave()),
         ("path", dragon, flight, tail),
-        ("bounce", lamp, hops, lamp_wave(hops)),
+        ("bounce", lamp, hops, drawn_wave(("Base", "HeadTip"), "side")),
+        ("roll", worm(), roll, drawn_wave(("Worm0", "Worm9"), "wide", period=0.4)),
     ]
 
 
