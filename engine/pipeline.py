@@ -615,7 +615,6 @@ def build_dynamic_lines(
             points = interpolate_key_lines(key_times, key_points, times)
         else:  # only waves move it: they ride on its rest pose
             points = rest_motion(planned.waves[0], planned.line, s, len(times))
-        points = apply_waves(points, planned.waves, s, times, anchor)  # §5.3.2
         if stretch_limits is not None:
             points, low, high = limit_stretch(
                 points,
@@ -631,6 +630,8 @@ def build_dynamic_lines(
                     f"{high:.2f} times its length; held within {lo:g} to {hi:g} "
                     "(--stretch-limits)"
                 )
+        # §5.3.2: angles added, lengths (held above) and the anchor kept
+        points = apply_waves(points, planned.waves, s, times, anchor)
         out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
     return out
 

@@ -27,6 +27,7 @@ from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
 from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
+from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
 from sketchanim.engine.view import View, framing_view
 from sketchanim.engine.wave import wave_offsets
 from sketchanim.formats.gltf import read_character_gltf
@@ -74,8 +75,10 @@ def with_stroke(sketch: Sketch, stroke: Stroke) -> Sketch:
     return dataclasses.replace(sketch, strokes=(*sketch.strokes, stroke))
 
 
-def dynamic(result, times, lines=None):
-    return build_dynamic_lines(lines or result.lines, times, line_samples=SAMPLES)
+def dynamic(result, times, lines=None, limits=None):
+    return build_dynamic_lines(
+        lines or result.lines, times, line_samples=SAMPLES, stretch_limits=limits
+    )
 
 
 def wrapped(angles):
@@ -156,17 +159,18 @@ def test_a_wave_adds_its_angles_to_the_motion_below_and_removing_it_gives_that_b
 
     planned = next(p for p in waved.lines if p.waves)
     index = list(waved.lines).index(planned)
-    under = dynamic(base, times)[index]
-    over = dynamic(waved, times)[index]
-    offsets = sum(wave_offsets(layer, over.s, times) for layer in planned.waves)
-    assert np.abs(offsets).max() > 0.3  # the wave turns the line, visibly
-    theta_u, length_u, _ = decompose_polar(under.points)
-    theta_o, length_o, _ = decompose_polar(over.points)
-    seen = length_u > 1e-6 * length_u.max()
-    assert np.allclose(length_o, length_u, rtol=1e-9, atol=1e-9)
-    assert np.abs(wrapped(theta_o - offsets - theta_u))[seen].max() < 1e-9
-    unmoved = np.all(np.abs(over.points - under.points) < 1e-9, axis=(0, 2))
-    assert unmoved.any()
+    for limits in (None, DEFAULT_STRETCH_LIMITS):  # the body's stretch is the motion below's
+        under = dynamic(base, times, limits=limits)[index]
+        over = dynamic(waved, times, limits=limits)[index]
+        offsets = sum(wave_offsets(layer, over.s, times) for layer in planned.waves)
+        assert np.abs(offsets).max() > 0.3  # the wave turns the line, visibly
+        theta_u, length_u, _ = decompose_polar(under.points)
+        theta_o, length_o, _ = decompose_polar(over.points)
+        seen = length_u > 1e-6 * length_u.max()
+        assert np.allclose(length_o, length_u, rtol=1e-9, atol=1e-9)
+        assert np.abs(wrapped(theta_o - offsets - theta_u))[seen].max() < 1e-9
+        unmoved = np.all(np.abs(over.points - under.points) < 1e-9, axis=(0, 2))
+        assert unmoved.any()
     assert np.all(np.isfinite(waved.clip.rotations))
     # (the wave may turn the body fast enough for samples to be added between frames)
     same_frames = waved.clip.n_frames == base.clip.n_frames
