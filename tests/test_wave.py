@@ -408,3 +408,24 @@ def test_classify_says_what_a_wave_rides_on():
     assert wave["kind"] == "wave" and wave["body_line"] == "HeadTip:Tail7"
     assert (wave["period_s"], wave["gain"], wave["speed"]) == (0.75, 1.0, "as-drawn")
     assert wave["note"].startswith("a wave of Hips:Tail7 layered on body line HeadTip:Tail7")
+
+
+def test_a_wave_before_its_line_in_the_file_and_two_waves_on_one_line():
+    """Where a wave is in the file does not matter; two waves on one line add their angles."""
+    dragon = read_character_gltf(CHARACTERS / "dragon.glb").skeleton
+    sketch = read_sketch_json(STROKES / "dragon_tail_wave.json")
+    flight, wave = sketch.strokes
+    first = convert_sketch(dataclasses.replace(sketch, strokes=(wave, flight)), dragon).clip
+    last = convert_sketch(sketch, dragon).clip
+    assert np.array_equal(first.rotations, last.rotations)
+    halves = (
+        dataclasses.replace(wave, id="a", gain=0.25),
+        dataclasses.replace(wave, id="b", gain=0.75),
+    )
+    result = convert_sketch(dataclasses.replace(sketch, strokes=(flight, *halves)), dragon)
+    times = result.clip.times
+    (planned,) = result.lines
+    assert len(planned.waves) == 2
+    both = dynamic(result, times)[0].points
+    whole = dynamic(convert_sketch(sketch, dragon), times)[0].points
+    assert np.abs(both - whole).max() < 1e-9
