@@ -52,6 +52,13 @@ def describe_strokes(
                 entry["note"] = "not classified: this kind is not animated by this version"
         if plan.line is not None:
             entry["body_line"] = plan.line.label
+        if plan.overdrawn is not None:  # §5.3.1: a key drawn over a space-time curve
+            key = plan.overdrawn
+            entry["key_time"] = _r(key.time)
+            entry["key_time_found"] = key.found
+            entry["influence"] = [_r(key.interval[0]), _r(key.interval[1])]
+        if plan.loop_period is not None:
+            entry["loop_period"] = _r(plan.loop_period)
         if plan.skipped:
             entry["skipped"] = plan.skipped
         out.append(entry)
@@ -131,6 +138,15 @@ def format_strokes(d: dict[str, Any]) -> str:
         reason = f" ({s['reason']})" if s.get("reason") else ""
         if s["kind"] == "key":
             lines.append(f"  {s['where']}: key line{reason}")
+            if "influence" in s:  # §5.3.1
+                how = "found on the space-time curve" if s["key_time_found"] else "key_time"
+                lo, hi = s["influence"]
+                lines.append(
+                    f"    drawn over its line's curve: at {s['key_time']:.3f} s ({how}), "
+                    f"blending over {lo:.3f}–{hi:.3f} s"
+                )
+            if "loop_period" in s:
+                lines.append(f"    its body line's keys loop every {s['loop_period']:.3f} s")
             if "skipped" in s:
                 lines.append(f"    {s['skipped']}")
             continue

@@ -140,6 +140,8 @@ def run_convert(
         if planned.curve is not None:
             hops = len(planned.curve.hops)
             what = f"space-time {planned.curve.summary}" + (f" ({hops} hops)" if hops > 1 else "")
+            if n:
+                what += f", {n} key{'s' if n != 1 else ''} drawn over it"
         else:
             what = f"{n} key{'s' if n != 1 else ''}"
         lines.append(f"  {role} line {planned.line.label} in view {planned.view.name!r}: {what}")

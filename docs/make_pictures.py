@@ -42,6 +42,45 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "humanoid.glb",
         ["--sheet", "4x1", "--size", "320x320", "--frames", "keys"],
     ),
+    # Refinements (§5.3.1): a key over-sketched at the apex of the lamp's last hop (its
+    # time found on the curve), and the dragon's wing keys, drawn from the front, looping
+    # while it flies its path (seen from the side with the strokes; from the front below).
+    "lamp_hops_tuck_sheet.png": (
+        "lamp_hops_tuck.json",
+        "lamp.glb",
+        [
+            "--sheet",
+            "5x2",
+            "--size",
+            "320x240",
+            "--frames",
+            "1.2,1.35,1.5,1.6,1.7,1.785,1.9,2.0,2.2,2.4",
+        ],
+    ),  # fmt: skip
+    "dragon_loop_sheet.png": (
+        "dragon_loop.json",
+        "dragon.glb",
+        ["--sheet", "5x2", "--size", "320x240"],
+    ),
+}
+
+#: Pictures drawn without the strokes, from another camera: name -> (stroke file,
+#: character, render options).
+PICTURES_FROM_ELSEWHERE: dict[str, tuple[str, str, list[str]]] = {
+    "dragon_loop_front_sheet.png": (
+        "dragon_loop.json",
+        "dragon.glb",
+        [
+            "--view",
+            "front",
+            "--sheet",
+            "5x2",
+            "--size",
+            "320x240",
+            "--frames",
+            "0,0.125,0.25,0.35,0.475,0.6,0.725,0.85,0.95,1.2",
+        ],
+    ),  # fmt: skip
 }
 
 
@@ -55,13 +94,15 @@ def make_pictures(folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     with tempfile.TemporaryDirectory() as scratch:
-        for name, (strokes, character, options) in PICTURES.items():
+        every = [(p, True) for p in PICTURES.items()]
+        every += [(p, False) for p in PICTURES_FROM_ELSEWHERE.items()]
+        for (name, (strokes, character, options)), overlaid in every:
             stroke_file = FIXTURES / "strokes" / strokes
             animation = Path(scratch) / f"{Path(name).stem}.glb"
             sketchanim("convert", stroke_file, "-c", FIXTURES / "characters" / character,
                        "-o", animation)  # fmt: skip
-            sketchanim("render", animation, "-o", folder / name, "--strokes", stroke_file,
-                       *options)  # fmt: skip
+            overlay = ["--strokes", stroke_file] if overlaid else []
+            sketchanim("render", animation, "-o", folder / name, *overlay, *options)
             written.append(folder / name)
     return written
 

@@ -31,8 +31,10 @@ from .facing import front_end, looks_along_up, turned_around, yawed_strokes
 from .hop_motion import HopMotion, plan_hop_motion
 from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
+from .looping import interpolate_looped_key_lines, loop_period
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
+from .overdrawn_keys import OverdrawnKey, blend_overdrawn_keys, plan_overdrawn_keys
 from .skeleton import Skeleton, forward_kinematics
 from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
 from .smoothing import fit_hermite_curve
@@ -58,7 +60,8 @@ class PlannedLine:
     line : BodyLine
     view : View
     keys : tuple of Stroke
-        Its key strokes, cleaned, in key-time order (empty for a space-time line).
+        Its key strokes, cleaned, in key-time order; on a space-time line, the keys drawn
+        over its curve, each ``key_time`` its time ``t*`` (see ``overdrawn``).
     order : int
         Position of its first stroke in the file (ties of root depth are broken by it).
     curve : StrokeClassification or None
@@ -66,6 +69,8 @@ class PlannedLine:
     lead_to : bool or None
         For a path: whether its ``to`` end leads (set where the character turns to face
         its travel, :func:`face_travel`); None leaves it to the orientation rule.
+    overdrawn : tuple of OverdrawnKey
+        The keys drawn over its curve, with their times and influence intervals (§5.3.1).
     """
 
     line: BodyLine
@@ -74,6 +79,7 @@ class PlannedLine:
     order: int
     curve: StrokeClassification | None = None
     lead_to: bool | None = None
+    overdrawn: tuple[OverdrawnKey, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -90,12 +96,18 @@ class StrokePlan:
         The body line it landed on (None without a skeleton, or for a tap).
     skipped : str
         Why it is passed over (its warning names the stroke too); "" when it is used.
+    overdrawn : OverdrawnKey or None
+        A key drawn over its line's space-time curve: its time and influence (§5.3.1).
+    loop_period : float or None
+        A key of a line that loops: the loop's period, seconds.
     """
 
     stroke: Stroke
     classification: StrokeClassification | None = None
     line: BodyLine | None = None
     skipped: str = ""
+    overdrawn: OverdrawnKey | None = None
+    loop_period: float | None = None
 
 
 @dataclass(frozen=True)
@@ -240,7 +252,8 @@ def _plan(
         if skeleton is None or rest is None:
             classified = classify_stroke(used)
             warnings.extend(classified.warnings)
-            _check_key_time(stroke, classified)
+            if stroke.kind != KEY:  # a key may take its time from a curve (unknown here)
+                _check_key_time(stroke, classified)
             plans.append(StrokePlan(raw, classified))
             continue
 
@@ -285,12 +298,12 @@ def _plan(
         classified = classify_stroke(used, body_length_px=line.projected_length or None)
         warnings.extend(classified.warnings)
         if classified.kind == SPACE_TIME:
-            if draft.curve is not None or draft.keys:
-                other = draft.curve.stroke if draft.curve is not None else draft.keys[0]
+            other = draft.curve.stroke if draft.curve is not None else draft.keyframes_only
+            if other is not None:
                 skip(
                     f"its body line is already driven by {other.where}; a body line takes "
-                    "key strokes or one space-time curve (over-sketching keys onto a curve "
-                    "is not supported yet)",
+                    "one space-time curve, and keys drawn over it from strokes of kind "
+                    "'key' or on a body line the file names",
                     why,
                     classification=classified,
                 )
@@ -298,19 +311,36 @@ def _plan(
             draft.curve = classified
             plans.append(StrokePlan(raw, classified, line))
             continue
-        _check_key_time(stroke, classified)
-        assert stroke.key_time is not None
-        if draft.curve is not None:
+        # A key over-sketches a curve of its line (§5.3.1) when it says it is a key or its
+        # line is named: an 'auto' stroke on a line taken by default (recordings hold many)
+        # is passed over there, as before over-sketching existed.
+        overdraws = stroke.kind == KEY or not by_default
+        if not overdraws:
+            _check_key_time(stroke, classified)
+        if draft.curve is not None and not overdraws:
             skip(
                 f"its body line is already driven by the space-time curve "
-                f"{draft.curve.stroke.where}; over-sketching keys onto a curve is not "
-                "supported yet",
+                f"{draft.curve.stroke.where}; an 'auto' stroke on a body line it took by "
+                'default does not over-sketch a curve (make it "kind": "key" or name its '
+                "body line)",
                 why,
                 classification=classified,
             )
             continue
+        if not overdraws and draft.keyframes_only is None:
+            draft.keyframes_only = stroke
+        if stroke.key_time is None:  # its time is found on the curve once the file is read
+            draft.plan_index.append(len(plans))
+            draft.keys.append(stroke)
+            plans.append(StrokePlan(raw, classified, line))
+            continue
         clash = next(
-            (o for o in draft.keys if abs(_key_time(o) - stroke.key_time) <= SAME_KEY_TIME), None
+            (
+                o
+                for o in draft.keys
+                if o.key_time is not None and abs(_key_time(o) - stroke.key_time) <= SAME_KEY_TIME
+            ),
+            None,
         )
         if clash is not None:
             skip(
@@ -320,9 +350,10 @@ def _plan(
                 classification=classified,
             )
             continue
+        draft.plan_index.append(len(plans))
         draft.keys.append(stroke)
         plans.append(StrokePlan(raw, classified, line))
-        if is_reversed(stroke, line):
+        if draft.curve is None and is_reversed(stroke, line):
             warnings.append(reversed_key_warning(stroke, line, skeleton))
 
     depths = skeleton.depths() if skeleton is not None else None
@@ -338,7 +369,18 @@ def _plan(
                 "it has nothing to match and keeps its rest pose"
             )
             continue
+        if draft.curve is not None and draft.keys:
+            planned.append(_over_sketched(draft, view, plans))
+            continue
+        for stroke, index in zip(draft.keys, draft.plan_index, strict=True):
+            as_key = plans[index].classification
+            if stroke.key_time is None and as_key is not None:
+                _check_key_time(stroke, as_key)  # no curve to take its time from
         keys = tuple(sorted(draft.keys, key=_key_time))
+        period = loop_period(keys, np.array([_key_time(k) for k in keys]))
+        if period is not None:
+            for index in draft.plan_index:
+                plans[index] = dataclasses.replace(plans[index], loop_period=period)
         planned.append(PlannedLine(line, view, keys, draft.order, draft.curve))
     if depths is not None:
         planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
@@ -386,11 +428,51 @@ class _LineDraft:
     order: int
     keys: list[Stroke] = field(default_factory=list)
     curve: StrokeClassification | None = None
+    # where each key's StrokePlan is in the plans, and the first key that cannot
+    # over-sketch a curve (an 'auto' stroke on a line taken by default)
+    plan_index: list[int] = field(default_factory=list)
+    keyframes_only: Stroke | None = None
+
+
+def _over_sketched(draft: _LineDraft, view: View, plans: list[StrokePlan]) -> PlannedLine:
+    """The line of a space-time curve with keys drawn over it (§5.3.1): each key at the
+    time it gives or finds on the curve (:mod:`~sketchanim.engine.overdrawn_keys`), its
+    StrokePlan told the time and the influence interval."""
+    curve = draft.curve
+    assert curve is not None
+    planned = PlannedLine(draft.line, view, (), draft.order, curve)
+    for stroke in draft.keys:
+        if stroke.loop:
+            raise InputError(
+                "'loop' repeats the keys of a line no space-time curve drives; this key is "
+                f"drawn over {curve.stroke.where}",
+                where=stroke.where,
+            )
+    overdrawn = plan_overdrawn_keys(line_curve(planned), curve.hops, draft.keys)
+    order = {id(stroke): i for i, stroke in enumerate(draft.keys)}
+    for before, after in zip(overdrawn[:-1], overdrawn[1:], strict=True):
+        if after.time - before.time <= SAME_KEY_TIME:
+            later = max(before, after, key=lambda k: order[id(k.stroke)])
+            other = before if later is after else after
+            raise InputError(
+                f"it sits at {later.time:g} s on {curve.stroke.where}, the time of "
+                f"{other.stroke.where} on the same body line",
+                where=later.stroke.where,
+            )
+    for key in overdrawn:
+        index = draft.plan_index[order[id(key.stroke)]]
+        plans[index] = dataclasses.replace(plans[index], overdrawn=key)
+    keys = tuple(dataclasses.replace(k.stroke, key_time=k.time) for k in overdrawn)
+    return dataclasses.replace(planned, keys=keys, overdrawn=overdrawn)
 
 
 def _key_time(stroke: Stroke) -> float:
     assert stroke.key_time is not None
     return float(stroke.key_time)
+
+
+def _times_of(planned: PlannedLine) -> FloatArray:
+    return np.array([_key_time(k) for k in planned.keys])
 
 
 def is_reversed(stroke: Stroke, line: BodyLine) -> bool:
@@ -497,10 +579,16 @@ def build_dynamic_lines(
                     anchor = 0 if lower_tip_is_from(planned.line) else len(s) - 1
             except InputError as err:
                 raise err.located(where=planned.curve.stroke.where) from None
+            if planned.overdrawn:  # keys drawn over the curve (§5.3.1)
+                points = blend_overdrawn_keys(points, times, s, planned.overdrawn)
         else:
             key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
             key_times = np.array([_key_time(k) for k in planned.keys])
-            points = interpolate_key_lines(key_times, key_points, times)
+            period = loop_period(planned.keys, key_times)
+            if period is None:
+                points = interpolate_key_lines(key_times, key_points, times)
+            else:  # the keys repeat over the whole clip (§5.3.1)
+                points = interpolate_looped_key_lines(key_times, key_points, times, period)
         if stretch_limits is not None:
             points, low, high = limit_stretch(
                 points,
@@ -571,6 +659,9 @@ def output_times(
     The number of frames, duration × fps, is checked against ``limits.max_frames`` before
     any is made: an InputError located at the stroke that ends last."""
     extra = [(_key_time(k), k) for p in lines for k in p.keys]
+    for planned in lines:  # a loop alone spans one period from its first key
+        if planned.curve is None and (period := loop_period(planned.keys, _times_of(planned))):
+            extra.append((_key_time(planned.keys[0]) + period, planned.keys[0]))
     for planned in lines:
         if planned.curve is not None:
             curve = line_curve(planned)
@@ -721,7 +812,8 @@ def _turned_with(
 ) -> tuple[Stroke, ...]:
     """The strokes of every line but the primary path turned with the character
     (:func:`~sketchanim.engine.facing.yawed_strokes`), about the primary line's root."""
-    keep = [primary.curve.stroke] if primary.curve is not None else list(primary.keys)
+    keep = [primary.curve.stroke] if primary.curve is not None else []
+    keep += primary.keys  # keys drawn over the path are drawn with it
     pivot = skeleton.rest_positions()[primary.line.root]
     return yawed_strokes(strokes, keep, views, default_view, pivot)
 

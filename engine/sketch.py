@@ -87,6 +87,13 @@ class Stroke:
         Clip time (seconds) a space-time curve starts playing at.
     time_scale : float
         A space-time curve plays over its drawing duration times this.
+    influence : float or None
+        Seconds a key over-sketched on a space-time curve blends in and out over
+        (:mod:`~sketchanim.engine.overdrawn_keys`); None: up to its neighbours.
+    loop : bool
+        The keys of its body line repeat over the whole clip (:mod:`~sketchanim.engine.looping`).
+    loop_period : float or None
+        Seconds one repeat lasts (None: the keys' span and one mean key spacing).
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     sample_where : callable (int -> str) or None
@@ -113,6 +120,11 @@ class Stroke:
     behaviour: str | None = None
     start: float = 0.0
     time_scale: float = 1.0
+    # over-sketched keys and looping lines (§5.3.1)
+    influence: float | None = None
+    loop: bool = False
+    loop_period: float | None = None
+    # end of the §5.3.1 fields
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 

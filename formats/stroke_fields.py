@@ -54,6 +54,7 @@ MAX_JSON_DEPTH = 500
 FIELDS = (
     "kind", "body_line", "view", "key_time", "orient", "smooth", "behaviour", "start",
     "time_scale", "influence", "period",
+    "loop",  # §5.3.1: looping key lines
 )  # fmt: skip
 
 #: Where a field is in the file, for messages: called with the field's JSON name.
@@ -78,8 +79,9 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     -------
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
-        ``behaviour``, ``start``, ``time_scale`` (``influence`` and ``period``, fields of
-        kinds not animated yet, are checked but not kept).
+        ``behaviour``, ``start``, ``time_scale``, ``influence``, ``loop`` and
+        ``loop_period`` (``period``, a field of kinds not animated yet, is checked but not
+        kept).
 
     Raises
     ------
@@ -116,10 +118,41 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
         fields["start"] = _not_negative(values["start"], "start", place, text)
     if "time_scale" in values:
         fields["time_scale"] = positive(values["time_scale"], place("time_scale"), text=text)
-    for key in ("influence", "period"):
+    for key in ("period",):
         if key in values:
             positive(values[key], place(key), text=text)
+    # §5.3.1: over-sketched keys and looping key lines
+    if "influence" in values:
+        fields["influence"] = positive(values["influence"], place("influence"), text=text)
+    if "loop" in values:
+        fields["loop"], fields["loop_period"] = loop_field(values["loop"], place, text)
     return fields
+
+
+def loop_field(value: Any, place: Place, text: bool) -> tuple[bool, float | None]:
+    """``loop``: ``true``/``false``, or ``{"period": seconds}`` (JSON); ``true``, ``false``
+    or a period in seconds (SVG ``data-loop`` text). Returns (loops, period or None)."""
+    where = place("loop")
+    if text and isinstance(value, str):
+        word = value.strip().lower()
+        if word in ("true", "false"):
+            return word == "true", None
+        try:
+            return True, positive(word, where, text=True)
+        except InputError:
+            raise InputError(
+                "data-loop is true, false or a period in seconds (a positive number)", where=where
+            ) from None
+    if isinstance(value, bool):
+        return value, None
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - {"period"})
+        if unknown:
+            raise InputError(f"unknown field {unknown[0]!r} (loop takes 'period')", where=where)
+        if "period" not in value:
+            return True, None
+        return True, positive(value["period"], place("loop.period"))
+    raise InputError('loop is true, false or {"period": seconds}', where=where)
 
 
 def body_line_ref(value: Any, where: str, *, text: bool = False) -> BodyLineRef:

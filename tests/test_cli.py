@@ -389,13 +389,19 @@ def test_bad_space_time_curves_exit_3(tmp_path, doc, message):
     assert_error(result, 3, message, tmp_path)
 
 
-def test_a_body_line_takes_keys_or_one_curve(tmp_path):
+def test_a_body_line_takes_one_curve_and_keys_drawn_over_it(tmp_path):
     doc = curve_doc([[100 + 8 * i, 500 + 30 * np.sin(i / 9), i / 60] for i in range(100)])
-    doc["strokes"].append(key_doc()["strokes"][0])
+    doc["strokes"].append(key_doc()["strokes"][0])  # a key over-sketched on it (§5.3.1)
+    made = tmp_path / "made"
+    made.mkdir()
+    result = run("convert", write(made, "s.json", doc), "-c", HUMANOID, "-o", made / "o.glb")
+    assert result.exit_code == 0, result.output
+    assert "space-time path, 1 key drawn over it" in result.stderr
+    doc["strokes"].append({**doc["strokes"][0], "id": "c2"})
     result = run(
         "convert", write(tmp_path, "s.json", doc), "-c", HUMANOID, "-o", tmp_path / "o.glb"
     )
-    assert_error(result, 3, "already driven by the space-time curve", tmp_path)
+    assert_error(result, 3, "stroke 'c2' (strokes[2]): its body line is already driven", tmp_path)
 
 
 def test_an_auto_stroke_that_looks_like_a_key_needs_a_key_time(tmp_path):
@@ -874,8 +880,9 @@ def test_a_first_stroke_that_is_a_curve_no_longer_fails_with_a_body_line(tmp_pat
     assert entries[0]["kind"] == "space-time" and "skipped" not in entries[0]
     assert entries[1]["skipped"] == (
         "its body line is already driven by the space-time curve stroke 'd0.s0' (drawing 0, "
-        "stroke 0); over-sketching keys onto a curve is not supported yet; the stroke is "
-        f"skipped (its body line {HEAD_TO_FOOT} is the default for strokes that name none)"
+        "stroke 0); an 'auto' stroke on a body line it took by default does not over-sketch "
+        'a curve (make it "kind": "key" or name its body line); the stroke is skipped (its '
+        f"body line {HEAD_TO_FOOT} is the default for strokes that name none)"
     )
 
 
