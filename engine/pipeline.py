@@ -371,6 +371,11 @@ def _plan(
             continue
         if draft.curve is not None and draft.keys:
             planned.append(_over_sketched(draft, view, plans))
+            if skeleton is not None:  # keys drawn before the curve: not turned by the rule
+                for stroke in draft.keys:
+                    said = reversed_key_warning(stroke, line, skeleton)
+                    if said in warnings:
+                        warnings.remove(said)
             continue
         for stroke, index in zip(draft.keys, draft.plan_index, strict=True):
             as_key = plans[index].classification

@@ -404,3 +404,13 @@ def test_a_loop_needs_two_keys_and_keys_over_a_curve_do_not_loop(dragon, lamp):
     tuck["strokes"][1]["loop"] = True
     with pytest.raises(InputError, match="'loop' repeats the keys of a line no space-time"):
         convert_sketch(decode_sketch_json(json.dumps(tuck)), lamp)
+
+
+def test_a_key_drawn_before_its_curve_in_the_file_is_drawn_over_it_all_the_same(lamp):
+    doc = json.loads((STROKES / "lamp_hops_tuck.json").read_text())
+    first = converted(doc, lamp)
+    doc["strokes"].reverse()
+    drawn_first = converted(doc, lamp)
+    assert drawn_first.lines[0].overdrawn[0].time == first.lines[0].overdrawn[0].time
+    assert np.array_equal(drawn_first.clip.rotations, first.clip.rotations)
+    assert not any("turned end for end" in w for w in drawn_first.warnings)
