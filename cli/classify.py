@@ -59,6 +59,11 @@ def describe_strokes(
             entry["influence"] = [_r(key.interval[0]), _r(key.interval[1])]
         if plan.loop_period is not None:
             entry["loop_period"] = _r(plan.loop_period)
+        if plan.overdrawn is None and stroke.kind == "key" and stroke.key_time is None:
+            entry["note"] = (
+                "a key without key_time: its time is found on the space-time curve it is "
+                "drawn over (give --character to see it)"
+            )
         if plan.skipped:
             entry["skipped"] = plan.skipped
         out.append(entry)

@@ -9,11 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import click
+import numpy as np
 
 from sketchanim.engine.body_line import is_automatic, resolve_path
 from sketchanim.engine.character import Character
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
+from sketchanim.engine.looping import loop_period
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.skeleton import Skeleton
@@ -144,6 +146,9 @@ def run_convert(
                 what += f", {n} key{'s' if n != 1 else ''} drawn over it"
         else:
             what = f"{n} key{'s' if n != 1 else ''}"
+            period = loop_period(planned.keys, np.array([k.key_time for k in planned.keys]))
+            if period is not None:
+                what += f", looping every {period:g} s"
         lines.append(f"  {role} line {planned.line.label} in view {planned.view.name!r}: {what}")
     if stretch == "scale":
         report = result.report

@@ -240,6 +240,24 @@ def test_classify_shows_the_time_found_and_the_interval(tmp_path):
     # without a character there is no curve to find the time on: listed, not refused
     bare = runner.invoke(main, ["classify", str(path)])
     assert bare.exit_code == 0, bare.output
+    assert (
+        "  stroke 'tuck' (strokes[1]): key (a key without key_time: its time is found on the "
+        "space-time curve it is drawn over (give --character to see it))"
+    ) in bare.stdout.splitlines()
+
+
+def test_convert_says_what_refines_each_line(tmp_path):
+    runner = CliRunner()
+    for strokes, character, said in (
+        ("lamp_hops_tuck.json", LAMP, "space-time bounce (3 hops), 1 key drawn over it"),
+        ("dragon_loop.json", DRAGON, "in view 'front': 2 keys, looping every 0.6 s"),
+    ):
+        out = tmp_path / f"{strokes}.glb"
+        result = runner.invoke(
+            main, ["convert", str(STROKES / strokes), "-c", str(character), "-o", str(out)]
+        )
+        assert result.exit_code == 0, result.output
+        assert said in result.output
 
 
 def test_influence_and_loop_are_read_from_json_and_svg_alike():
