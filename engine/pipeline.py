@@ -361,6 +361,11 @@ def _plan(
     for draft in by_key.values():
         if not draft.keys and draft.curve is None:
             continue  # every stroke that landed on it was passed over
+        if draft.curve is None:
+            for stroke, index in zip(draft.keys, draft.plan_index, strict=True):
+                as_key = plans[index].classification
+                if stroke.key_time is None and as_key is not None:
+                    _check_key_time(stroke, as_key)  # no curve to take its time from
         view = views[draft.view]
         line = draft.line
         if line.projected_length <= 0:
@@ -377,10 +382,6 @@ def _plan(
                     if said in warnings:
                         warnings.remove(said)
             continue
-        for stroke, index in zip(draft.keys, draft.plan_index, strict=True):
-            as_key = plans[index].classification
-            if stroke.key_time is None and as_key is not None:
-                _check_key_time(stroke, as_key)  # no curve to take its time from
         keys = tuple(sorted(draft.keys, key=_key_time))
         period = loop_period(keys, np.array([_key_time(k) for k in keys]))
         if period is not None:
