@@ -9,11 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import click
+import numpy as np
 
 from sketchanim.engine.body_line import is_automatic, resolve_path
 from sketchanim.engine.character import Character
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
+from sketchanim.engine.looping import loop_period
 from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import convert_sketch
 from sketchanim.engine.skeleton import Skeleton
@@ -140,8 +142,13 @@ def run_convert(
         if planned.curve is not None:
             hops = len(planned.curve.hops)
             what = f"space-time {planned.curve.summary}" + (f" ({hops} hops)" if hops > 1 else "")
+            if n:
+                what += f", {n} key{'s' if n != 1 else ''} drawn over it"
         else:
             what = f"{n} key{'s' if n != 1 else ''}"
+            period = loop_period(planned.keys, np.array([k.key_time for k in planned.keys]))
+            if period is not None:
+                what += f", looping every {period:g} s"
         lines.append(f"  {role} line {planned.line.label} in view {planned.view.name!r}: {what}")
     if stretch == "scale":
         report = result.report

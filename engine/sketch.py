@@ -101,6 +101,13 @@ class Stroke:
     speed : ``"as-drawn"`` or ``"uniform"``
         How a space-time curve or a wave is parameterised: by drawing time (the pen's speed
         is squash and stretch) or by arc length (as if drawn at constant speed, §5.2.2).
+    influence : float or None
+        Seconds a key over-sketched on a space-time curve blends in and out over
+        (:mod:`~sketchanim.engine.overdrawn_keys`); None: up to its neighbours.
+    loop : bool
+        The keys of its body line repeat over the whole clip (:mod:`~sketchanim.engine.looping`).
+    loop_period : float or None
+        Seconds one repeat lasts (None: the keys' span and one mean key spacing).
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     sample_where : callable (int -> str) or None
@@ -131,6 +138,11 @@ class Stroke:
     period: float | None = None
     gain: float = 1.0
     speed: str = SPEED_AS_DRAWN
+    # over-sketched keys and looping lines (§5.3.1)
+    influence: float | None = None
+    loop: bool = False
+    loop_period: float | None = None
+    # end of the §5.3.1 fields
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 

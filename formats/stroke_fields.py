@@ -58,6 +58,7 @@ FIELDS = (
     "time_scale", "influence",
     # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
     "period", "gain", "speed",
+    "loop",  # §5.3.1: looping key lines
 )  # fmt: skip
 
 #: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
@@ -86,8 +87,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     -------
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
-        ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``
-        (``influence``, a field of a use not animated yet, is checked but not kept).
+        ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``,
+        ``influence``, ``loop`` and ``loop_period``.
 
     Raises
     ------
@@ -124,8 +125,11 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
         fields["start"] = _not_negative(values["start"], "start", place, text)
     if "time_scale" in values:
         fields["time_scale"] = positive(values["time_scale"], place("time_scale"), text=text)
+    # §5.3.1: over-sketched keys and looping key lines
     if "influence" in values:
-        positive(values["influence"], place("influence"), text=text)
+        fields["influence"] = positive(values["influence"], place("influence"), text=text)
+    if "loop" in values:
+        fields["loop"], fields["loop_period"] = loop_field(values["loop"], place, text)
     fields.update(_wave_fields(values, place, text))
     return fields
 
@@ -151,6 +155,32 @@ def _wave_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[st
         )
     fields["speed"] = speed
     return fields
+
+
+def loop_field(value: Any, place: Place, text: bool) -> tuple[bool, float | None]:
+    """``loop``: ``true``/``false``, or ``{"period": seconds}`` (JSON); ``true``, ``false``
+    or a period in seconds (SVG ``data-loop`` text). Returns (loops, period or None)."""
+    where = place("loop")
+    if text and isinstance(value, str):
+        word = value.strip().lower()
+        if word in ("true", "false"):
+            return word == "true", None
+        try:
+            return True, positive(word, where, text=True)
+        except InputError:
+            raise InputError(
+                "data-loop is true, false or a period in seconds (a positive number)", where=where
+            ) from None
+    if isinstance(value, bool):
+        return value, None
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - {"period"})
+        if unknown:
+            raise InputError(f"unknown field {unknown[0]!r} (loop takes 'period')", where=where)
+        if "period" not in value:
+            return True, None
+        return True, positive(value["period"], place("loop.period"))
+    raise InputError('loop is true, false or {"period": seconds}', where=where)
 
 
 def body_line_ref(value: Any, where: str, *, text: bool = False) -> BodyLineRef:

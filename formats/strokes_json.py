@@ -48,6 +48,7 @@ STROKE_KEYS = {
     "extras",
     # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
     "gain", "speed",
+    "loop",  # §5.3.1
 }  # fmt: skip
 
 

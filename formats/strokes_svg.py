@@ -80,6 +80,7 @@ ATTRIBUTES = (
     "data-orient", "data-smooth",
     # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
     "data-period", "data-gain", "data-speed",
+    "data-influence", "data-loop",  # §5.3.1: over-sketched keys, looping key lines
 )  # fmt: skip
 #: The arc-length spacing (canvas pixels) curve segments are sampled at.
 SAMPLE_SPACING_PX = 2.0
