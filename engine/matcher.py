@@ -37,6 +37,7 @@ from .tolerances import (
     ZERO_LENGTH_PX,
 )
 from .transforms import axis_angle_quaternions, axis_rotation_matrices, multiply_quaternions
+from .twist import twist_pose
 from .view import ORTHOGRAPHIC, View
 
 FloatArray = NDArray[np.float64]
@@ -52,11 +53,15 @@ class LineTargets:
     view : View
     points : (T, G, 2) float, pixels
         The dynamic line of action evaluated at the line's group parameters ``line.s``.
+    twist : (T, G) float, radians, or None
+        The twist field ``γ(s, t)`` at the groups (:mod:`sketchanim.engine.twist`); None
+        for a line without twist cans.
     """
 
     line: BodyLine
     view: View
     points: FloatArray
+    twist: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -289,11 +294,16 @@ def match_skeleton(
         turns[j] = turn
         positions[j] = pos
 
+    claimed = {j: li for j, (li, _) in claims.items()}
+    # The differential twist of eq 5.12, about each bone the line solved.
+    rotations, translations = twist_pose(
+        skeleton, rotations, translations, lines, [t.twist for t in targets], claimed
+    )
     return MatchedPose(
         rotations=rotations,
         translations=translations,
         stretched=tuple(stretched),
-        claimed={j: li for j, (li, _) in claims.items()},
+        claimed=claimed,
         inexact_frames=inexact,
         idle_lines=idle,
     )

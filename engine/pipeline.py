@@ -33,20 +33,32 @@ from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
+from .reference_mapping import reference_mapping
 from .skeleton import Skeleton, forward_kinematics
-from .sketch import AUTO, KEY, KINDS, ORIENT_AS_DRAWN, SPACE_TIME, BodyLineRef, Sketch, Stroke
+from .sketch import (
+    AUTO,
+    KEY,
+    KINDS,
+    ORIENT_AS_DRAWN,
+    REFERENCE,
+    SPACE_TIME,
+    BodyLineRef,
+    Sketch,
+    Stroke,
+)
 from .smoothing import fit_hermite_curve
 from .space_time import SpaceTimeCurve, lower_tip_is_from, path_line, space_time_curve
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, GRID_ROUNDING, SAME_KEY_TIME, STRETCH_WARNING, TINY
 from .transforms import quaternions_to_matrices
+from .twist import check_cans, curve_twist_field, key_twist_field
 from .view import BUILTIN_VIEWS, View, framing_view
 
 FloatArray = NDArray[np.float64]
 
 #: Kinds of stroke this version turns into motion.
-SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO)
+SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO, REFERENCE)
 
 
 @dataclass(frozen=True)
@@ -238,8 +250,12 @@ def _plan(
         raw = dataclasses.replace(raw, body_line=ref)
         used = raw if stroke.kind != KEY else stroke
         if skeleton is None or rest is None:
+            if stroke.kind == REFERENCE:
+                plans.append(StrokePlan(raw))
+                continue
             classified = classify_stroke(used)
             warnings.extend(classified.warnings)
+            check_cans(stroke.twist, on_curve=classified.kind == SPACE_TIME, where=stroke.where)
             _check_key_time(stroke, classified)
             plans.append(StrokePlan(raw, classified))
             continue
@@ -282,8 +298,19 @@ def _plan(
                 why,
             )
             continue
+        if stroke.kind == REFERENCE:  # eq 3.4: the line's mapping, for all its strokes
+            if draft.reference is not None:
+                raise InputError(
+                    f"body line {line.label} already has the reference {draft.reference}",
+                    where=stroke.where,
+                )
+            draft.reference = stroke.where
+            draft.line = reference_mapping(line, stroke, views[view_name], rest, skeleton.names)
+            plans.append(StrokePlan(raw, None, draft.line))
+            continue
         classified = classify_stroke(used, body_length_px=line.projected_length or None)
         warnings.extend(classified.warnings)
+        check_cans(stroke.twist, on_curve=classified.kind == SPACE_TIME, where=stroke.where)
         if classified.kind == SPACE_TIME:
             if draft.curve is not None or draft.keys:
                 other = draft.curve.stroke if draft.curve is not None else draft.keys[0]
@@ -386,6 +413,7 @@ class _LineDraft:
     order: int
     keys: list[Stroke] = field(default_factory=list)
     curve: StrokeClassification | None = None
+    reference: str | None = None  # where the line's reference stroke is, once read
 
 
 def _key_time(stroke: Stroke) -> float:
@@ -516,8 +544,20 @@ def build_dynamic_lines(
                     f"{high:.2f} times its length; held within {lo:g} to {hi:g} "
                     "(--stretch-limits)"
                 )
-        out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
+        out.append(DynamicLine(s=s, points=points, twist=twist_field(planned, s, times)))
     return out
+
+
+def twist_field(planned: PlannedLine, s: FloatArray, times: FloatArray) -> FloatArray:
+    """The twist field ``γ(s, t)`` ``(T, S)`` of a line's twist cans
+    (:mod:`sketchanim.engine.twist`): its keys' cans, or its space-time curve's."""
+    if planned.curve is not None:
+        curve = line_curve(planned)
+        return curve_twist_field(
+            planned.curve.stroke.twist, lambda u: float(curve.clip_time(u)), s, times
+        )
+    key_times = np.array([_key_time(k) for k in planned.keys])
+    return key_twist_field(key_times, [k.twist for k in planned.keys], s, times)
 
 
 #: No body-line segment turns more than this between two output samples: where a frame
@@ -657,7 +697,12 @@ def convert_sketch(
             hop_plans=hop_plans,
         )
     targets = [
-        LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
+        LineTargets(
+            line=p.line,
+            view=p.view,
+            points=d.at(p.line.s),
+            twist=d.twist[:, joint_samples(p.line, d.s)] if np.any(d.twist) else None,
+        )
         for p, d in zip(lines, dynamic, strict=True)
     ]
     pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)

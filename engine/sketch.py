@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .twist import TwistCan
 from .view import View
 
 FloatArray = NDArray[np.float64]
@@ -87,6 +88,9 @@ class Stroke:
         Clip time (seconds) a space-time curve starts playing at.
     time_scale : float
         A space-time curve plays over its drawing duration times this.
+    twist : tuple of TwistCan
+        Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
+        empty for none.
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     sample_where : callable (int -> str) or None
@@ -113,6 +117,7 @@ class Stroke:
     behaviour: str | None = None
     start: float = 0.0
     time_scale: float = 1.0
+    twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 

@@ -22,13 +22,16 @@ from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 from sketchanim.engine.sketch import (
     AUTO,
+    KEY,
     KINDS,
     ORIENT_AS_DRAWN,
     ORIENT_AUTO,
+    SPACE_TIME,
     BodyLineRef,
     FloatArray,
 )
 from sketchanim.engine.smoothing import FIT_SAMPLES
+from sketchanim.engine.twist import TwistCan
 
 #: Canvas coordinates (pixels) a stroke file may hold, either way from the origin: a
 #: billion pixels is beyond any drawing, and the engine's arithmetic on such numbers
@@ -54,6 +57,7 @@ MAX_JSON_DEPTH = 500
 FIELDS = (
     "kind", "body_line", "view", "key_time", "orient", "smooth", "behaviour", "start",
     "time_scale", "influence", "period",
+    "twist",  # twist cans (§4.3.1, §5.3.3): a list in JSON, "s angle; s u angle" in SVG
 )  # fmt: skip
 
 #: Where a field is in the file, for messages: called with the field's JSON name.
@@ -78,8 +82,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     -------
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
-        ``behaviour``, ``start``, ``time_scale`` (``influence`` and ``period``, fields of
-        kinds not animated yet, are checked but not kept).
+        ``behaviour``, ``start``, ``time_scale``, ``twist`` (``influence`` and ``period``,
+        fields of kinds not animated yet, are checked but not kept).
 
     Raises
     ------
@@ -119,6 +123,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     for key in ("influence", "period"):
         if key in values:
             positive(values[key], place(key), text=text)
+    if "twist" in values:
+        fields["twist"] = twist_cans(values["twist"], kind, place, text=text)
     return fields
 
 
@@ -219,6 +225,95 @@ def _smooth(value: Any, where: str, text: bool) -> int:
             )
         return int(value)
     raise InputError("smooth is true, false or a number of Hermite segments (≥ 1)", where=where)
+
+
+# Twist cans (§4.3.1, §5.3.3) ------------------------------------------------------------
+
+#: The kinds of stroke that carry twist cans.
+TWIST_KINDS = (KEY, SPACE_TIME, AUTO)
+#: Twist cans one stroke may hold (an animator places a handful).
+MAX_TWIST_CANS = 10_000
+#: The largest twist angle, either way (degrees): far beyond any twist, and still exact.
+MAX_TWIST_DEG = 1e6
+#: The fields of one can in JSON.
+CAN_KEYS = ("s", "u", "angle")
+
+
+def twist_cans(value: Any, kind: str, place: Place, *, text: bool = False) -> tuple[TwistCan, ...]:
+    """A stroke's twist cans, the angles turned to radians.
+
+    JSON: a list of ``{"s": …, "angle": degrees}`` (a key line) or ``{"s": …, "u": …,
+    "angle": degrees}`` (a space-time curve), ``s`` and ``u`` in [0, 1]. SVG
+    (``data-twist``, ``text``): ``;``-separated entries of ``s angle`` or ``s u angle``
+    (numbers separated by spaces or commas). Each can is located as
+    ``twist[i].s`` (JSON) or ``data-twist[i]`` (SVG) in messages.
+    """
+    if kind not in TWIST_KINDS:
+        raise InputError(
+            f"twist cans go on key, space-time or auto strokes, not on a {kind!r} stroke",
+            where=place("twist"),
+        )
+    entries: list[dict[str, Any]] = []
+    if text:
+        if not isinstance(value, str):
+            raise InputError("must be text", where=place("twist"))
+        for i, entry in enumerate(part for part in value.split(";") if part.strip()):
+            numbers = [n for n in re.split(r"[\s,]+", entry.strip()) if n]
+            if len(numbers) not in (2, 3):
+                raise InputError(
+                    f"a twist can is 's angle' or 's u angle' (got {entry.strip()!r})",
+                    where=place(f"twist[{i}]"),
+                )
+            keys = ("s", "angle") if len(numbers) == 2 else CAN_KEYS
+            entries.append(dict(zip(keys, numbers, strict=True)))
+    else:
+        if not isinstance(value, list):
+            raise InputError(
+                "'twist' is a list of cans {s, angle} (or {s, u, angle} on a space-time curve)",
+                where=place("twist"),
+            )
+        for i, entry in enumerate(value):
+            if not isinstance(entry, dict):
+                raise InputError(
+                    "a twist can is an object {s, angle} or {s, u, angle}",
+                    where=place(f"twist[{i}]"),
+                )
+            unknown = sorted(set(entry) - set(CAN_KEYS))
+            if unknown:
+                raise InputError(f"unknown field {unknown[0]!r}", where=place(f"twist[{i}]"))
+            entries.append(entry)
+    if len(entries) > MAX_TWIST_CANS:
+        raise InputError(
+            f"{len(entries)} twist cans; a stroke takes at most {MAX_TWIST_CANS}",
+            where=place("twist"),
+        )
+    cans = []
+    for i, entry in enumerate(entries):
+        at = place(f"twist[{i}]") if text else None
+
+        def where(key: str, i: int = i, at: str | None = at) -> str:
+            return at or place(f"twist[{i}].{key}")
+
+        for key in ("s", "angle"):
+            if key not in entry:
+                raise InputError(f"a twist can needs {key!r}", where=at or place(f"twist[{i}]"))
+        s = _unit_interval(entry["s"], "s", where("s"), text)
+        u = _unit_interval(entry["u"], "u", where("u"), text) if "u" in entry else None
+        angle = finite_number(entry["angle"], where("angle"), text=text)
+        if abs(angle) > MAX_TWIST_DEG:
+            raise InputError(
+                f"angle must be within {MAX_TWIST_DEG:g} degrees either way (got {angle:.6g})",
+                where=where("angle"),
+            )
+        cans.append(TwistCan(s=s, angle=math.radians(angle), u=u))
+    return tuple(cans)
+
+
+def _unit_interval(value: Any, name: str, where: str, text: bool) -> float:
+    number = finite_number(value, where, text=text)
+    if not 0.0 <= number <= 1.0:
+        raise InputError(f"{name} must be in [0, 1] (got {number:.6g})", where=where)
+    return number
 
 
 # Samples and their numbers ---------------------------------------------------------------

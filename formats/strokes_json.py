@@ -46,6 +46,7 @@ STROKE_KEYS = {
     "id", "kind", "points", "body_line", "view", "key_time", "orient", "smooth", "influence",
     "start", "time_scale", "behaviour", "period", "target", "s", "time", "u", "angle_deg",
     "extras",
+    "twist",  # twist cans, a list (stroke_fields.twist_cans)
 }  # fmt: skip
 
 

@@ -78,6 +78,7 @@ ATTRIBUTES = (
     "data-id", "data-kind", "data-body-line", "data-key-time", "data-view", "data-times",
     "data-duration", "data-pressure", "data-behaviour", "data-start", "data-time-scale",
     "data-orient", "data-smooth",
+    "data-twist",  # twist cans: "s angle; …" on a key, "s u angle; …" on a space-time curve
 )  # fmt: skip
 #: The arc-length spacing (canvas pixels) curve segments are sampled at.
 SAMPLE_SPACING_PX = 2.0

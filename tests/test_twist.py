@@ -1,0 +1,232 @@
+"""Twist cans (§4.3.1, §5.3.3) and the differential twist of eq 5.12 in the exact matcher."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+from scipy.spatial.transform import Rotation
+from support import (
+    bend_polyline,
+    curve_stroke,
+    joint_positions,
+    key_stroke,
+    rest_line_pixels,
+    skeleton_from_positions,
+    sketch_of,
+    timed,
+    winding,
+)
+
+from sketchanim.engine.errors import InputError
+from sketchanim.engine.keyframes import interpolate_hermite
+from sketchanim.engine.pipeline import convert_sketch, line_curve, twist_field
+from sketchanim.engine.skeleton import world_matrices
+from sketchanim.engine.twist import TwistCan, key_twist_field, twist_profile
+from sketchanim.engine.view import framing_view
+from sketchanim.formats.gltf import read_character_gltf
+
+
+def cans(*pairs, u=None):
+    return tuple(TwistCan(s=s, angle=math.radians(a), u=u) for s, a in pairs)
+
+
+def world_rotations(skeleton, clip):
+    """Orthonormal world rotations ``(T, J, 3, 3)`` of a clip (scales divided out)."""
+    linear = world_matrices(skeleton, clip.rotations, clip.translations, clip.scales)[..., :3, :3]
+    return linear / np.linalg.norm(linear, axis=-2, keepdims=True)
+
+
+def turn_between(before, after):
+    """The world rotation vectors ``(..., 3)`` taking frames ``before`` to ``after``."""
+    delta = after @ np.swapaxes(before, -1, -2)
+    return Rotation.from_matrix(delta.reshape(-1, 3, 3)).as_rotvec().reshape(delta.shape[:-1])
+
+
+# γ(s) along a line and over time -----------------------------------------------------
+
+
+def test_profile_is_exact_at_the_cans_and_held_beyond():
+    s = np.linspace(0.0, 1.0, 101)
+    profile = twist_profile(cans((0.2, 10.0), (0.5, 70.0), (0.9, -20.0)), s)
+    assert profile[[20, 50, 90]] == pytest.approx(np.radians([10.0, 70.0, -20.0]), abs=1e-15)
+    assert np.all(profile[:21] == profile[20]) and np.all(profile[90:] == profile[90])
+    # C1 with zero slope at the end cans: halfway between two cans is their mean
+    two = twist_profile(cans((0.0, 0.0), (1.0, 90.0)), np.array([0.5]))
+    assert two[0] == pytest.approx(math.radians(45.0), abs=1e-15)
+    assert np.all(twist_profile(cans((0.3, 40.0)), s) == math.radians(40.0))
+    assert np.all(twist_profile((), s) == 0.0)
+
+
+def test_keys_blend_with_the_hermite_basis_of_the_keys():
+    s = np.linspace(0.0, 1.0, 11)
+    key_times = np.array([0.0, 1.0, 3.0])
+    key_cans = [cans((0.0, 0.0), (1.0, 90.0)), (), cans((0.5, -30.0))]
+    times = np.linspace(-0.5, 3.5, 41)
+    field = key_twist_field(key_times, key_cans, s, times)
+    profiles = np.stack([twist_profile(c, s) for c in key_cans])
+    assert field == pytest.approx(interpolate_hermite(key_times, profiles, times), abs=0)
+    at_keys = key_twist_field(key_times, key_cans, s, key_times)
+    assert at_keys == pytest.approx(profiles, abs=1e-15)
+    assert np.all(key_twist_field(key_times, [(), (), ()], s, times) == 0.0)
+
+
+# The twist on the skeleton ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bent_rig():
+    """A bent chain A-B-C-D-E (not collinear at rest, random rest frames) with an off-line
+    child W on C (a wing), drawn in the front view."""
+    positions = np.array(
+        [
+            [0.0, 0.0, 0.0],
+            [0.05, 0.3, 0.02],
+            [0.0, 0.6, -0.03],
+            [0.1, 0.85, 0.0],
+            [0.05, 1.1, 0.04],
+            [0.3, 0.62, 0.1],
+        ]
+    )
+    skeleton = skeleton_from_positions(
+        ["A", "B", "C", "D", "E", "W"], [-1, 0, 1, 2, 3, 2], positions, seed=3
+    )
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    line, px = rest_line_pixels(skeleton, [0, 1, 2, 3, 4], view)
+    return skeleton, view, line, px
+
+
+def bent_keys(px, twist_last):
+    first = key_stroke("k0", bend_polyline(px, curl=0.6), 0.0, start="A", end="E")
+    last = key_stroke("k1", bend_polyline(px, curl=-0.5, stretch=1.3), 1.0, start="A", end="E")
+    return first, dataclasses.replace(last, twist=twist_last)
+
+
+def test_each_bone_turns_about_itself_by_gamma_and_joints_stay(bent_rig):
+    skeleton, _, line, px = bent_rig
+    plain = convert_sketch(sketch_of(*bent_keys(px, ())), skeleton)
+    at_groups = cans(*zip(line.s, [0.0, 30.0, 75.0, 120.0, 150.0], strict=True))
+    twisted = convert_sketch(sketch_of(*bent_keys(px, at_groups)), skeleton)
+    clip0, clip1 = plain.clip, twisted.clip
+    assert np.array_equal(clip0.times, clip1.times)
+    # the line's joints (and every other joint's distance to its parent) are where they were
+    pos0, pos1 = joint_positions(skeleton, clip0), joint_positions(skeleton, clip1)
+    assert np.abs(pos1[:, :5] - pos0[:, :5]).max() < 1e-12
+    # each rotated joint (and the tip E) turned about its own bone by γ(s_g, t)
+    gamma = key_twist_field(
+        np.array([0.0, 1.0]), [(), at_groups], line.s, clip0.times
+    )  # (T, G): exact at the cans at t = 1
+    turns = turn_between(world_rotations(skeleton, clip0), world_rotations(skeleton, clip1))
+    for g, joint in enumerate([0, 1, 2, 3, 4]):
+        end = pos0[:, joint + 1] if joint < 4 else pos0[:, 4]
+        start = pos0[:, joint] if joint < 4 else pos0[:, 3]
+        axis = (end - start) / np.linalg.norm(end - start, axis=1, keepdims=True)
+        assert turns[:, joint] == pytest.approx(gamma[:, g, None] * axis, abs=1e-9)
+    last = int(np.flatnonzero(clip0.times == 1.0)[0])
+    assert np.linalg.norm(turns[last, 3]) == pytest.approx(math.radians(120.0), abs=1e-12)
+    # the wing on C inherits C's turn: same world turn, same local rotation
+    assert turns[:, 5] == pytest.approx(turns[:, 2], abs=1e-12)
+    assert np.array_equal(clip1.rotations[:, 5], clip0.rotations[:, 5])
+    assert not np.allclose(pos1[:, 5], pos0[:, 5])  # so it swings with the spine
+
+
+def test_zero_twist_changes_nothing_bit_for_bit(bent_rig):
+    skeleton, _, _, px = bent_rig
+    plain = convert_sketch(sketch_of(*bent_keys(px, ())), skeleton).clip
+    zero = convert_sketch(sketch_of(*bent_keys(px, cans((0.1, 0.0), (0.8, 0.0)))), skeleton).clip
+    for name in ("times", "rotations", "translations", "scales"):
+        assert np.array_equal(getattr(plain, name), getattr(zero, name))
+
+
+@pytest.fixture(scope="module")
+def worm():
+    return read_character_gltf(FIXTURES / "characters" / "worm.glb").skeleton
+
+
+def test_a_collinear_chain_takes_eq_5_12_as_the_thesis_solves_it(worm):
+    """The worm's bones are collinear at rest. Each local rotation is then eq 5.12,
+    ``q̂_i = q_i Q(Δγ_i, x̄)``, with ``q_i`` the solve of §5.4.1 in the twisted parent's
+    frame: the rest rotation turned about the view direction ``f`` (as seen from the twisted
+    parent), and ``Δγ_i = γ(s_i) − γ(s_{i−1})`` about the bone's own axis ``x̄``."""
+    view = framing_view("front", worm.rest_positions(), 1000, 1000)
+    path = list(range(10))
+    line, px = rest_line_pixels(worm, path, view)
+    spread = cans((0.0, -20.0), (0.5, 60.0), (1.0, 150.0))
+    strokes = [
+        key_stroke("k0", bend_polyline(px, curl=1.0), 0.0, start="Worm0", end="Worm9"),
+        key_stroke("k1", bend_polyline(px, wave=0.8), 1.0, start="Worm0", end="Worm9"),
+    ]
+    plain = convert_sketch(sketch_of(*strokes), worm).clip
+    strokes = [dataclasses.replace(k, twist=spread) for k in strokes]
+    twisted = convert_sketch(sketch_of(*strokes), worm).clip
+    gamma = twist_profile(spread, line.s)
+    frames = world_rotations(worm, twisted)
+    rest = Rotation.from_quat(worm.rotations).as_matrix()
+    for joint in path:
+        delta = gamma[joint] - (gamma[joint - 1] if joint else 0.0)  # Δγ_i
+        q_hat = Rotation.from_quat(twisted.rotations[:, joint]).as_matrix()
+        bone = twisted.translations[:, joint + 1] if joint < 9 else twisted.translations[:, 9]
+        if joint == 9:  # the tip's bone is the one that reaches it, seen from its own frame
+            bone = np.einsum("tji,tj->ti", q_hat, bone)
+        bone = bone / np.linalg.norm(bone, axis=1, keepdims=True)
+        q = q_hat @ Rotation.from_rotvec(-bone * delta).as_matrix()  # undo eq 5.12's twist
+        turn = Rotation.from_matrix(q @ rest[joint].T).as_rotvec()  # q_i = Q(θ, f') q_rest
+        f_local = (
+            view.forward
+            if joint == 0
+            else np.einsum("tji,j->ti", frames[:, joint - 1], view.forward)
+        )
+        assert np.cross(turn, f_local) == pytest.approx(np.zeros_like(turn), abs=1e-9), joint
+        assert np.any(np.abs(delta) > 0.1) or joint == 0
+    assert np.abs(joint_positions(worm, twisted) - joint_positions(worm, plain)).max() < 1e-12
+
+
+def test_a_space_time_curve_blends_its_cans_over_u(worm):
+    points, times = timed(winding(), lambda a: 900.0 + 0 * a)
+    curve_cans = (
+        TwistCan(s=0.0, angle=math.radians(10.0), u=0.2),
+        TwistCan(s=1.0, angle=math.radians(50.0), u=0.2),
+        TwistCan(s=0.5, angle=math.radians(-40.0), u=0.7),
+    )
+    stroke = curve_stroke(points, times, "Worm0", "Worm9", behaviour="path", twist=curve_cans)
+    plain = convert_sketch(sketch_of(dataclasses.replace(stroke, twist=())), worm)
+    result = convert_sketch(sketch_of(stroke), worm)
+    curve = line_curve(result.lines[0])
+    line = result.lines[0].line
+    at = np.array([curve.clip_time(0.2), curve.clip_time(0.7)])
+    profiles = np.stack(
+        [twist_profile(curve_cans[:2], line.s), twist_profile(curve_cans[2:], line.s)]
+    )
+    gamma = interpolate_hermite(at, profiles, result.clip.times)  # (T, G)
+    turns = turn_between(world_rotations(worm, plain.clip), world_rotations(worm, result.clip))
+    pos = joint_positions(worm, plain.clip)
+    for g in range(9):
+        axis = pos[:, g + 1] - pos[:, g]
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        assert turns[:, g] == pytest.approx(gamma[:, g, None] * axis, abs=1e-9)
+    # at the clip times of the cans' u the field is the cans' own profile
+    field = twist_field(result.lines[0], line.s, at)
+    assert field == pytest.approx(profiles, abs=1e-15)
+    assert field[1] == pytest.approx(np.full(10, math.radians(-40.0)), abs=1e-15)
+    assert abs(gamma).max() > 0.5
+
+
+def test_cans_must_fit_their_stroke(bent_rig):
+    skeleton, _, _, px = bent_rig
+    first, last = bent_keys(px, (TwistCan(s=0.5, angle=1.0, u=0.3),))
+    with pytest.raises(InputError) as err:
+        convert_sketch(sketch_of(first, last), skeleton)
+    assert str(err.value) == (
+        "stroke 'k1': twist can 0 (s 0.5) gives 'u', which only a space-time curve's cans "
+        "take; this stroke is a key line"
+    )
+    first, last = bent_keys(px, cans((0.5, 10.0), (0.5, 20.0)))
+    with pytest.raises(InputError) as err:
+        convert_sketch(sketch_of(first, last), skeleton)
+    assert str(err.value) == (
+        "stroke 'k1': twist can 1 is at s 0.5 like an earlier can of the stroke; give each "
+        "place one angle"
+    )
