@@ -48,7 +48,11 @@ def describe_strokes(
             entry.update(_classification(plan.classification))
         else:
             entry["kind"] = stroke.kind
-            if not plan.skipped:
+            if stroke.kind == "reference":
+                entry["note"] = "a reference: its body line's joints map to their closest points"
+                if plan.line is not None:
+                    entry["mapping"] = [_r(s) for s in plan.line.s]
+            elif not plan.skipped:
                 entry["note"] = "not classified: this kind is not animated by this version"
         if plan.line is not None:
             entry["body_line"] = plan.line.label

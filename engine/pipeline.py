@@ -42,6 +42,7 @@ from .sketch import (
     ORIENT_AS_DRAWN,
     REFERENCE,
     SPACE_TIME,
+    TWIST,
     BodyLineRef,
     Sketch,
     Stroke,
@@ -241,9 +242,13 @@ def _plan(
             if list_unsupported:
                 plans.append(StrokePlan(raw))
                 continue
+            # DESIGN.md's twist-can stroke: the cans are a list on the stroke they turn
+            hint = ""
+            if stroke.kind == TWIST:
+                hint = "; give twist cans as a 'twist' list on the key or space-time stroke"
             raise InputError(
                 f"kind {stroke.kind!r} is not supported by this version of sketchanim "
-                f"(supported: {', '.join(SUPPORTED_KINDS)})",
+                f"(supported: {', '.join(SUPPORTED_KINDS)}){hint}",
                 where=stroke.where,
             )
         stroke = dataclasses.replace(stroke, body_line=ref)
