@@ -37,6 +37,12 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "worm.glb",
         ["--sheet", "5x2", "--size", "320x240"],
     ),
+    # Twist cans (issue 12): the worm's head turns a quarter turn, then a third the other way.
+    "worm_twist_sheet.png": (
+        "worm_twist.json",
+        "worm.glb",
+        ["--sheet", "5x1", "--size", "360x360", "--frames", "0,0.5,1,1.5,2"],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",
