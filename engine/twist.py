@@ -11,15 +11,16 @@ has ``γ ≡ 0``; a curve's profiles sit at the clip times of their ``u``. The r
 twist field ``γ(s, t)`` of the dynamic line.
 
 The matcher applies it after its exact solve (:func:`twist_pose`): every joint a line
-rotates turns about its own solved bone by ``γ(s_i, t)`` relative to the untwisted solve,
-the bone's end joint staying where it is, and joints hanging off it inherit the turn
-(wings on a twisting spine, §5.4.1 "Secondary parts"). In local terms that is eq 5.12,
-``q̂_i = q_i Q(Δγ_i, x̄)`` with ``Δγ_i = γ(s_i) − γ(s_{i−1})``: the twist a bone inherits
-from its parent is carried about its own axis, exactly so where a bone is collinear with its
-parent's (the case of eq 5.12 verbatim); where it is not, the bone is re-solved in its
-twisted parent's frame so it keeps the direction the line gave it (a turn about ``f`` alone,
-as §5.4.1 solves, would swing it out of the action plane). So the line's joints stay exactly
-where the untwisted solve put them.
+with cans rotates turns about its own solved bone by ``γ(s_i, t)`` relative to the
+untwisted solve, the bone's end joint staying where it is, and joints off every line inherit
+the turn (wings on a twisting spine, §5.4.1 "Secondary parts"). In local terms that is
+eq 5.12, ``q̂_i = q_i Q(Δγ_i, x̄)`` with ``Δγ_i = γ(s_i) − γ(s_{i−1})`` about the bone's own
+axis ``x̄``, where ``q_i`` is the bone solved in its twisted parent's frame: on a chain
+collinear at rest (a worm, a tail, a neck) exactly §5.4.1's turn about the view direction;
+elsewhere the turn that keeps the direction the line gave the bone (a turn about ``f`` alone
+would swing it out of the action plane). Joints of lines without cans keep the frames the
+solve gave them, so a secondary line drawn on a twisting body still follows its strokes.
+So every line's joints stay exactly where the untwisted solve put them.
 
 Positive angles turn right-handed about the line's direction from ``from`` to ``to``.
 """
@@ -152,12 +153,15 @@ def twist_pose(
 
     Notes
     -----
-    Each group a line rotates turns about its bone ``d`` (from its joint to the joint the
-    line puts at the bone's end): its world rotation becomes ``R(γ, d) W``. An end group of
-    the line that no line rotates turns about the bone that reaches it. Every other joint
-    keeps its local rotation, so it inherits its parent's turn, and every joint of a
-    twisted line keeps its world position (its local translation re-expressed in its
-    turned parent's frame; the same translation where the joint lies on the parent's axis).
+    Each group a twisted line rotates turns about its bone ``d`` (from its joint to the
+    joint the line puts at the bone's end): its world rotation becomes ``R(γ, d) W``. An
+    end group of the line that no line rotates turns about the bone that reaches it. A joint
+    of a line without cans (or of a bone seen end-on) keeps the world rotation the solve
+    gave it, so a secondary line drawn on a twisting body still follows its strokes. Every
+    other joint keeps its local rotation, so it inherits its parent's turn; and every joint
+    of every line keeps its world position (its local translation re-expressed in its
+    turned parent's frame: the same translation where the joint lies on the parent's
+    axis, a new direction for an offset such as the hips' thighs).
     """
     active = [
         (index, line, gamma)
@@ -173,13 +177,14 @@ def twist_pose(
     linear = world[..., :3, :3]
     local_rot = quaternions_to_matrices(rotations)
 
-    turns: dict[int, FloatArray] = {}  # joint -> (T, 3, 3) world turn about its own bone
-    pinned: set[int] = set()
+    # joint -> its world turn (T, 3, 3) about its own bone; None: it keeps the world frame
+    # the solve gave it (a joint of a line without cans, or of a bone seen end-on)
+    turns: dict[int, FloatArray | None] = dict.fromkeys(claimed)
     for index, line, gamma in active:
-        pinned.update(line.joints)
         for g, axis in _twist_axes(line, positions, index, claimed).items():
             rotvec = axis * gamma[:, g, None]
             turns[line.groups[g][0]] = Rotation.from_rotvec(rotvec).as_matrix()
+    pinned = {j for line in lines for j in line.joints}  # every line keeps its geometry
 
     world_rot = np.empty((n_frames, skeleton.n_joints, 3, 3))  # untwisted, orthonormal
     delta: dict[int, FloatArray] = {}  # joint -> (T, 3, 3) turn of its world frame
@@ -192,7 +197,7 @@ def twist_pose(
         parent_delta = delta.get(p) if p >= 0 else None
         own = turns.get(j)
         if own is None and parent_delta is None:
-            continue
+            continue  # neither it nor anything above it turns
         if parent_delta is not None:
             if j in pinned:  # stays where the solve put it, in its parent's turned frame
                 offset = np.einsum("tji,tj->ti", parent_delta, positions[:, j] - new_pos[:, p])
@@ -201,12 +206,13 @@ def twist_pose(
                 new_pos[:, j] = new_pos[:, p] + np.einsum(
                     "tij,tj->ti", parent_delta, positions[:, j] - positions[:, p]
                 )
-        if own is None:
+        if j not in turns:
             assert parent_delta is not None
             delta[j] = parent_delta  # local rotation kept: the parent's turn is inherited
             continue
-        delta[j] = own
-        twisted = own @ world_rot[:, j]
+        if own is not None:
+            delta[j] = own  # else its world frame, and all below it, stay as solved
+        twisted = world_rot[:, j] if own is None else own @ world_rot[:, j]
         if p >= 0:
             parent = world_rot[:, p] if parent_delta is None else parent_delta @ world_rot[:, p]
             twisted = np.swapaxes(parent, -1, -2) @ twisted

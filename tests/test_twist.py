@@ -28,6 +28,7 @@ from sketchanim.engine.skeleton import world_matrices
 from sketchanim.engine.twist import TwistCan, key_twist_field, twist_profile
 from sketchanim.engine.view import framing_view
 from sketchanim.formats.gltf import read_character_gltf
+from sketchanim.formats.strokes_json import read_sketch_json
 
 
 def cans(*pairs, u=None):
@@ -184,16 +185,33 @@ def test_a_collinear_chain_takes_eq_5_12_as_the_thesis_solves_it(worm):
     assert np.abs(joint_positions(worm, twisted) - joint_positions(worm, plain)).max() < 1e-12
 
 
-def test_a_space_time_curve_blends_its_cans_over_u(worm):
+def winding_path():
     points, times = timed(winding(), lambda a: 900.0 + 0 * a)
+    return curve_stroke(points, times, "Worm0", "Worm9", behaviour="path")
+
+
+def bounce_roll_bounce():
+    """The fixture's bounce, roll and bounce in one stroke, in its own view."""
+    sketch = read_sketch_json(FIXTURES / "strokes" / "worm_bounce_roll_bounce.json")
+    return sketch.strokes[0], sketch.views
+
+
+@pytest.mark.parametrize("motion", ["path", "bounce-roll-bounce"])
+def test_a_space_time_curve_blends_its_cans_over_u(worm, motion):
+    if motion == "path":
+        stroke, views = winding_path(), {}
+    else:
+        stroke, views = bounce_roll_bounce()
     curve_cans = (
         TwistCan(s=0.0, angle=math.radians(10.0), u=0.2),
         TwistCan(s=1.0, angle=math.radians(50.0), u=0.2),
         TwistCan(s=0.5, angle=math.radians(-40.0), u=0.7),
     )
-    stroke = curve_stroke(points, times, "Worm0", "Worm9", behaviour="path", twist=curve_cans)
-    plain = convert_sketch(sketch_of(dataclasses.replace(stroke, twist=())), worm)
-    result = convert_sketch(sketch_of(stroke), worm)
+    plain = convert_sketch(sketch_of(stroke, views=views), worm)
+    result = convert_sketch(
+        sketch_of(dataclasses.replace(stroke, twist=curve_cans), views=views), worm
+    )
+    assert np.array_equal(plain.clip.times, result.clip.times)
     curve = line_curve(result.lines[0])
     line = result.lines[0].line
     at = np.array([curve.clip_time(0.2), curve.clip_time(0.7)])
@@ -203,8 +221,10 @@ def test_a_space_time_curve_blends_its_cans_over_u(worm):
     gamma = interpolate_hermite(at, profiles, result.clip.times)  # (T, G)
     turns = turn_between(world_rotations(worm, plain.clip), world_rotations(worm, result.clip))
     pos = joint_positions(worm, plain.clip)
-    for g in range(9):
-        axis = pos[:, g + 1] - pos[:, g]
+    assert np.abs(joint_positions(worm, result.clip) - pos).max() < 1e-12
+    for g in range(10):
+        a, b = (g, g + 1) if g < 9 else (8, 9)
+        axis = pos[:, b] - pos[:, a]
         axis /= np.linalg.norm(axis, axis=1, keepdims=True)
         assert turns[:, g] == pytest.approx(gamma[:, g, None] * axis, abs=1e-9)
     # at the clip times of the cans' u the field is the cans' own profile
@@ -230,3 +250,35 @@ def test_cans_must_fit_their_stroke(bent_rig):
         "stroke 'k1': twist can 1 is at s 0.5 like an earlier can of the stroke; give each "
         "place one angle"
     )
+
+
+def test_other_lines_keep_their_strokes_and_joints_off_lines_inherit():
+    """The humanoid's three lines; cans on the primary Head-to-LeftFoot line only. Every
+    line's joints stay where the untwisted solve put them (the secondary leg and arms lines
+    still follow their strokes, the thigh offset from the hips stays), and the toes, off
+    every line, turn with the foot they hang from."""
+    sketch = read_sketch_json(FIXTURES / "strokes" / "humanoid_keys.json")
+    skeleton = read_character_gltf(FIXTURES / "characters" / "humanoid.glb").skeleton
+    plain = convert_sketch(sketch, skeleton)
+    spread = cans((0.0, 0.0), (0.5, 60.0), (1.0, -30.0))
+    strokes = tuple(
+        dataclasses.replace(s, twist=spread) if s.id.startswith("left") else s
+        for s in sketch.strokes
+    )
+    twisted = convert_sketch(dataclasses.replace(sketch, strokes=strokes), skeleton)
+    assert [p.line.label for p in twisted.lines][0] == "mixamorig:Head:mixamorig:LeftFoot"
+    pos0, pos1 = joint_positions(skeleton, plain.clip), joint_positions(skeleton, twisted.clip)
+    on_lines = sorted({j for p in plain.lines for j in p.line.joints})
+    assert np.abs(pos1[:, on_lines] - pos0[:, on_lines]).max() < 1e-12
+    frames0, frames1 = (
+        world_rotations(skeleton, plain.clip),
+        world_rotations(skeleton, twisted.clip),
+    )
+    for name in ("mixamorig:RightUpLeg", "mixamorig:RightLeg", "mixamorig:LeftArm"):
+        j = skeleton.index(name)
+        assert frames1[:, j] == pytest.approx(frames0[:, j], abs=1e-12), name
+    foot, toe = skeleton.index("mixamorig:LeftFoot"), skeleton.index("mixamorig:LeftToeBase")
+    turns = turn_between(frames0, frames1)
+    assert turns[:, toe] == pytest.approx(turns[:, foot], abs=1e-12)
+    assert np.linalg.norm(turns[:, foot], axis=1).max() == pytest.approx(math.radians(30.0))
+    assert np.array_equal(twisted.clip.rotations[:, toe], plain.clip.rotations[:, toe])
