@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import FIXTURES
@@ -163,3 +165,25 @@ def test_classify_lists_a_reference_on_its_line(worm):
     assert plans[0].line.label == "Worm0:Worm9"
     plans, _ = classify_strokes(sketch_of(reference_stroke(px), key))
     assert plans[0].classification is None and plans[0].line is None
+
+
+def test_classify_shows_the_mapping_a_reference_gives(tmp_path, worm):
+    from sketchanim.cli.classify import describe_strokes
+
+    skeleton, _, _, px = worm
+    reference, expected = uneven_through(px, [0, 0, 40.0, 0, 0, 0, 90.0, 0, 0])
+    doc = {
+        "format": "sketchanim.strokes",
+        "version": 1,
+        "strokes": [
+            {"id": "k", "kind": "key", "key_time": 0, "body_line": "Worm0:Worm9",
+             "points": [[x, y, 0.1 * i] for i, (x, y) in enumerate(px.tolist())]},
+            {"id": "ref", "kind": "reference", "body_line": "Worm0:Worm9",
+             "points": [[x, y, 1 + 0.1 * i] for i, (x, y) in enumerate(reference.tolist())]},
+        ],
+    }  # fmt: skip
+    path = tmp_path / "ref.json"
+    path.write_text(json.dumps(doc))
+    entry = describe_strokes(path, character=FIXTURES / "characters" / "worm.glb")["strokes"][1]
+    assert entry["kind"] == "reference" and entry["body_line"] == "Worm0:Worm9"
+    assert entry["mapping"] == pytest.approx(expected, abs=1e-4)
