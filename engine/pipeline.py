@@ -581,8 +581,8 @@ def refinement_times(
     lines: Sequence[PlannedLine], dynamic: Sequence[DynamicLine], times: FloatArray
 ) -> FloatArray:
     """Times to add within the steps of ``times`` where a body line's segment (between its
-    joint groups) turns more than :data:`REFINE_TURN_DEG`: each such step split evenly into
-    as many parts as its turn needs."""
+    joint groups) turns more than :data:`REFINE_TURN_DEG`, on the canvas or about itself
+    (its twist): each such step split evenly into as many parts as its turn needs."""
     if len(times) < 2:
         return np.zeros(0)
     worst = np.zeros(len(times) - 1)
@@ -596,6 +596,9 @@ def refinement_times(
         seen = length > SHORT_SEGMENT_FRACTION * max(planned.line.projected_length, TINY)
         turn = np.where(seen[1:] & seen[:-1], turn, 0.0)
         worst = np.maximum(worst, np.degrees(turn.max(axis=1, initial=0.0)))
+        # a bone turning about itself (twist cans) turns as much
+        twist = np.abs(np.diff(line.twist[:, joint_samples(planned.line, line.s)], axis=0))
+        worst = np.maximum(worst, np.degrees(twist.max(axis=1, initial=0.0)))
     parts = np.minimum(np.ceil(worst / REFINE_TURN_DEG), MAX_REFINE).astype(np.int64)
     extra = [
         times[k] + (times[k + 1] - times[k]) * np.arange(1, n) / n

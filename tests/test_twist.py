@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 from conftest import FIXTURES
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from support import (
     bend_polyline,
@@ -282,3 +284,51 @@ def test_other_lines_keep_their_strokes_and_joints_off_lines_inherit():
     assert turns[:, toe] == pytest.approx(turns[:, foot], abs=1e-12)
     assert np.linalg.norm(turns[:, foot], axis=1).max() == pytest.approx(math.radians(30.0))
     assert np.array_equal(twisted.clip.rotations[:, toe], plain.clip.rotations[:, toe])
+
+
+def test_a_fast_twist_is_sampled_finely_enough_to_play_the_right_way(bent_rig):
+    """Three turns of the head in a third of a second: samples are added so no bone turns
+    about itself more than 45° from one to the next (a player interpolating the rotations
+    would otherwise take the short way round, backwards)."""
+    skeleton, _, line, px = bent_rig
+    first = key_stroke("k0", bend_polyline(px, curl=0.6), 0.0, start="A", end="E")
+    last = key_stroke("k1", bend_polyline(px, curl=0.6), 1 / 3, start="A", end="E")
+    last = dataclasses.replace(last, twist=cans((0.0, 0.0), (1.0, 1080.0)))
+    plain = convert_sketch(sketch_of(first, dataclasses.replace(last, twist=())), skeleton)
+    result = convert_sketch(sketch_of(first, last), skeleton)
+    assert len(plain.clip.times) == 11 and len(result.clip.times) > 11
+    gamma = key_twist_field(np.array([0.0, 1 / 3]), [(), last.twist], line.s, result.clip.times)
+    assert np.degrees(np.abs(np.diff(gamma, axis=0))).max() <= 45.0
+    assert np.degrees(gamma[-1, -1]) == pytest.approx(1080.0)
+
+
+@settings(
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(
+        st.tuples(st.floats(0.0, 1.0), st.floats(-720.0, 720.0)),
+        min_size=1,
+        max_size=5,
+        unique_by=lambda can: can[0],
+    )
+)
+def test_any_cans_turn_each_bone_by_gamma_and_move_no_joint_of_the_line(bent_rig, drawn):
+    skeleton, _, line, px = bent_rig
+    twist = cans(*drawn)
+    plain = convert_sketch(sketch_of(*bent_keys(px, ())), skeleton).clip
+    result = convert_sketch(sketch_of(*bent_keys(px, twist)), skeleton).clip
+    assert np.array_equal(plain.times, result.times)  # at most 36° a frame: none added
+    pos0, pos1 = joint_positions(skeleton, plain), joint_positions(skeleton, result)
+    assert np.abs(pos1[:, :5] - pos0[:, :5]).max() < 1e-9
+    gamma = key_twist_field(np.array([0.0, 1.0]), [(), twist], line.s, plain.times)
+    turns = turn_between(world_rotations(skeleton, plain), world_rotations(skeleton, result))
+    for joint in range(5):
+        a, b = (joint, joint + 1) if joint < 4 else (3, 4)
+        axis = pos0[:, b] - pos0[:, a]
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        # a rotation vector is the turn modulo whole turns
+        wrapped = (gamma[:, joint] + np.pi) % (2 * np.pi) - np.pi
+        got = np.einsum("ti,ti->t", turns[:, joint], axis)
+        assert np.abs(np.sin((got - wrapped) / 2)).max() < 1e-9
+        assert np.linalg.norm(turns[:, joint] - got[:, None] * axis, axis=1).max() < 1e-9
