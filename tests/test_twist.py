@@ -332,3 +332,18 @@ def test_any_cans_turn_each_bone_by_gamma_and_move_no_joint_of_the_line(bent_rig
         got = np.einsum("ti,ti->t", turns[:, joint], axis)
         assert np.abs(np.sin((got - wrapped) / 2)).max() < 1e-9
         assert np.linalg.norm(turns[:, joint] - got[:, None] * axis, axis=1).max() < 1e-9
+
+
+def test_a_twist_stroke_is_pointed_to_the_twist_list(bent_rig):
+    """DESIGN.md's separate twist-can stroke is not read: the cans are a list on the stroke
+    they turn (issue 12)."""
+    skeleton, _, _, px = bent_rig
+    first, last = bent_keys(px, ())
+    can = dataclasses.replace(first, id="can", kind="twist", key_time=None, where="")
+    with pytest.raises(InputError) as err:
+        convert_sketch(sketch_of(first, last, can), skeleton)
+    assert str(err.value) == (
+        "stroke 'can': kind 'twist' is not supported by this version of sketchanim "
+        "(supported: key, space-time, auto, reference); give twist cans as a 'twist' list "
+        "on the key or space-time stroke"
+    )
