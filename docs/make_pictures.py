@@ -50,6 +50,12 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
             ",".join(f"{1.0 + k * 0.75 / 8:g}" for k in range(8)),
         ],
     ),
+    # Twist cans (issue 12): the worm's head turns a quarter turn, then a third the other way.
+    "worm_twist_sheet.png": (
+        "worm_twist.json",
+        "worm.glb",
+        ["--sheet", "5x1", "--size", "360x360", "--frames", "0,0.5,1,1.5,2"],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",

@@ -35,14 +35,17 @@ from .looping import interpolate_looped_key_lines, loop_period
 from .matcher import LineTargets, MatchedPose, match_skeleton
 from .options import DEFAULT_FPS, ConvertOptions
 from .overdrawn_keys import OverdrawnKey, blend_overdrawn_keys, plan_overdrawn_keys
+from .reference_mapping import reference_mapping
 from .skeleton import Skeleton, forward_kinematics
 from .sketch import (
     AUTO,
     KEY,
     KINDS,
     ORIENT_AS_DRAWN,
+    REFERENCE,
     SPACE_TIME,
     SPEED_UNIFORM,
+    TWIST,
     WAVE,
     BodyLineRef,
     Sketch,
@@ -60,13 +63,14 @@ from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, GRID_ROUNDING, SAME_KEY_TIME, STRETCH_WARNING, TINY
 from .transforms import quaternions_to_matrices
+from .twist import check_cans, curve_twist_field, key_twist_field
 from .view import BUILTIN_VIEWS, View, framing_view
 from .wave import WaveLayer, apply_waves, plan_wave, rest_motion, sub_line_span
 
 FloatArray = NDArray[np.float64]
 
 #: Kinds of stroke this version turns into motion.
-SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO, WAVE)
+SUPPORTED_KINDS = (KEY, SPACE_TIME, AUTO, WAVE, REFERENCE)
 
 
 @dataclass(frozen=True)
@@ -263,20 +267,25 @@ def _plan(
             if list_unsupported:
                 plans.append(StrokePlan(raw))
                 continue
+            # DESIGN.md's twist-can stroke: the cans are a list on the stroke they turn
+            hint = ""
+            if stroke.kind == TWIST:
+                hint = "; give twist cans as a 'twist' list on the key or space-time stroke"
             raise InputError(
                 f"kind {stroke.kind!r} is not supported by this version of sketchanim "
-                f"(supported: {', '.join(SUPPORTED_KINDS)})",
+                f"(supported: {', '.join(SUPPORTED_KINDS)}){hint}",
                 where=stroke.where,
             )
         stroke = dataclasses.replace(stroke, body_line=ref)
         raw = dataclasses.replace(raw, body_line=ref)
         used = raw if stroke.kind != KEY else stroke
         if skeleton is None or rest is None:
-            if stroke.kind == WAVE:  # a layer, not a key or a curve
+            if stroke.kind in (WAVE, REFERENCE):  # layers, not keys or curves
                 plans.append(StrokePlan(raw))
                 continue
             classified = classify_stroke(used)
             warnings.extend(classified.warnings)
+            check_cans(stroke.twist, on_curve=classified.kind == SPACE_TIME, where=stroke.where)
             if stroke.kind != KEY:  # a key may take its time from a curve (unknown here)
                 _check_key_time(stroke, classified)
             plans.append(StrokePlan(raw, classified))
@@ -324,8 +333,19 @@ def _plan(
                 why,
             )
             continue
+        if stroke.kind == REFERENCE:  # eq 3.4: the line's mapping, for all its strokes
+            if draft.reference is not None:
+                raise InputError(
+                    f"body line {line.label} already has the reference {draft.reference}",
+                    where=stroke.where,
+                )
+            draft.reference = stroke.where
+            draft.line = reference_mapping(line, stroke, views[view_name], rest, skeleton.names)
+            plans.append(StrokePlan(raw, None, draft.line))
+            continue
         classified = classify_stroke(used, body_length_px=line.projected_length or None)
         warnings.extend(classified.warnings)
+        check_cans(stroke.twist, on_curve=classified.kind == SPACE_TIME, where=stroke.where)
         if classified.kind == SPACE_TIME:
             other = draft.curve.stroke if draft.curve is not None else draft.keyframes_only
             if other is not None:
@@ -471,6 +491,7 @@ class _LineDraft:
     # over-sketch a curve (an 'auto' stroke on a line taken by default)
     plan_index: list[int] = field(default_factory=list)
     keyframes_only: Stroke | None = None
+    reference: str | None = None  # where the line's reference stroke is, once read
 
 
 @dataclass(frozen=True)
@@ -726,8 +747,20 @@ def build_dynamic_lines(
                 )
         # §5.3.2: angles added, lengths (held above) and the anchor kept
         points = apply_waves(points, planned.waves, s, times, anchor)
-        out.append(DynamicLine(s=s, points=points, twist=np.zeros(points.shape[:2])))
+        out.append(DynamicLine(s=s, points=points, twist=twist_field(planned, s, times)))
     return out
+
+
+def twist_field(planned: PlannedLine, s: FloatArray, times: FloatArray) -> FloatArray:
+    """The twist field ``γ(s, t)`` ``(T, S)`` of a line's twist cans
+    (:mod:`sketchanim.engine.twist`): its keys' cans, or its space-time curve's."""
+    if planned.curve is not None:
+        curve = line_curve(planned)
+        return curve_twist_field(
+            planned.curve.stroke.twist, lambda u: float(curve.clip_time(u)), s, times
+        )
+    key_times = np.array([_key_time(k) for k in planned.keys])
+    return key_twist_field(key_times, [k.twist for k in planned.keys], s, times)
 
 
 #: No body-line segment turns more than this between two output samples: where a frame
@@ -746,8 +779,8 @@ def refinement_times(
     lines: Sequence[PlannedLine], dynamic: Sequence[DynamicLine], times: FloatArray
 ) -> FloatArray:
     """Times to add within the steps of ``times`` where a body line's segment (between its
-    joint groups) turns more than :data:`REFINE_TURN_DEG`: each such step split evenly into
-    as many parts as its turn needs."""
+    joint groups) turns more than :data:`REFINE_TURN_DEG`, on the canvas or about itself
+    (its twist): each such step split evenly into as many parts as its turn needs."""
     if len(times) < 2:
         return np.zeros(0)
     worst = np.zeros(len(times) - 1)
@@ -761,6 +794,9 @@ def refinement_times(
         seen = length > SHORT_SEGMENT_FRACTION * max(planned.line.projected_length, TINY)
         turn = np.where(seen[1:] & seen[:-1], turn, 0.0)
         worst = np.maximum(worst, np.degrees(turn.max(axis=1, initial=0.0)))
+        # a bone turning about itself (twist cans) turns as much
+        twist = np.abs(np.diff(line.twist[:, joint_samples(planned.line, line.s)], axis=0))
+        worst = np.maximum(worst, np.degrees(twist.max(axis=1, initial=0.0)))
     parts = np.minimum(np.ceil(worst / REFINE_TURN_DEG), MAX_REFINE).astype(np.int64)
     extra = [
         times[k] + (times[k + 1] - times[k]) * np.arange(1, n) / n
@@ -872,7 +908,12 @@ def convert_sketch(
             hop_plans=hop_plans,
         )
     targets = [
-        LineTargets(line=p.line, view=p.view, points=d.at(p.line.s))
+        LineTargets(
+            line=p.line,
+            view=p.view,
+            points=d.at(p.line.s),
+            twist=d.twist[:, joint_samples(p.line, d.s)] if np.any(d.twist) else None,
+        )
         for p, d in zip(lines, dynamic, strict=True)
     ]
     pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)

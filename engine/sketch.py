@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .twist import TwistCan
 from .view import View
 
 FloatArray = NDArray[np.float64]
@@ -108,6 +109,9 @@ class Stroke:
         The keys of its body line repeat over the whole clip (:mod:`~sketchanim.engine.looping`).
     loop_period : float or None
         Seconds one repeat lasts (None: the keys' span and one mean key spacing).
+    twist : tuple of TwistCan
+        Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
+        empty for none.
     where : str
         Where the stroke is in its file, for messages (``stroke 'k1' (strokes[0])``).
     sample_where : callable (int -> str) or None
@@ -143,6 +147,7 @@ class Stroke:
     loop: bool = False
     loop_period: float | None = None
     # end of the §5.3.1 fields
+    twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)
 

@@ -49,6 +49,7 @@ STROKE_KEYS = {
     # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
     "gain", "speed",
     "loop",  # §5.3.1
+    "twist",  # twist cans, a list (stroke_fields.twist_cans)
 }  # fmt: skip
 
 

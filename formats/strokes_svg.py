@@ -81,6 +81,7 @@ ATTRIBUTES = (
     # wave curves and the space-time parameterisation (§5.3.2, §5.2.2)
     "data-period", "data-gain", "data-speed",
     "data-influence", "data-loop",  # §5.3.1: over-sketched keys, looping key lines
+    "data-twist",  # twist cans: "s angle; …" on a key, "s u angle; …" on a space-time curve
 )  # fmt: skip
 #: The arc-length spacing (canvas pixels) curve segments are sampled at.
 SAMPLE_SPACING_PX = 2.0
