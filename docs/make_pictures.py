@@ -81,11 +81,22 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "dragon.glb",
         ["--sheet", "5x2", "--size", "320x240"],
     ),
+    # Every refinement at once: path, looping wings, tail wave and twist (issue 12).
+    "dragon_layered_sheet.png": (
+        "dragon_layered.json",
+        "dragon.glb",
+        ["--sheet", "5x2", "--size", "320x240"],
+    ),
 }
 
 #: Pictures drawn without the strokes, from another camera: name -> (stroke file,
 #: character, render options).
 PICTURES_FROM_ELSEWHERE: dict[str, tuple[str, str, list[str]]] = {
+    "dragon_layered_front_sheet.png": (
+        "dragon_layered.json",
+        "dragon.glb",
+        ["--view", "front", "--sheet", "5x2", "--size", "320x240"],
+    ),
     "dragon_loop_front_sheet.png": (
         "dragon_loop.json",
         "dragon.glb",
