@@ -11,6 +11,7 @@ from support import bend_polyline, joint_positions, key_stroke, rest_line_pixels
 
 from sketchanim.engine.body_line import plan_body_line
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import classify_strokes, convert_sketch, plan_lines
 from sketchanim.engine.reference_mapping import closest_parameters
 from sketchanim.engine.sketch import BodyLineRef, Stroke
@@ -187,3 +188,39 @@ def test_classify_shows_the_mapping_a_reference_gives(tmp_path, worm):
     entry = describe_strokes(path, character=FIXTURES / "characters" / "worm.glb")["strokes"][1]
     assert entry["kind"] == "reference" and entry["body_line"] == "Worm0:Worm9"
     assert entry["mapping"] == pytest.approx(expected, abs=1e-4)
+
+
+def test_a_reference_maps_the_joints_of_a_space_time_path_too(worm):
+    """A path's moving line is read at the reference's parameters as a key's is: in every
+    frame the matched joints lie on the line at the parameters the reference gives."""
+    from sketchanim.engine.pipeline import build_dynamic_lines, resolve_views
+
+    skeleton, view, line, px = worm
+    reference, expected = uneven_through(px, [0, 30.0, 0, 0, 60.0, 0, 0, 25.0, 0])
+    x = np.linspace(100.0, 900.0, 400)
+    track = np.stack([x, 500.0 + 60.0 * np.sin(x / 90.0)], axis=1)
+    path = Stroke(
+        id="glide",
+        kind="space-time",
+        points=track,
+        times=np.linspace(0.0, 2.0, len(track)),
+        body_line=BodyLineRef(from_joint="Worm9", to_joint="Worm0"),  # the other way round
+    )
+    for reference_first in (True, False):
+        strokes = (reference_stroke(reference), path)
+        sketch = sketch_of(*(strokes if reference_first else strokes[::-1]), views={"front": view})
+        views, default = resolve_views(sketch, skeleton)
+        lines, _ = plan_lines(sketch, sketch.strokes, skeleton, views, default)
+        planned = lines[0].line
+        # The line runs as its first stroke names it; the reference's parameters with it.
+        assert planned.joints[0] == (0 if reference_first else 9)
+        along = expected if reference_first else 1.0 - expected[::-1]
+        assert planned.s == pytest.approx(along, abs=1e-12)
+        result = convert_sketch(sketch, skeleton, ConvertOptions(stretch_limits=None))
+        clip = result.clip
+        frames = [5, len(clip.times) // 2, len(clip.times) - 5]
+        moving = build_dynamic_lines(lines, clip.times[frames], line_samples=64)[0]
+        targets = moving.at(lines[0].line.s)
+        tops = [g[0] for g in planned.groups]
+        got = view.project(joint_positions(skeleton, clip)[frames][:, tops])
+        assert got == pytest.approx(targets, abs=1e-6)

@@ -66,7 +66,16 @@ def line_at(doc: dict, skeleton, time: float) -> np.ndarray:
     return build_dynamic_lines(lines, np.array([time]), line_samples=64)[0].at(lines[0].line.s)[0]
 
 
-def with_key(doc: dict, skeleton, time: float, *, curl: float = -1.5, **fields) -> dict:
+def with_key(
+    doc: dict,
+    skeleton,
+    time: float,
+    *,
+    curl: float = -1.5,
+    body_line: dict = BASE_TO_TIP,
+    view: str = "side",
+    **fields,
+) -> dict:
     """``doc`` with a key over-sketched on its curve: the line at ``time`` bent by ``curl``
     radians along it, drawn from its ``from`` end (where the body is at that moment)."""
     line = line_at(doc, skeleton, time)
@@ -84,8 +93,8 @@ def with_key(doc: dict, skeleton, time: float, *, curl: float = -1.5, **fields) 
         {
             "id": f"key{len(doc['strokes'])}",
             "kind": "key",
-            "body_line": BASE_TO_TIP,
-            "view": "side",
+            "body_line": body_line,
+            "view": view,
             "points": rows,
             **fields,
         }  # fmt: skip
@@ -161,6 +170,35 @@ def test_outside_its_influence_interval_the_motion_is_the_curves(lamp):
     t_inside = plain.clip.times[inside]
     ia = np.searchsorted(result.clip.times, t_inside)
     assert np.max(np.abs(result.clip.translations[ia] - plain.clip.translations[inside])) > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("name", "rig", "body_line", "view", "behaviour"),
+    [
+        ("dragon_path.json", "dragon.glb", {"from": "HeadTip", "to": "Tail7"}, "side", "path"),
+        ("worm_roll.json", "worm.glb", {"from": "Worm0", "to": "Worm9"}, "wide", "roll"),
+    ],
+)
+def test_a_key_over_a_path_or_a_roll_is_exact_and_the_curve_holds_outside(
+    name, rig, body_line, view, behaviour
+):
+    skeleton = read_character_gltf(CHARACTERS / rig).skeleton
+    doc = json.loads((STROKES / name).read_text())
+    plain = converted(doc, skeleton)
+    assert plain.lines[0].curve.hops[0].behaviour == behaviour
+    middle = 0.5 * (plain.clip.times[0] + plain.clip.times[-1])
+    # A roll loops back over its own track: its time is given, a path's is found.
+    given = {"key_time": round(middle, 3)} if behaviour == "roll" else {}
+    keyed = with_key(doc, skeleton, middle, body_line=body_line, view=view, influence=0.3, **given)
+    result = converted(keyed, skeleton)
+    (key,) = result.lines[0].overdrawn
+    assert key.found == (behaviour != "roll")
+    if not key.found:
+        assert key.time == round(middle, 3)
+    assert exact(key_errors(result, skeleton, key))
+    lo, hi = key.interval
+    assert (lo, hi) == pytest.approx((key.time - 0.3, key.time + 0.3))
+    assert same_motion_outside(result, plain, lo, hi) > 20
 
 
 def test_an_explicit_key_time_overrides_the_curve(lamp):
