@@ -32,6 +32,7 @@ import contextlib
 import errno
 import os
 import re
+import secrets
 import shutil
 import signal
 import stat
@@ -243,13 +244,14 @@ def _temporary_sibling(destination: _Destination, where: str, *, suffix: str) ->
     (an error, KeyboardInterrupt, the CLI's SIGTERM exception)."""
     target = destination.path
     with _signals_held():
+        # Named before it exists, so the finally removes it whenever an exception comes:
+        # the signals are held back only in this thread, and a signal another thread
+        # takes (numpy's, usd-core's) runs its Python handler here between any two
+        # bytecodes, even right after the file is made.
+        made: list[Path] = []
         try:
-            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
-            os.close(fd)
-        except OSError as err:
-            raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
-        tmp = Path(name)
-        try:
+            _make_sibling(target, suffix, made, where)
+            tmp = made[-1]
             with _signals_released():
                 yield tmp
             _give_permissions(tmp, destination.existing)
@@ -257,8 +259,27 @@ def _temporary_sibling(destination: _Destination, where: str, *, suffix: str) ->
         except OSError as err:
             raise OutputError(_write_failure(err, target.parent), file=where) from None
         finally:
-            with contextlib.suppress(FileNotFoundError, NotADirectoryError):
-                os.unlink(tmp)
+            for path in made:
+                with contextlib.suppress(FileNotFoundError, NotADirectoryError):
+                    os.unlink(path)
+
+
+def _make_sibling(target: Path, suffix: str, made: list[Path], where: str) -> None:
+    """Create an empty hidden file ``.<name>.<8 random characters><suffix>`` beside
+    ``target`` (mode 0600, as ``tempfile.mkstemp`` makes it), its path appended to
+    ``made`` before it is created and taken out again if it is not."""
+    for _ in range(_NAME_ATTEMPTS):
+        candidate = target.parent / f".{target.name}.{secrets.token_hex(4)}{suffix}"
+        made.append(candidate)
+        try:
+            os.close(os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+            return
+        except FileExistsError:
+            made.pop()  # another file's name: not ours to remove
+        except OSError as err:
+            made.pop()
+            raise OutputError(f"cannot write output: {err.strerror}", file=where) from None
+    raise OutputError("cannot write output: no free temporary file name", file=where)
 
 
 def _write_failure(err: OSError, folder: Path) -> str:
@@ -302,7 +323,9 @@ def _signals_released() -> Iterator[None]:
         mask(signal.SIG_BLOCK, _HELD)
 
 
-#: The random part of a temporary sibling's name (``tempfile.mkstemp``'s: 8 characters).
+#: How many random names :func:`_make_sibling` tries before it gives up.
+_NAME_ATTEMPTS = 100
+#: The random part of a temporary sibling's name (8 characters, as ``tempfile.mkstemp``'s).
 _RANDOM = r"[a-z0-9_]{8}"
 
 

@@ -193,14 +193,41 @@ def test_a_target_that_refuses_the_write_is_exit_4(fmt, where, code, tmp_path, m
     def refuse(*args, **kwargs):
         raise OSError(code, os.strerror(code))
 
+    real_open = os.open
+
+    def refuse_creating(path, flags, *args, **kwargs):  # the temporary file's O_EXCL open
+        if flags & os.O_EXCL:
+            refuse()
+        return real_open(path, flags, *args, **kwargs)
+
     if where == "renaming it":
         monkeypatch.setattr(files_module.os, "replace", refuse)
     else:
-        monkeypatch.setattr(files_module.tempfile, "mkstemp", refuse)
+        monkeypatch.setattr(files_module.os, "open", refuse_creating)
     out = tmp_path / f"out.{fmt}"
     out.write_bytes(b"old")
     result = run_cli("convert", KEYS, "-c", HUMANOID, "-o", out)
     assert_refused(result, 4, f"{out}: cannot write output: {os.strerror(code)}")
+    assert listing(tmp_path) == [out.name] and out.read_bytes() == b"old"
+
+
+def test_an_interruption_right_after_the_temporary_file_is_made_removes_it(tmp_path, monkeypatch):
+    """A signal another thread takes runs its Python handler in the main thread between
+    any two bytecodes, past pthread_sigmask: here the KeyboardInterrupt comes the moment
+    the temporary file exists (before its writer has even been told its name). The file
+    is removed and the old output is left as it was."""
+    real_close = os.close
+
+    def close_then_interrupt(fd):
+        real_close(fd)
+        if any(p.name.endswith(".part") for p in tmp_path.iterdir()):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(files_module.os, "close", close_then_interrupt)
+    out = tmp_path / "out.bvh"
+    out.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt):
+        files_module.write_atomically(out, b"new")
     assert listing(tmp_path) == [out.name] and out.read_bytes() == b"old"
 
 
