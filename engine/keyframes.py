@@ -84,12 +84,22 @@ def interpolate_key_lines(
     Lengths are interpolated too (and clipped at zero where a spline would overshoot), so a
     segment of equal length in two keys keeps that length in between.
     """
-    angles, lengths, origins = decompose_polar(key_points)
+    theta, length, origin, _ = interpolate_polar(key_times, key_points, times, root=0)
+    return reconstruct_polar(theta, length, origin)
+
+
+def interpolate_polar(
+    key_times: FloatArray, key_points: FloatArray, times: FloatArray, *, root: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The polar form of the interpolated lines (eq 5.3): segment angles ``(T, S−1)``,
+    lengths ``(T, S−1)`` (clipped at zero) and the point ``root`` of the line ``(T, 2)``,
+    each a Catmull-Rom Hermite spline through the keys'; and the keys' own angles
+    ``(M, S−1)``, their windings aligned."""
+    angles, lengths, _ = decompose_polar(key_points)
     angles = align_windings(angles)
     n_seg = angles.shape[1]
-    stacked = np.concatenate([angles, lengths, origins], axis=1)
+    stacked = np.concatenate([angles, lengths, key_points[:, root, :]], axis=1)
     values = interpolate_hermite(key_times, stacked, times)
     theta = values[:, :n_seg]
     length = np.maximum(values[:, n_seg : 2 * n_seg], 0.0)
-    origin = values[:, 2 * n_seg :]
-    return reconstruct_polar(theta, length, origin)
+    return theta, length, values[:, 2 * n_seg :], angles

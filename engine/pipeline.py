@@ -26,6 +26,7 @@ from .body_line import (
 from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
 from .dynamic_line import DynamicLine
+from .elastic import elastic_settings, interpolate_elastic_key_lines
 from .errors import InputError
 from .facing import front_end, looks_along_up, turned_around, yawed_strokes
 from .hop_motion import HopMotion, plan_hop_motion
@@ -724,7 +725,19 @@ def build_dynamic_lines(
             key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
             key_times = np.array([_key_time(k) for k in planned.keys])
             period = loop_period(planned.keys, key_times)
-            if period is None:
+            elastic = elastic_settings(planned.keys)
+            if elastic is not None:  # §4.2: the line as a simulated elastic chain
+                if period is not None:
+                    raise InputError(
+                        "a looping body line cannot be elastic (its keys repeat; the "
+                        "chain's momentum would not)",
+                        where=planned.keys[0].where,
+                    )
+                stiffness, damping = elastic
+                points = interpolate_elastic_key_lines(
+                    key_times, key_points, times, stiffness=stiffness, damping=damping
+                )
+            elif period is None:
                 points = interpolate_key_lines(key_times, key_points, times)
             else:  # the keys repeat over the whole clip (§5.3.1)
                 points = interpolate_looped_key_lines(key_times, key_points, times, period)

@@ -30,6 +30,11 @@ ORIENT_AS_DRAWN = "as-drawn"
 SPEED_AS_DRAWN = "as-drawn"
 SPEED_UNIFORM = "uniform"
 SPEEDS = (SPEED_AS_DRAWN, SPEED_UNIFORM)
+# How a body line moves between its key strokes: polar Hermite interpolation (eq 5.3) or
+# the elastic chain of §4.2.
+INTERPOLATION_POLAR = "polar"
+INTERPOLATION_ELASTIC = "elastic"
+INTERPOLATIONS = (INTERPOLATION_POLAR, INTERPOLATION_ELASTIC)
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,13 @@ class Stroke:
         The keys of its body line repeat over the whole clip (:mod:`~sketchanim.engine.looping`).
     loop_period : float or None
         Seconds one repeat lasts (None: the keys' span and one mean key spacing).
+    interpolation : ``"polar"``, ``"elastic"`` or None
+        How a ``key`` stroke's body line moves between its keys: polar Hermite
+        interpolation (eq 5.3) or the elastic chain of §4.2
+        (:mod:`~sketchanim.engine.elastic`); None: polar, unless the run says otherwise.
+    stiffness, damping : float or None
+        The elastic chain's spring (1/s²) and damper (1/s); None: the defaults of
+        :mod:`~sketchanim.engine.elastic`.
     twist : tuple of TwistCan
         Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
         empty for none.
@@ -147,6 +159,10 @@ class Stroke:
     loop: bool = False
     loop_period: float | None = None
     # end of the §5.3.1 fields
+    # elastic key lines (§4.2)
+    interpolation: str | None = None
+    stiffness: float | None = None
+    damping: float | None = None
     twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)

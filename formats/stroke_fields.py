@@ -22,6 +22,7 @@ from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 from sketchanim.engine.sketch import (
     AUTO,
+    INTERPOLATIONS,
     KEY,
     KINDS,
     ORIENT_AS_DRAWN,
@@ -63,11 +64,20 @@ FIELDS = (
     "period", "gain", "speed",
     "loop",  # §5.3.1: looping key lines
     "twist",  # twist cans (§4.3.1, §5.3.3): a list in JSON, "s angle; s u angle" in SVG
+    "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
 )  # fmt: skip
 
 #: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
 #: by it, and a hundred times a drawn wave is already a line wound round many turns.
 MAX_GAIN = 100.0
+
+#: The stiffest spring (1/s²) an elastic line may ask for: a natural frequency of 1000
+#: rad/s, which the fixed-step simulation integrates in sub-steps (a few hundred a frame
+#: at most); far stiffer than any visible swing.
+MAX_STIFFNESS = 1e6
+#: The strongest damper (1/s): ten thousand times the line's velocity, a line that
+#: creeps toward its keys; beyond it the simulation's steps gain nothing visible.
+MAX_DAMPING = 1e4
 
 #: Where a field is in the file, for messages: called with the field's JSON name.
 Place = Callable[[str], str]
@@ -137,6 +147,35 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     fields.update(_wave_fields(values, place, text))
     if "twist" in values:
         fields["twist"] = twist_cans(values["twist"], kind, place, text=text)
+    fields.update(_elastic_fields(values, place, text))
+    return fields
+
+
+def _elastic_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[str, Any]:
+    """``interpolation`` (``polar`` or ``elastic``), ``stiffness`` (1/s², > 0) and
+    ``damping`` (1/s, ≥ 0) of a key's body line (§4.2), where given."""
+    fields: dict[str, Any] = {}
+    if "interpolation" in values:
+        word = values["interpolation"]
+        word = word.strip() if text and isinstance(word, str) else word
+        if word not in INTERPOLATIONS:
+            raise InputError(
+                f"interpolation must be one of {', '.join(INTERPOLATIONS)} (got {word!r})",
+                where=place("interpolation"),
+            )
+        fields["interpolation"] = word
+    if "stiffness" in values:
+        fields["stiffness"] = positive(
+            values["stiffness"], place("stiffness"), text=text, at_most=MAX_STIFFNESS
+        )
+    if "damping" in values:
+        damping = finite_number(values["damping"], place("damping"), text=text)
+        if not 0 <= damping <= MAX_DAMPING:
+            raise InputError(
+                f"damping must be within 0 to {MAX_DAMPING:g} (got {damping:.6g})",
+                where=place("damping"),
+            )
+        fields["damping"] = damping
     return fields
 
 

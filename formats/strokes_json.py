@@ -50,6 +50,7 @@ STROKE_KEYS = {
     "gain", "speed",
     "loop",  # §5.3.1
     "twist",  # twist cans, a list (stroke_fields.twist_cans)
+    "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
 }  # fmt: skip
 
 
