@@ -13,6 +13,7 @@ import numpy as np
 
 from sketchanim.engine.body_line import is_automatic, resolve_path
 from sketchanim.engine.character import Character
+from sketchanim.engine.elastic import with_default_interpolation
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.looping import loop_period
@@ -71,6 +72,7 @@ def run_convert(
     preview: str | None = None,
     limits: Limits = DEFAULT_LIMITS,
     load_character: Callable[..., Character] = read_character,
+    interpolation: str | None = None,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
@@ -96,6 +98,8 @@ def run_convert(
         refuse_overwriting_inputs(target, inputs)
     started = time.perf_counter()
     sketch = read_sketch(strokes, drawing=drawing, limits=limits)
+    if interpolation is not None:  # --interpolation: for the keys whose file says none
+        sketch = with_default_interpolation(sketch, interpolation)
     character = load_character(character_path, limits=limits)
     for target in (output, preview_path):
         refuse_overwriting_inputs(

@@ -259,6 +259,14 @@ def cli() -> None:
     help="With --stretch scale: scale 1/sqrt(k) across a bone stretched by k.",
 )
 @click.option("--view", default=None, help="View of strokes that name none (default front).")
+@click.option(
+    "--interpolation",
+    type=click.Choice(("polar", "elastic")),
+    default=None,
+    help="How body lines move between key strokes whose file says none: polar (eq 5.3, "
+    "the default) or elastic (a sprung chain that overshoots and follows through, still "
+    "through every key; stiffness and damping from the keys' fields).",
+)
 @body_line_option
 @drawing_option
 @click.option(
@@ -300,6 +308,7 @@ def convert(
     stretch_limits: str,
     preserve_volume: bool,
     view: str | None,
+    interpolation: str | None,
     body_line: str | None,
     drawing: int | None,
     output_format: str | None,
@@ -337,6 +346,7 @@ def convert(
         keep_animations=keep_animations,
         preview=preview,
         limits=limits,
+        interpolation=interpolation,
     )
     if verbose:
         for line in summary.notes:

@@ -28,6 +28,7 @@ Fixed steps and no randomness: the same keys give the same lines, bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -37,7 +38,7 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .keyframes import interpolate_hermite, interpolate_polar
 from .polar import reconstruct_polar
-from .sketch import INTERPOLATION_ELASTIC, Stroke
+from .sketch import INTERPOLATION_ELASTIC, Sketch, Stroke
 
 FloatArray = NDArray[np.float64]
 
@@ -91,6 +92,16 @@ def elastic_settings(keys: Sequence[Stroke]) -> tuple[float, float] | None:
     stiffness = chosen["stiffness"][0] if "stiffness" in chosen else DEFAULT_STIFFNESS
     damping = chosen["damping"][0] if "damping" in chosen else DEFAULT_DAMPING
     return stiffness, damping
+
+
+def with_default_interpolation(sketch: Sketch, interpolation: str) -> Sketch:
+    """``sketch`` with ``interpolation`` on every stroke that names none (``convert
+    --interpolation``); a stroke's own field wins."""
+    strokes = tuple(
+        s if s.interpolation is not None else dataclasses.replace(s, interpolation=interpolation)
+        for s in sketch.strokes
+    )
+    return dataclasses.replace(sketch, strokes=strokes)
 
 
 def chain_groups(n_segments: int, links: int) -> NDArray[np.intp]:
