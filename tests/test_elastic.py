@@ -170,3 +170,111 @@ def test_json_field_errors(tmp_path: Path, field: dict[str, object], message: st
     with pytest.raises(InputError) as err:
         read_sketch_json(_write(tmp_path, field))
     assert str(err.value).endswith(message)
+
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+WORM = FIXTURES / "characters" / "worm.glb"
+ELASTIC = FIXTURES / "strokes" / "worm_elastic.json"
+
+
+def _plain(tmp_path: Path, **first_key: object) -> Path:
+    """worm_elastic.json without its elastic fields (plus ``first_key``'s on its first key)."""
+    doc = json.loads(ELASTIC.read_text(encoding="utf-8"))
+    for stroke in doc["strokes"]:
+        for name in ("interpolation", "stiffness", "damping"):
+            stroke.pop(name, None)
+    doc["strokes"][0].update(first_key)
+    # the animation is named after the file's stem: the same one as the fixture's
+    folder = tmp_path / f"plain{len(list(tmp_path.glob('plain*')))}"
+    folder.mkdir()
+    path = folder / ELASTIC.name
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    return path
+
+
+def _convert(strokes: Path, out: Path, *options: str) -> bytes:
+    from click.testing import CliRunner
+
+    from sketchanim.cli.main import cli
+
+    args = ["convert", str(strokes), "-c", str(WORM), "-o", str(out), "-q", *options]
+    result = CliRunner().invoke(cli, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return out.read_bytes()
+
+
+def test_convert_elastic_fixture_is_deterministic_and_moves_otherwise(tmp_path: Path) -> None:
+    first = _convert(ELASTIC, tmp_path / "a.glb")
+    assert _convert(ELASTIC, tmp_path / "b.glb") == first
+    plain = _plain(tmp_path)
+    polar = _convert(plain, tmp_path / "polar.glb")
+    assert polar != first
+    # without the field, and with --interpolation polar, today's output bit for bit
+    assert _convert(plain, tmp_path / "polar2.glb", "--interpolation", "polar") == polar
+    assert _convert(_plain(tmp_path, interpolation="polar"), tmp_path / "p3.glb") == polar
+    # the option is the field's default: the fixture's spring given on the first key
+    spring = _plain(tmp_path, stiffness=60, damping=3)
+    assert _convert(spring, tmp_path / "opt.glb", "--interpolation", "elastic") == first
+    # a key's own field wins over the option
+    assert _convert(ELASTIC, tmp_path / "own.glb", "--interpolation", "polar") == first
+
+
+def test_pipeline_lines_meet_the_keys(tmp_path: Path) -> None:
+    """Through the whole pipeline: at each key time the elastic dynamic line is the polar
+    one (both are the key's line), and between keys it is not."""
+    from sketchanim.engine.options import DEFAULT_LINE_SAMPLES
+    from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
+    from sketchanim.formats.registry import read_character, read_sketch
+
+    skeleton = read_character(WORM).skeleton
+    elastic = convert_sketch(read_sketch(ELASTIC), skeleton)
+    polar = convert_sketch(read_sketch(_plain(tmp_path)), skeleton)
+    key_times = np.array([float(k.key_time or 0.0) for k in elastic.lines[0].keys])
+    between = key_times[:-1] + 0.3
+    lines = [
+        build_dynamic_lines(
+            r.lines, np.concatenate([key_times, between]), line_samples=DEFAULT_LINE_SAMPLES
+        )[0].points
+        for r in (elastic, polar)
+    ]
+    np.testing.assert_allclose(lines[0][:4], lines[1][:4], rtol=0, atol=1e-9)
+    assert np.max(np.abs(lines[0][4:] - lines[1][4:])) > 5.0  # pixels
+
+
+def test_a_looping_line_cannot_be_elastic(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from sketchanim.cli.main import cli
+
+    strokes = _plain(tmp_path, interpolation="elastic", loop=True)
+    args = ["convert", str(strokes), "-c", str(WORM), "-o", str(tmp_path / "x.glb")]
+    result = CliRunner().invoke(cli, args)
+    assert result.exit_code == 3
+    assert "a looping body line cannot be elastic" in result.output
+    assert not (tmp_path / "x.glb").exists()
+
+
+def test_svg_attributes_and_schema() -> None:
+    import jsonschema
+
+    from sketchanim.formats.strokes_json import stroke_schema
+    from sketchanim.formats.strokes_svg import decode_sketch_svg
+
+    svg = (
+        '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 1000 1000">'
+        '<path id="p" d="M 500 800 L 500 400" data-kind="key" data-key-time="0" '
+        'data-interpolation=" elastic" data-stiffness="120" data-damping="2.5"/></svg>'
+    )
+    stroke = decode_sketch_svg(svg).strokes[0]
+    assert (stroke.interpolation, stroke.stiffness, stroke.damping) == ("elastic", 120.0, 2.5)
+    with pytest.raises(InputError) as err:
+        decode_sketch_svg(svg.replace('"120"', '"stiff"'))
+    assert str(err.value).endswith("data-stiffness): must be a finite number")
+
+    validator = jsonschema.Draft202012Validator(stroke_schema())
+    doc = json.loads(ELASTIC.read_text(encoding="utf-8"))
+    validator.validate(doc)
+    for bad in ({"interpolation": "springy"}, {"stiffness": 0}, {"damping": -1}):
+        broken = json.loads(json.dumps(doc))
+        broken["strokes"][0].update(bad)
+        assert not validator.is_valid(broken), bad
