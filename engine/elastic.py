@@ -7,8 +7,8 @@ a damper, one unit of inertia a link,
 
     θ̈ = k (θ_target(t) − θ) − c θ̇,
 
-so the line lags a turning target and carries its momentum past a key (follow-through),
-winding up before it swings back (anticipation of the next key). The spring acts on
+so the line lags a turning target, carries its momentum past a key (follow-through) and
+swings back into the next, landing on it late and fast. The spring acts on
 local angles (each link's angle against its parent's, outward from the centre); the
 dynamics are linear with the same ``k`` and ``c`` on every link, so they are the same on
 the links' absolute angles, which is what is integrated.
@@ -28,9 +28,9 @@ Fixed steps and no randomness: the same keys give the same lines, bit for bit.
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
-import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,9 +55,6 @@ FRAMES_PER_INTERVAL = 40
 #: The simulation looks this many intervals past a key for the frame closest to the next:
 #: a lagging line reaches it late, and its late frames are retimed onto the interval.
 HORIZON = 2.0
-#: The largest ``ω·dt`` of an integration sub-step (semi-implicit Euler is stable below 2
-#: and accurate well below 1): a stiff spring takes more sub-steps a frame.
-MAX_PHASE_STEP = 0.1
 
 
 def elastic_settings(keys: Sequence[Stroke]) -> tuple[float, float] | None:
@@ -112,18 +109,17 @@ def chain_groups(n_segments: int, links: int) -> NDArray[np.intp]:
     return np.minimum((np.arange(n_segments) * links) // n_segments, links - 1).astype(np.intp)
 
 
-def _link_angles(angles: FloatArray, groups: NDArray[np.intp], links: int) -> FloatArray:
-    """Each link's angle ``(..., links)``: the mean angle of the segments it covers."""
+def _link_matrix(groups: NDArray[np.intp], links: int) -> FloatArray:
+    """``(S−1, links)``: segment angles times it are each link's angle, the mean angle of
+    the segments it covers."""
     counts = np.bincount(groups, minlength=links).astype(np.float64)
-    one_hot = (groups[:, None] == np.arange(links)[None, :]).astype(np.float64) / counts
-    return np.asarray(angles @ one_hot, dtype=np.float64)
+    return (groups[:, None] == np.arange(links)[None, :]).astype(np.float64) / counts
 
 
 def simulate_chain(
     key_times: FloatArray,
     key_angles: FloatArray,
-    target: FloatArray,
-    target_times: FloatArray,
+    target: Callable[[FloatArray], FloatArray],
     times: FloatArray,
     stiffness: float,
     damping: float,
@@ -134,9 +130,8 @@ def simulate_chain(
     ----------
     key_times : (M,) strictly increasing seconds, M ≥ 2
     key_angles : (M, L) the chain's angles at the keys
-    target : (F, L) the target angles at ``target_times`` (the keys' polar interpolation,
-        sampled finely enough to be interpolated linearly)
-    target_times : (F,) increasing seconds
+    target : callable
+        The target angles ``(F, L)`` at times ``(F,)`` (the keys' polar interpolation).
     times : (T,) seconds; before the first key the first key is held, after the last the
         last.
     stiffness, damping : the spring ``k`` (1/s²) and damper ``c`` (1/s)
@@ -148,35 +143,76 @@ def simulate_chain(
     for k in range(1, len(key_times) - 1):
         out[t_out == key_times[k]] = key_angles[k]
     velocity = np.zeros(key_angles.shape[1])
-    n_frames = int(round(FRAMES_PER_INTERVAL * HORIZON)) + 1
+    n_frames = int(round((FRAMES_PER_INTERVAL - 1) * HORIZON)) + 1
     for k in range(len(key_times) - 1):
         t0, t1 = float(key_times[k]), float(key_times[k + 1])
         span = t1 - t0
         dt = span / (FRAMES_PER_INTERVAL - 1)
-        sub = max(1, math.ceil(math.sqrt(stiffness) * dt / MAX_PHASE_STEP))
-        h = dt / sub
-        sim_t: FloatArray = t0 + h * np.arange((n_frames - 1) * sub + 1, dtype=np.float64)
-        pull = _interp_rows(sim_t, target_times, target)
-        theta = key_angles[k].copy()
-        omega = velocity.copy()
-        frames = np.empty((n_frames, len(theta)))
-        speeds = np.empty_like(frames)
-        frames[0], speeds[0] = theta, omega
-        for step in range(1, len(sim_t)):  # semi-implicit Euler at a fixed step
-            omega = omega + h * (stiffness * (pull[step - 1] - theta) - damping * omega)
-            theta = theta + h * omega
-            if step % sub == 0:
-                frames[step // sub], speeds[step // sub] = theta, omega
+        pull = target(t0 + dt * np.arange(n_frames, dtype=np.float64))
+        frames, speeds = _spring_frames(key_angles[k], velocity, pull, dt, stiffness, damping)
         gap = np.sum((frames - key_angles[k + 1]) ** 2, axis=1)
         best = closest_frame(gap, last=k == len(key_times) - 2)
         weight = np.arange(best + 1) / best  # the erratum's linear correction, 0 → 1
         landed = frames[: best + 1] + weight[:, None] * (key_angles[k + 1] - frames[best])
         landed[best] = key_angles[k + 1]  # exactly, whatever the rounding of the sum
         # the matched frame's velocity, in the retimed clock
-        velocity = speeds[best] * (best * dt / span)
+        velocity = speeds[best] * (best / (FRAMES_PER_INTERVAL - 1))
         inside = (t_out > t0) & (t_out < t1)
         out[inside] = _interp_rows(t_out[inside], t0 + span * np.arange(best + 1) / best, landed)
     return out
+
+
+def step_matrix(stiffness: float, damping: float, dt: float) -> FloatArray:
+    """``exp(A dt)`` for the free damped spring ``A = [[0, 1], [−k, −c]]``, in closed form
+    (scipy's ``expm`` costs 15 ms on a 2×2 here; this, microseconds).
+
+    With ``μ = −c/2`` and ``s = √(c²/4 − k)`` (imaginary when underdamped),
+    ``(A − μI)² = s² I``, so ``exp(A dt) = e^{μ dt} (cosh(s dt) I + sinh(s dt)/s (A − μI))``,
+    written with ``e^{(μ ± s) dt}`` (never above 1: ``|s| < |μ|`` when real) so a long step
+    of a heavily damped spring does not overflow.
+    """
+    mu = -0.5 * damping
+    root = cmath.sqrt(0.25 * damping * damping - stiffness)
+    fast, slow = cmath.exp((mu + root) * dt), cmath.exp((mu - root) * dt)
+    even = 0.5 * (fast + slow)
+    if abs(root * dt) < 1e-6:  # critically damped, to rounding: sinh(s dt)/s → dt
+        odd = dt * cmath.exp(mu * dt)
+    else:
+        odd = (fast - slow) / (2 * root)
+    c, o = even.real, odd.real
+    return np.array([[c - mu * o, o], [-stiffness * o, c + (-damping - mu) * o]])
+
+
+def _spring_frames(
+    theta: FloatArray,
+    omega: FloatArray,
+    pull: FloatArray,
+    dt: float,
+    stiffness: float,
+    damping: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Angles and velocities ``(F, L)`` of the sprung chain at the frames of ``pull`` (the
+    target ``(F, L)`` every ``dt`` seconds), from ``theta`` and ``omega`` at the first.
+
+    Each step is the exact solution of ``θ̈ = k (p(τ) − θ) − c θ̇`` for a target moving
+    linearly between frames: ``y = θ − p + c ṗ / k`` obeys the free oscillator
+    ``ÿ = −k y − c ẏ``, stepped by its matrix exponential. Exact, so stable at any
+    stiffness and step; the same numbers every run (a fixed step, no clock).
+    """
+    phi = step_matrix(stiffness, damping, dt)
+    rate = np.diff(pull, axis=0) / dt  # the target's velocity over each step
+    lead = damping * rate / stiffness
+    frames = np.empty_like(pull)
+    speeds = np.empty_like(pull)
+    frames[0], speeds[0] = theta, omega
+    for step in range(1, len(pull)):
+        y = theta - pull[step - 1] + lead[step - 1]
+        v = omega - rate[step - 1]
+        y, v = phi[0, 0] * y + phi[0, 1] * v, phi[1, 0] * y + phi[1, 1] * v
+        theta = y + pull[step] - lead[step - 1]
+        omega = v + rate[step - 1]
+        frames[step], speeds[step] = theta, omega
+    return frames, speeds
 
 
 def closest_frame(gap: FloatArray, last: bool) -> int:
@@ -236,16 +272,13 @@ def interpolate_elastic_key_lines(
     if len(key_t) > 1:
         groups = chain_groups(n_seg, segments)
         links = int(groups[-1]) + 1
-        # the target, sampled finely: M frames an interval over the keys and a horizon after
-        step = float(np.min(np.diff(key_t))) / (FRAMES_PER_INTERVAL - 1)
-        fine_end = key_t[-1] + HORIZON * float(key_t[-1] - key_t[-2])
-        fine_t = np.linspace(key_t[0], fine_end, int(math.ceil((fine_end - key_t[0]) / step)) + 1)
-        fine = interpolate_hermite(key_t, angles, fine_t)
-        target = _link_angles(fine, groups, links)
-        chain = simulate_chain(
-            key_t, _link_angles(angles, groups, links), target, fine_t, t, stiffness, damping
-        )
-        offset = chain - _link_angles(theta, groups, links)
+        one_hot = _link_matrix(groups, links)
+
+        def target(at: FloatArray) -> FloatArray:
+            return np.asarray(interpolate_hermite(key_t, angles, at) @ one_hot)
+
+        chain = simulate_chain(key_t, angles @ one_hot, target, t, stiffness, damping)
+        offset = chain - theta @ one_hot
         theta = theta + offset[:, groups]
     line = reconstruct_polar(theta, length, np.zeros((len(t), 2)))
     return np.asarray(line + (root - line[:, centre, :])[:, None, :], dtype=np.float64)

@@ -278,3 +278,29 @@ def test_svg_attributes_and_schema() -> None:
         broken = json.loads(json.dumps(doc))
         broken["strokes"][0].update(bad)
         assert not validator.is_valid(broken), bad
+
+
+@pytest.mark.parametrize(
+    ("stiffness", "damping", "dt"),
+    [(90, 5, 0.0128), (1e6, 0, 0.3), (100, 20, 0.1), (4, 4, 0.5), (1e6, 1e4, 1e-4)],
+)
+def test_step_matrix_is_the_matrix_exponential(stiffness: float, damping: float, dt: float) -> None:
+    """Underdamped, undamped, overdamped, critically damped: scipy's expm agrees."""
+    from scipy.linalg import expm
+
+    from sketchanim.engine.elastic import step_matrix
+
+    expected = expm(np.array([[0.0, 1.0], [-stiffness, -damping]]) * dt)
+    np.testing.assert_allclose(step_matrix(stiffness, damping, dt), expected, rtol=1e-9, atol=1e-12)
+
+
+def test_any_stiffness_and_spacing_stays_finite() -> None:
+    """The steps are exact, so the stiffest spring over keys a billion seconds apart neither
+    blows up nor takes long (no sub-steps)."""
+    key_times = np.array([0.0, 1e-3, 1.0, 1e9, 2e9])
+    lines = interpolate_elastic_key_lines(
+        key_times, KEYS[[0, 1, 2, 3, 0]], np.linspace(0, 2e9, 50), stiffness=1e6, damping=0.0
+    )
+    assert np.all(np.isfinite(lines))
+    exact = interpolate_elastic_key_lines(key_times, KEYS[[0, 1, 2, 3, 0]], key_times)
+    np.testing.assert_allclose(exact, KEYS[[0, 1, 2, 3, 0]], atol=1e-6)
