@@ -56,6 +56,12 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "worm.glb",
         ["--sheet", "5x1", "--size", "360x360", "--frames", "0,0.5,1,1.5,2"],
     ),
+    # Elastic key lines (issue 13): the worm swings past its left sway and snaps upright.
+    "worm_elastic_sheet.png": (
+        "worm_elastic.json",
+        "worm.glb",
+        ["--sheet", "6x2", "--size", "200x200", "--frames", "12"],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",

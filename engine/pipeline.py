@@ -40,6 +40,7 @@ from .reference_mapping import reference_mapping
 from .skeleton import Skeleton, forward_kinematics
 from .sketch import (
     AUTO,
+    INTERPOLATION_ELASTIC,
     KEY,
     KINDS,
     ORIENT_AS_DRAWN,
@@ -721,6 +722,14 @@ def build_dynamic_lines(
                 raise err.located(where=planned.curve.stroke.where) from None
             if planned.overdrawn:  # keys drawn over the curve (§5.3.1)
                 points = blend_overdrawn_keys(points, times, s, planned.overdrawn)
+                if warnings is not None and any(
+                    o.stroke.interpolation == INTERPOLATION_ELASTIC for o in planned.overdrawn
+                ):
+                    warnings.append(
+                        f"body line {planned.line.label}: keys drawn over its space-time "
+                        "curve blend into the curve's motion; interpolation 'elastic' applies "
+                        "to key lines alone and is ignored there"
+                    )
         elif planned.keys:
             key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
             key_times = np.array([_key_time(k) for k in planned.keys])

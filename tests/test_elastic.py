@@ -304,3 +304,25 @@ def test_any_stiffness_and_spacing_stays_finite() -> None:
     assert np.all(np.isfinite(lines))
     exact = interpolate_elastic_key_lines(key_times, KEYS[[0, 1, 2, 3, 0]], key_times)
     np.testing.assert_allclose(exact, KEYS[[0, 1, 2, 3, 0]], atol=1e-6)
+
+
+def test_keys_over_a_curve_ignore_elastic_with_a_warning() -> None:
+    from sketchanim.engine.pipeline import convert_sketch
+    from sketchanim.formats.registry import read_character
+    from sketchanim.formats.strokes_json import decode_sketch_json
+
+    lamp = read_character(FIXTURES / "characters" / "lamp.glb").skeleton
+    doc = json.loads((FIXTURES / "strokes" / "lamp_hops_tuck.json").read_text(encoding="utf-8"))
+    plain = convert_sketch(decode_sketch_json(json.dumps(doc)), lamp)
+    keys = [s for s in doc["strokes"] if s.get("kind") == "key"]
+    assert keys
+    for stroke in keys:
+        stroke["interpolation"] = "elastic"
+    elastic = convert_sketch(decode_sketch_json(json.dumps(doc)), lamp)
+    assert elastic.clip.rotations.tobytes() == plain.clip.rotations.tobytes()
+    new = [w for w in elastic.warnings if w not in plain.warnings]
+    assert len(new) == 1
+    assert new[0].endswith(
+        "keys drawn over its space-time curve blend into the curve's motion; interpolation "
+        "'elastic' applies to key lines alone and is ignored there"
+    )
