@@ -48,7 +48,7 @@ DEFAULT_SEGMENTS = 10
 #: about as quick as a character's between keys half a second apart.
 DEFAULT_STIFFNESS = 90.0
 #: Damper ``c`` (1/s): a damping ratio c / (2√k) ≈ 0.26 at the default stiffness, so the
-#: line overshoots a key once, visibly, and settles within a second.
+#: line overshoots a key once, visibly, and settles (to 2 %) in about 4 / (ζ√k) ≈ 1.6 s.
 DEFAULT_DAMPING = 5.0
 #: Simulated frames between two keys (§4.2: "M = 40 frames").
 FRAMES_PER_INTERVAL = 40
@@ -266,7 +266,7 @@ def interpolate_elastic_key_lines(
     """
     key_t = np.asarray(key_times, dtype=np.float64)
     t = np.asarray(times, dtype=np.float64)
-    centre = key_points.shape[1] // 2  # the chain's root: the line's middle sample
+    centre = key_points.shape[1] // 2  # the chain's root: the middle sample, s ≈ 0.5
     theta, length, root, angles = interpolate_polar(key_t, key_points, t, root=centre)
     n_seg = angles.shape[1]
     if len(key_t) > 1:
