@@ -25,6 +25,7 @@ from .body_line import (
 )
 from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
+from .contacts import pin_contacts
 from .dynamic_line import DynamicLine
 from .errors import InputError
 from .facing import front_end, looks_along_up, turned_around, yawed_strokes
@@ -941,6 +942,8 @@ def convert_sketch(
         stretch=options.stretch,
         preserve_volume=options.preserve_volume,
     )
+    if sketch.contacts:  # beyond the thesis: feet pinned on the exact path (engine/contacts)
+        clip = pin_contacts(skeleton, clip, sketch.contacts, warnings)
     warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,

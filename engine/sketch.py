@@ -188,6 +188,27 @@ class Stroke:
 
 
 @dataclass(frozen=True)
+class Contact:
+    """A joint pinned in world position and orientation over a time interval (the file's
+    ``"contacts"``); :mod:`sketchanim.engine.contacts` holds it with two-bone IK.
+
+    Attributes
+    ----------
+    joint : str
+        The pinned joint, as the file names it (a foot or a hand: two bones above it).
+    start, end : float, seconds
+        The interval (the file's ``from`` and ``to``), ``start < end``.
+    where : str
+        Its place in the file (``contacts[0]``), for messages.
+    """
+
+    joint: str
+    start: float
+    end: float
+    where: str = ""
+
+
+@dataclass(frozen=True)
 class Sketch:
     """A stroke file's content.
 
@@ -200,6 +221,8 @@ class Sketch:
         Views the file defines (a ``front`` entry replaces the default framing).
     body_lines : dict name -> BodyLineRef
     strokes : tuple of Stroke, in file order
+    contacts : tuple of Contact
+        Joints pinned over intervals (empty: none, the clip is the exact match alone).
     notes : tuple of str
         What the reader passed over (elements that are not strokes), for ``--verbose``.
     warnings : tuple of str
@@ -212,5 +235,6 @@ class Sketch:
     views: dict[str, View] = field(default_factory=dict)
     body_lines: dict[str, BodyLineRef] = field(default_factory=dict)
     strokes: tuple[Stroke, ...] = ()
+    contacts: tuple[Contact, ...] = ()
     notes: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()

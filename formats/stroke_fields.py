@@ -30,6 +30,7 @@ from sketchanim.engine.sketch import (
     SPEED_AS_DRAWN,
     SPEEDS,
     BodyLineRef,
+    Contact,
     FloatArray,
 )
 from sketchanim.engine.smoothing import FIT_SAMPLES
@@ -492,3 +493,40 @@ def _too_deep(text: str) -> str:
         elif token in "]}":
             depth -= 1
     return "is not valid JSON: arrays and objects nest deeper than the JSON reader follows"
+
+
+CONTACT_KEYS = ("joint", "from", "to")
+
+MAX_CONTACTS = 10_000
+
+
+def contacts_field(value: Any) -> tuple[Contact, ...]:
+    """The top-level ``"contacts"``: a list of ``{"joint", "from", "to"}`` (seconds,
+    ``0 <= from < to``); the joint and the clip's span are checked against the character
+    when the clip is made (:func:`sketchanim.engine.contacts.resolve_contacts`)."""
+    if not isinstance(value, list):
+        raise InputError("'contacts' must be a list of {joint, from, to}", where="contacts")
+    if len(value) > MAX_CONTACTS:
+        raise InputError(f"at most {MAX_CONTACTS} contacts are allowed", where="contacts")
+    contacts = []
+    for index, raw in enumerate(value):
+        where = f"contacts[{index}]"
+        if not isinstance(raw, dict):
+            raise InputError("a contact must be an object {joint, from, to}", where=where)
+        unknown = sorted(set(raw) - set(CONTACT_KEYS))
+        if unknown:
+            raise InputError(f"unknown field {unknown[0]!r}", where=where)
+        for key in CONTACT_KEYS:
+            if key not in raw:
+                raise InputError(f"a contact needs {key!r}", where=where)
+        joint = raw["joint"]
+        if not isinstance(joint, str) or not joint:
+            raise InputError("must be a joint name", where=f"{where}.joint")
+        start = finite_number(raw["from"], f"{where}.from")
+        end = finite_number(raw["to"], f"{where}.to")
+        if start < 0:
+            raise InputError("must not be negative", where=f"{where}.from")
+        if not end > start:
+            raise InputError(f"must be after 'from' ({start:g} s)", where=f"{where}.to")
+        contacts.append(Contact(joint=joint, start=start, end=end, where=where))
+    return tuple(contacts)

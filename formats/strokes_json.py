@@ -29,6 +29,7 @@ from .stroke_fields import (
     SampleCount,
     check_samples,
     check_stroke_count,
+    contacts_field,
     finite_number,
     is_number,
     joint_path,
@@ -40,7 +41,9 @@ from .stroke_fields import (
 FORMAT = "sketchanim.strokes"
 VERSION = 1
 
-TOP_KEYS = {"format", "version", "canvas", "fps", "views", "body_lines", "strokes", "extras"}
+TOP_KEYS = {
+    "format", "version", "canvas", "fps", "views", "body_lines", "strokes", "contacts", "extras",
+}  # fmt: skip
 VIEW_KEYS = {"eye", "target", "up", "projection", "ortho_height", "fov_y_deg"}
 STROKE_KEYS = {
     "id", "kind", "points", "body_line", "view", "key_time", "orient", "smooth", "influence",
@@ -148,6 +151,7 @@ def _sketch(doc: Any, limits: Limits) -> Sketch:
         views=views,
         body_lines=body_lines,
         strokes=tuple(strokes),
+        contacts=contacts_field(doc.get("contacts", [])),
     )
 
 
