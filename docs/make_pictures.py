@@ -87,6 +87,12 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "dragon.glb",
         ["--sheet", "5x2", "--size", "320x240"],
     ),
+    # Contacts on the exact path (issue 13): both feet planted while the hips sway and drop.
+    "humanoid_planted_sheet.png": (
+        "humanoid_planted.json",
+        "humanoid.glb",
+        ["--sheet", "5x1", "--size", "300x400", "--frames", "0,0.5,1,1.5,2"],
+    ),
 }
 
 #: Pictures drawn without the strokes, from another camera: name -> (stroke file,
@@ -96,6 +102,11 @@ PICTURES_FROM_ELSEWHERE: dict[str, tuple[str, str, list[str]]] = {
         "dragon_layered.json",
         "dragon.glb",
         ["--view", "front", "--sheet", "5x2", "--size", "320x240"],
+    ),
+    "humanoid_planted_side_sheet.png": (
+        "humanoid_planted.json",
+        "humanoid.glb",
+        ["--view", "side", "--sheet", "5x1", "--size", "240x400", "--frames", "0,0.5,1,1.5,2"],
     ),
     "dragon_loop_front_sheet.png": (
         "dragon_loop.json",

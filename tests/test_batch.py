@@ -215,8 +215,8 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in (tmp_path / "flat").iterdir()) == [
         ".humanoid_5s.usda.sketchanim.json", ".humanoid_keys.usda.sketchanim.json",
-        ".humanoid_pose.usda.sketchanim.json",
-        "humanoid_5s.usda", "humanoid_keys.usda", "humanoid_pose.usda",
+        ".humanoid_planted.usda.sketchanim.json", ".humanoid_pose.usda.sketchanim.json",
+        "humanoid_5s.usda", "humanoid_keys.usda", "humanoid_planted.usda", "humanoid_pose.usda",
     ]  # fmt: skip
 
 

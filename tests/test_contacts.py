@@ -201,3 +201,31 @@ def test_contacts_must_be_a_list() -> None:
     with pytest.raises(InputError, match="'contacts' must be a list") as err:
         decode_sketch_json(json.dumps({**doc, "contacts": {"joint": "x"}}))
     assert err.value.where == "contacts"
+
+
+def test_a_contact_overrides_a_line_that_drives_the_leg(skeleton) -> None:
+    """humanoid_keys.json: the right line runs from the hips to the right foot; pinned from
+    1.4 s to 1.8 s, the foot holds while the hips move and the rest of the body is kept."""
+    doc = json.loads(KEYS.read_text())
+    doc["contacts"] = [{"joint": "mixamorig:RightFoot", "from": 1.4, "to": 1.8}]
+    pinned = convert_sketch(decode_sketch_json(json.dumps(doc)), skeleton)
+    free = convert_sketch(read_sketch_json(KEYS), skeleton)
+    assert pinned.warnings == free.warnings
+    height = np.ptp(skeleton.rest_positions()[:, 1])
+    times = pinned.clip.times
+    inside = (times >= 1.4 - 1e-9) & (times <= 1.8 + 1e-9)
+    foot = skeleton.index("mixamorig:RightFoot")
+    held = positions(skeleton, pinned)[inside, foot]
+    assert np.abs(held - held[0]).max() < 1e-4 * height
+    loose = positions(skeleton, free)[inside, foot]
+    assert np.abs(loose - loose[0]).max() > 0.02 * height
+    limb = {foot, int(skeleton.parents[foot]), int(skeleton.parents[skeleton.parents[foot]])}
+    others = [j for j in range(skeleton.n_joints) if j not in limb]
+    assert np.array_equal(pinned.clip.rotations[:, others], free.clip.rotations[:, others])
+    q = pinned.clip.rotations
+    steps = (
+        (Rotation.from_quat(q[1:].reshape(-1, 4)) * Rotation.from_quat(q[:-1].reshape(-1, 4)).inv())
+        .magnitude()
+        .reshape(-1, q.shape[1])
+    )
+    assert np.degrees(steps).max() < 90.0
