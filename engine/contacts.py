@@ -40,6 +40,12 @@ bent knee keeps its own direction, large enough to choose one for a straight leg
 MISS_WARNING = 1e-6
 """Metres a pinned joint may miss its pin inside the interval before it is reported."""
 
+IK_PASSES = 8
+"""At most this many IK solves per contact, each aimed by the last one's error."""
+
+SOLVED_M = 1e-9
+"""Metres from its target at which a pinned joint counts as placed."""
+
 REACH_SLACK = 1e-9
 """The fraction of the limb's full reach kept back, so the knee never lies exactly straight."""
 
@@ -198,9 +204,37 @@ def pin_contacts(
             hint = _unit(toe)
         else:
             hint = np.zeros_like(target)
-        upper, lower, miss = two_bone_ik(now[:, hip], now[:, knee], now[:, end], target, hint)
+        # Under ``--stretch scale`` a rotated bone's world length follows its parent's
+        # non-uniform scale, so one closed-form solve lands near the pin, not on it; a few
+        # passes move the IK's target by the remaining error (one pass suffices otherwise).
+        aim = target.copy()
+        for _ in range(IK_PASSES):
+            upper, lower, _miss = two_bone_ik(now[:, hip], now[:, knee], now[:, end], aim, hint)
+            parent_linear = (
+                linear[frames, above] if above >= 0 else np.broadcast_to(np.eye(3), upper.shape)
+            )
+            new_hip = upper @ linear[frames, hip]
+            new_knee = lower @ upper @ linear[frames, knee]
+            # The end's new world linear part: the held rotation times its current stretch.
+            new_end = goal_rot @ np.swapaxes(now_rot, 1, 2) @ linear[frames, end]
+            world = parent_linear
+            for joint, wanted in ((hip, new_hip), (knee, new_knee), (end, new_end)):
+                local = np.linalg.solve(world, wanted) / scales[frames, joint][:, None, :]
+                rot[frames, joint] = _orthonormal(local)
+                world = world @ rot[frames, joint] * scales[frames, joint][:, None, :]
+            _, placed = forward_kinematics(
+                parents, rot[frames] * scales[frames][..., None, :], clip.translations[frames]
+            )
+            error = target - placed[:, end]
+            if np.abs(error).max() <= SOLVED_M:
+                break
+            aim = aim + error
+        quats[frames, hip] = Rotation.from_matrix(rot[frames, hip]).as_quat()
+        quats[frames, knee] = Rotation.from_matrix(rot[frames, knee]).as_quat()
+        quats[frames, end] = Rotation.from_matrix(rot[frames, end]).as_quat()
         # Blending in and out, the target is part way to the pin and may be out of reach
         # without harm; inside the interval a miss is a foot that slides.
+        miss = np.linalg.norm(target - placed[:, end], axis=-1)
         missed = (miss > MISS_WARNING) & (w == 1.0)
         if np.any(missed):
             warnings.append(
@@ -208,21 +242,6 @@ def pin_contacts(
                 f"{int(np.sum(missed))} frames of its interval, by up to "
                 f"{float(miss[missed].max()):.3g} m; the foot slides there"
             )
-        parent_linear = (
-            linear[frames, above] if above >= 0 else np.broadcast_to(np.eye(3), upper.shape)
-        )
-        new_hip = upper @ linear[frames, hip]
-        new_knee = lower @ upper @ linear[frames, knee]
-        # The end's new world linear part: the held rotation times its current stretch.
-        new_end = goal_rot @ np.swapaxes(now_rot, 1, 2) @ linear[frames, end]
-        for joint, parent_world, world in (
-            (hip, parent_linear, new_hip),
-            (knee, new_hip, new_knee),
-            (end, new_knee, new_end),
-        ):
-            local = np.linalg.solve(parent_world, world) / scales[frames, joint][:, None, :]
-            rot[frames, joint] = _orthonormal(local)
-            quats[frames, joint] = Rotation.from_matrix(rot[frames, joint]).as_quat()
     for joint in {j for _, e in resolved for j in (e, int(parents[e]), int(parents[parents[e]]))}:
         quats[:, joint] = make_hemisphere_continuous(quats[:, joint])
     return Clip(

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 from sketchanim.cli.main import cli
 from sketchanim.engine.contacts import BLEND_SECONDS, contact_weights
 from sketchanim.engine.errors import InputError
+from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import ConvertResult, convert_sketch
 from sketchanim.engine.skeleton import Skeleton, world_matrices
 from sketchanim.formats.gltf import read_character_gltf
@@ -229,3 +230,17 @@ def test_a_contact_overrides_a_line_that_drives_the_leg(skeleton) -> None:
         .reshape(-1, q.shape[1])
     )
     assert np.degrees(steps).max() < 90.0
+
+
+@pytest.mark.parametrize("stretch", ["scale", "off"])
+def test_the_pin_holds_under_every_stretch_mode(skeleton, stretch) -> None:
+    """Under ``scale`` a bone's world length follows its parent's scale as it turns; the
+    IK's passes still land the foot on its pin."""
+    result = convert_sketch(read_sketch_json(PLANTED), skeleton, ConvertOptions(stretch=stretch))
+    assert result.warnings == ()
+    height = np.ptp(skeleton.rest_positions()[:, 1])
+    times = result.clip.times
+    inside = (times >= 0.3 - 1e-9) & (times <= 1.7 + 1e-9)
+    for foot in FEET:
+        held = positions(skeleton, result)[inside, skeleton.index(foot)]
+        assert np.abs(held - held[0]).max() < 1e-4 * height
