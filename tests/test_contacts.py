@@ -61,7 +61,7 @@ def test_pinned_feet_hold_their_world_position_while_the_hips_move(skeleton, pla
     assert pinned.warnings == ()
     height = np.ptp(skeleton.rest_positions()[:, 1])
     times = pinned.clip.times
-    inside = (times >= 0.3 - 1e-9) & (times <= 1.7 + 1e-9)
+    inside = (times >= 0.3 - 1e-9) & (times <= 1.6 + 1e-9)
     hips = positions(skeleton, free)[inside, skeleton.index("mixamorig:Hips")]
     assert np.ptp(hips, axis=0).max() > 0.05 * height  # the line drives the body
     for foot in FEET:
@@ -105,7 +105,7 @@ def test_only_the_limbs_change(skeleton, planted) -> None:
         positions(skeleton, pinned)[:, spine], positions(skeleton, free)[:, spine], atol=1e-12
     )
     # Outside the intervals and their blends, nothing at all changes.
-    weights = contact_weights(pinned.clip.times, 0.3, 1.7)
+    weights = contact_weights(pinned.clip.times, 0.3, 1.6)
     away = weights == 0.0
     assert away.sum() >= 4
     assert np.array_equal(pinned.clip.rotations[away], free.clip.rotations[away])
@@ -122,7 +122,7 @@ def test_no_joint_pops_at_the_interval_ends(planted) -> None:
     steps = (after * before.inv()).magnitude().reshape(-1, n_joints)
     ends = np.flatnonzero(
         (np.abs(clip.times[:-1] - 0.3) <= BLEND_SECONDS + 0.05)
-        | (np.abs(clip.times[:-1] - 1.7) <= BLEND_SECONDS + 0.05)
+        | (np.abs(clip.times[:-1] - 1.6) <= BLEND_SECONDS + 0.05)
     )
     assert len(ends) >= 8
     assert np.degrees(steps[ends]).max() < 90.0
@@ -240,7 +240,7 @@ def test_the_pin_holds_under_every_stretch_mode(skeleton, stretch) -> None:
     assert result.warnings == ()
     height = np.ptp(skeleton.rest_positions()[:, 1])
     times = result.clip.times
-    inside = (times >= 0.3 - 1e-9) & (times <= 1.7 + 1e-9)
+    inside = (times >= 0.3 - 1e-9) & (times <= 1.6 + 1e-9)
     for foot in FEET:
         held = positions(skeleton, result)[inside, skeleton.index(foot)]
         assert np.abs(held - held[0]).max() < 1e-4 * height
