@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from .clip import Clip
 from .errors import InputError
@@ -188,16 +188,12 @@ def pin_contacts(
         w = weights[frames]
         now = positions[frames]
         target = now[:, end] + w[:, None] * (positions[anchor, end] - now[:, end])
-        # The end's world rotation now and held, blended by slerp with the same weight.
+        # The end's world rotation now and held, blended along the shortest arc (a slerp
+        # from now to held by the same weight).
         held_rot = _orthonormal(linear[anchor, end][None])[0]
         now_rot = _orthonormal(linear[frames, end])
-        blend = Rotation.from_matrix(
-            np.stack([now_rot, np.broadcast_to(held_rot, now_rot.shape)], 1).reshape(-1, 3, 3)
-        )
-        pairs = blend.as_quat().reshape(-1, 2, 4)
-        goal_rot = np.empty_like(now_rot)
-        for i, (pair, weight) in enumerate(zip(pairs, w, strict=True)):
-            goal_rot[i] = Slerp([0.0, 1.0], Rotation.from_quat(pair))(weight).as_matrix()
+        turn = Rotation.from_matrix(held_rot @ np.swapaxes(now_rot, 1, 2)).as_rotvec()
+        goal_rot = Rotation.from_rotvec(turn * w[:, None]).as_matrix() @ now_rot
         children = skeleton.children(end)
         if children:
             toe = np.einsum("nij,j->ni", goal_rot, skeleton.translations[children[0]])
