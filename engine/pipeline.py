@@ -25,6 +25,7 @@ from .body_line import (
 )
 from .classification import StrokeClassification, classify_stroke
 from .clip import STRETCH_OFF, Clip, ClipReport, pose_to_clip, sample_times
+from .contacts import pin_contacts
 from .dynamic_line import DynamicLine
 from .elastic import elastic_settings, interpolate_elastic_key_lines
 from .errors import InputError
@@ -963,6 +964,8 @@ def convert_sketch(
         stretch=options.stretch,
         preserve_volume=options.preserve_volume,
     )
+    if sketch.contacts:  # beyond the thesis: feet pinned on the exact path (engine/contacts)
+        clip = pin_contacts(skeleton, clip, sketch.contacts, warnings)
     warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,
