@@ -73,6 +73,7 @@ def run_convert(
     limits: Limits = DEFAULT_LIMITS,
     load_character: Callable[..., Character] = read_character,
     interpolation: str | None = None,
+    mapping: str | None = None,
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
@@ -113,6 +114,7 @@ def run_convert(
         preserve_volume=preserve_volume,
         default_view=view,
         default_body_line=body_line_option(body_line, character.skeleton, sketch),
+        mapping=mapping,
     )
     read = time.perf_counter()
     try:

@@ -267,6 +267,14 @@ def cli() -> None:
     "the default) or elastic (a sprung chain that overshoots and follows through, still "
     "through every key; stiffness and damping from the keys' fields).",
 )
+@click.option(
+    "--mapping",
+    type=click.Choice(("arc-length", "icp")),
+    default=None,
+    help="Where the joints lie along key strokes whose file says none: arc-length (their "
+    "rest proportions, the default) or icp (where the rigid bones fit the drawing, found "
+    "by iterative closest point, thesis 3.5.1); a line with a reference stroke keeps its own.",
+)
 @body_line_option
 @drawing_option
 @click.option(
@@ -309,6 +317,7 @@ def convert(
     preserve_volume: bool,
     view: str | None,
     interpolation: str | None,
+    mapping: str | None,
     body_line: str | None,
     drawing: int | None,
     output_format: str | None,
@@ -347,6 +356,7 @@ def convert(
         preview=preview,
         limits=limits,
         interpolation=interpolation,
+        mapping=mapping,
     )
     if verbose:
         for line in summary.notes:

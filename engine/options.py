@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .clip import STRETCH_MODES, STRETCH_TRANSLATE
-from .sketch import BodyLineRef
+from .sketch import MAPPINGS, BodyLineRef
 from .stretch_limits import DEFAULT_STRETCH_LIMITS
 
 DEFAULT_FPS = 30.0
@@ -35,6 +35,9 @@ class ConvertOptions:
     stretch_limits : (lo, hi) or None
         Each body line's length within ``[lo, hi]`` times its projected rest length,
         applied smoothly (:mod:`sketchanim.engine.stretch_limits`); None: no limits.
+    mapping : ``"arc-length"``, ``"icp"`` or None
+        The mapping of key strokes whose file says none (``convert --mapping``); a line
+        with a reference stroke keeps the reference's. None: arc length.
     """
 
     fps: float | None = None
@@ -44,6 +47,7 @@ class ConvertOptions:
     line_samples: int = DEFAULT_LINE_SAMPLES
     default_body_line: BodyLineRef | None = None
     stretch_limits: tuple[float, float] | None = DEFAULT_STRETCH_LIMITS
+    mapping: str | None = None
 
     def __post_init__(self) -> None:
         if self.stretch not in STRETCH_MODES:
@@ -56,3 +60,5 @@ class ConvertOptions:
             lo, hi = self.stretch_limits
             if not 0 < lo < 1 < hi:
                 raise ValueError("stretch limits must be 0 < lo < 1 < hi")
+        if self.mapping is not None and self.mapping not in MAPPINGS:
+            raise ValueError(f"mapping must be one of {MAPPINGS}")

@@ -31,6 +31,7 @@ from .elastic import elastic_settings, interpolate_elastic_key_lines
 from .errors import InputError
 from .facing import front_end, looks_along_up, turned_around, yawed_strokes
 from .hop_motion import HopMotion, plan_hop_motion
+from .icp_mapping import icp_mappings, rigid_pose_projector
 from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .looping import interpolate_looped_key_lines, loop_period
@@ -44,6 +45,7 @@ from .sketch import (
     INTERPOLATION_ELASTIC,
     KEY,
     KINDS,
+    MAPPING_ICP,
     ORIENT_AS_DRAWN,
     REFERENCE,
     SPACE_TIME,
@@ -98,6 +100,12 @@ class PlannedLine:
         The waves layered on its motion (§5.3.2, engine/wave.py).
     overdrawn : tuple of OverdrawnKey
         The keys drawn over its curve, with their times and influence intervals (§5.3.1).
+    reference : str or None
+        Where its reference stroke is (§3.5.2), when it has one: it fixes ``line.s``.
+    key_mappings : tuple of ((G,) float or None)
+        Per key (as ``keys``), the joint parameters along the key's stroke the ICP loop
+        found (§3.5.1, :func:`fit_key_mappings`); None, or an empty tuple for all keys:
+        ``line.s``.
     """
 
     line: BodyLine
@@ -108,6 +116,8 @@ class PlannedLine:
     lead_to: bool | None = None
     waves: tuple[WaveLayer, ...] = ()
     overdrawn: tuple[OverdrawnKey, ...] = ()
+    reference: str | None = None
+    key_mappings: tuple[FloatArray | None, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -420,6 +430,15 @@ def _plan(
                 as_key = plans[index].classification
                 if stroke.key_time is None and as_key is not None:
                     _check_key_time(stroke, as_key)  # no curve to take its time from
+        if draft.reference is not None:  # the reference fixes the mapping: no other
+            mapped = next((k for k in draft.keys if k.mapping is not None), None)
+            if mapped is not None:
+                raise InputError(
+                    f"mapping {mapped.mapping!r} on a key of body line {draft.line.label}, "
+                    f"whose mapping the reference {draft.reference} fixes; a line takes a "
+                    "reference stroke or 'mapping' on its keys, not both",
+                    where=mapped.where,
+                )
         view = views[draft.view]
         line = draft.line
         if line.projected_length <= 0:
@@ -442,7 +461,17 @@ def _plan(
         if period is not None:
             for index in draft.plan_index:
                 plans[index] = dataclasses.replace(plans[index], loop_period=period)
-        planned.append(PlannedLine(line, view, keys, draft.order, draft.curve, waves=waves_on))
+        planned.append(
+            PlannedLine(
+                line,
+                view,
+                keys,
+                draft.order,
+                draft.curve,
+                waves=waves_on,
+                reference=draft.reference,
+            )
+        )
     if depths is not None:
         planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
     return plans, planned, warnings
@@ -648,13 +677,69 @@ def line_parameters(line: BodyLine, n_uniform: int) -> FloatArray:
     return s[keep]
 
 
-def key_line_points(stroke: Stroke, line: BodyLine, s: FloatArray) -> FloatArray:
-    """A key stroke as a line of action at parameters ``s (S,)``: oriented, optionally
-    C/S-smoothed (§3.1), parameterised by arc length (the samples linearly interpolated)."""
+def key_line_polyline(stroke: Stroke, line: BodyLine) -> FloatArray:
+    """A key stroke as its line of action: oriented, optionally C/S-smoothed (§3.1)."""
     points = oriented_points(stroke, line)
     if stroke.smooth:
         points = fit_hermite_curve(points, stroke.smooth)
+    return points
+
+
+def key_line_points(
+    stroke: Stroke, line: BodyLine, s: FloatArray, mapping: FloatArray | None = None
+) -> FloatArray:
+    """A key stroke as a line of action at parameters ``s (S,)``, parameterised by arc
+    length (the samples linearly interpolated).
+
+    With ``mapping`` (the ``(G,)`` parameters of the line's joint groups along the stroke,
+    :func:`fit_key_mappings`), ``s`` is read through the piecewise-linear warp that takes
+    each group's ``line.s`` to its parameter in ``mapping``: the joints' targets are the
+    stroke at ``mapping``, and each bone covers its stretch of the stroke evenly.
+    """
+    points = key_line_polyline(stroke, line)
+    if mapping is not None:
+        s = np.interp(s, line.s, mapping)
     return sample_polyline(points, arc_length_parameter(points), s)
+
+
+def fit_key_mappings(
+    skeleton: Skeleton, planned: PlannedLine, default: str | None, warnings: list[str]
+) -> PlannedLine:
+    """``planned`` with the ICP mapping (§3.5.1) of each key stroke that asks for it — its
+    ``mapping``, else ``default`` (``convert --mapping``) — in ``key_mappings``.
+
+    A line whose reference stroke fixes its mapping keeps it (a key that also says
+    ``mapping`` was refused when the line was planned). Keys drawn over a space-time curve
+    are read at the curve's mapping: one that says ``icp`` is told so in ``warnings``.
+    All the ICP keys of a line are solved together (the matcher vectorised over them);
+    one whose loop stopped at the cap still moving gets a warning, and its last mapping.
+    """
+    wanted = [(k.mapping or default) == MAPPING_ICP for k in planned.keys]
+    if planned.curve is not None:
+        if any(k.mapping == MAPPING_ICP for k in planned.keys):
+            warnings.append(
+                f"body line {planned.line.label}: keys drawn over its space-time curve are "
+                "read at the curve's mapping; mapping 'icp' applies to key lines alone and "
+                "is ignored there"
+            )
+        return planned
+    if planned.reference is not None or not any(wanted):
+        return planned
+    keys = [k for k, w in zip(planned.keys, wanted, strict=True) if w]
+    result = icp_mappings(
+        rigid_pose_projector(skeleton, planned.line, planned.view),
+        [key_line_polyline(k, planned.line) for k in keys],
+        planned.line.s,
+    )
+    found = iter(result.mappings)
+    for key, settled, passes in zip(keys, result.settled, result.iterations, strict=True):
+        if not settled:
+            warnings.append(
+                f"{key.where}: the ICP mapping was still moving after {passes} passes; its "
+                "last mapping is used"
+            )
+    mappings = tuple(next(found) if w else None for w in wanted)
+    return dataclasses.replace(planned, key_mappings=mappings)
 
 
 def line_curve(planned: PlannedLine) -> SpaceTimeCurve:
@@ -732,7 +817,13 @@ def build_dynamic_lines(
                         "to key lines alone and is ignored there"
                     )
         elif planned.keys:
-            key_points = np.stack([key_line_points(k, planned.line, s) for k in planned.keys])
+            mappings = planned.key_mappings or (None,) * len(planned.keys)
+            key_points = np.stack(
+                [
+                    key_line_points(k, planned.line, s, m)
+                    for k, m in zip(planned.keys, mappings, strict=True)
+                ]
+            )
             key_times = np.array([_key_time(k) for k in planned.keys])
             period = loop_period(planned.keys, key_times)
             elastic = elastic_settings(planned.keys)
@@ -898,6 +989,7 @@ def convert_sketch(
     times = output_times(lines, fps, limits=limits) if lines else np.zeros(1)
     if not lines:
         raise InputError("no body line of the stroke file can be matched in its view")
+    lines = [fit_key_mappings(rest, p, options.mapping, warnings) for p in lines]
     held = options.stretch_limits if options.stretch != STRETCH_OFF else None
     hop_plans: dict[int, HopMotion] = {}  # planned once, sampled at each pass's times
     dynamic = build_dynamic_lines(

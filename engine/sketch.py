@@ -35,6 +35,11 @@ SPEEDS = (SPEED_AS_DRAWN, SPEED_UNIFORM)
 INTERPOLATION_POLAR = "polar"
 INTERPOLATION_ELASTIC = "elastic"
 INTERPOLATIONS = (INTERPOLATION_POLAR, INTERPOLATION_ELASTIC)
+# Where a key line's joints lie along it: at their rest proportions (the arc-length
+# mapping), or where ICP fits the rigid bones to the drawing (§3.5.1, eq 3.3).
+MAPPING_ARC_LENGTH = "arc-length"
+MAPPING_ICP = "icp"
+MAPPINGS = (MAPPING_ARC_LENGTH, MAPPING_ICP)
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,10 @@ class Stroke:
     stiffness, damping : float or None
         The elastic chain's spring (1/s²) and damper (1/s); None: the defaults of
         :mod:`~sketchanim.engine.elastic`.
+    mapping : ``"arc-length"``, ``"icp"`` or None
+        Where a ``key`` stroke's joints lie along it: at their rest proportions, or where
+        the ICP loop of §3.5.1 fits the rigid bones (:mod:`~sketchanim.engine.icp_mapping`);
+        None: arc length, unless the run says otherwise.
     twist : tuple of TwistCan
         Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
         empty for none.
@@ -163,6 +172,7 @@ class Stroke:
     interpolation: str | None = None
     stiffness: float | None = None
     damping: float | None = None
+    mapping: str | None = None  # ICP re-mapping of key lines (§3.5.1)
     twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)

@@ -25,6 +25,7 @@ from sketchanim.engine.sketch import (
     INTERPOLATIONS,
     KEY,
     KINDS,
+    MAPPINGS,
     ORIENT_AS_DRAWN,
     ORIENT_AUTO,
     SPACE_TIME,
@@ -66,6 +67,7 @@ FIELDS = (
     "loop",  # §5.3.1: looping key lines
     "twist",  # twist cans (§4.3.1, §5.3.3): a list in JSON, "s angle; s u angle" in SVG
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
+    "mapping",  # ICP re-mapping of key lines (§3.5.1)
 )  # fmt: skip
 
 #: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
@@ -103,7 +105,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
         ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``,
-        ``influence``, ``loop``, ``loop_period`` and ``twist``.
+        ``influence``, ``loop``, ``loop_period``, ``twist``, the elastic fields and
+        ``mapping``.
 
     Raises
     ------
@@ -149,7 +152,19 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     if "twist" in values:
         fields["twist"] = twist_cans(values["twist"], kind, place, text=text)
     fields.update(_elastic_fields(values, place, text))
+    if "mapping" in values:
+        fields["mapping"] = _choice(values["mapping"], "mapping", MAPPINGS, place, text)
     return fields
+
+
+def _choice(value: Any, name: str, choices: tuple[str, ...], place: Place, text: bool) -> str:
+    """A field that names one of ``choices`` (SVG text stripped of surrounding space)."""
+    word = value.strip() if text and isinstance(value, str) else value
+    if word not in choices:
+        raise InputError(
+            f"{name} must be one of {', '.join(choices)} (got {word!r})", where=place(name)
+        )
+    return str(word)
 
 
 def _elastic_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[str, Any]:
@@ -157,14 +172,9 @@ def _elastic_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict
     ``damping`` (1/s, ≥ 0) of a key's body line (§4.2), where given."""
     fields: dict[str, Any] = {}
     if "interpolation" in values:
-        word = values["interpolation"]
-        word = word.strip() if text and isinstance(word, str) else word
-        if word not in INTERPOLATIONS:
-            raise InputError(
-                f"interpolation must be one of {', '.join(INTERPOLATIONS)} (got {word!r})",
-                where=place("interpolation"),
-            )
-        fields["interpolation"] = word
+        fields["interpolation"] = _choice(
+            values["interpolation"], "interpolation", INTERPOLATIONS, place, text
+        )
     if "stiffness" in values:
         fields["stiffness"] = positive(
             values["stiffness"], place("stiffness"), text=text, at_most=MAX_STIFFNESS

@@ -54,6 +54,7 @@ STROKE_KEYS = {
     "loop",  # §5.3.1
     "twist",  # twist cans, a list (stroke_fields.twist_cans)
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
+    "mapping",  # ICP re-mapping of key lines (§3.5.1)
 }  # fmt: skip
 
 
