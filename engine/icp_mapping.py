@@ -122,10 +122,9 @@ class MappingWeights:
         ``w_x``: each joint toward the line at its parameter (the closest-point term).
         Default 1.
     curvature : float
-        ``w_κ``: a bone covering a turn of the line. Default 0.02: a bone whose middle
-        covers a right-angle corner costs as much as a joint a fifth of the line off it,
-        a bone covering a turn of a fifth of a radian (a tenth of a gentle S) as one 2 %
-        off.
+        ``w_κ``: a bone covering a turn of the line. Default 0.05: a bone whose middle
+        covers a right-angle corner costs as much as a joint a third of the line off it,
+        one covering a turn of a fifth of a radian (a tenth of a gentle S) as one 3 % off.
     connectivity : float
         ``w_C``: each bone's interval toward the span of the rigid bone. Default 0.3: a
         bone covering 10 % more than its span costs as much as a joint 5 % of the line
@@ -143,7 +142,7 @@ class MappingWeights:
     """
 
     distance: float = 1.0
-    curvature: float = 0.02
+    curvature: float = 0.05
     connectivity: float = 0.3
     tips: float = 1.0
     order: float = 1e4
