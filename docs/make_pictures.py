@@ -62,6 +62,13 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "worm.glb",
         ["--sheet", "6x2", "--size", "200x200", "--frames", "12"],
     ),
+    # ICP mapping (issue 13): the same zigzag read by arc length (0 s: the bones cut its
+    # corners) and with "mapping": "icp" (1 s: a joint on each corner).
+    "worm_zigzag_sheet.png": (
+        "worm_zigzag.json",
+        "worm.glb",
+        ["--sheet", "2x1", "--size", "420x480", "--frames", "0,1"],
+    ),
     "humanoid_keys_sheet.png": (
         "humanoid_keys.json",
         "humanoid.glb",

@@ -19,6 +19,7 @@ from sketchanim.engine.icp_mapping import (
     DEFAULT_WEIGHTS,
     MIN_SPACING,
     MappingWeights,
+    curvature_profile,
     icp_mappings,
     rigid_pose_projector,
     solve_mapping,
@@ -371,3 +372,30 @@ def test_svg_attribute_and_schema(worm):
     validator = jsonschema.Draft202012Validator(stroke_schema())
     validator.validate(s_document(px, line.projected_length, mapping="icp"))
     assert not validator.is_valid(s_document(px, line.projected_length, mapping="closest"))
+
+
+def test_the_zigzag_fixture_puts_a_joint_on_each_corner():
+    """fixtures/strokes/worm_zigzag.json (docs/worm_zigzag_sheet.png): the same zigzag twice.
+    Read by arc length its two corners fall mid-bone (the bones cut them); with
+    ``"mapping": "icp"`` a joint sits on each, and the bones keep about their length."""
+    from sketchanim.engine.pipeline import key_line_polyline
+    from sketchanim.formats.registry import read_sketch
+
+    skeleton = read_character_gltf(WORM).skeleton
+    result = convert_sketch(read_sketch(FIXTURES / "strokes" / "worm_zigzag.json"), skeleton)
+    planned = result.lines[0]
+    assert planned.key_mappings[0] is None
+    icp = planned.key_mappings[1]
+    for key in planned.keys:
+        grid, kappa = curvature_profile(key_line_polyline(key, planned.line), 0.01)
+        halves = [(grid > 0.1) & (grid < 0.5), (grid > 0.5) & (grid < 0.9)]
+        corners = [float(grid[half][np.argmax(kappa[half])]) for half in halves]
+        assert corners == pytest.approx([2.5 / 9, 6.5 / 9], abs=0.01)  # as drawn
+        mapping = planned.line.s if key.mapping is None else icp
+        places = [corner_place(mapping, c) for c in corners]
+        if key.mapping is None:
+            assert all(0.4 < p < 0.6 for p in places)
+        else:
+            assert all(min(p, 1 - p) < 0.1 for p in places)
+    spans = np.diff(icp) / np.diff(planned.line.s)
+    assert np.all(np.abs(spans - 1.0) < 0.25)
