@@ -103,7 +103,7 @@ MIN_SPACING = 1e-4
 #: The ICP loop stops when no joint parameter moved more than this in a pass.
 ICP_TOLERANCE = 1e-4
 #: The most passes of the ICP loop (re-map, re-solve the pose) a key line takes.
-ICP_MAX_ITERATIONS = 30
+ICP_MAX_ITERATIONS = 50
 #: Uniform samples of the line of action its curvature is measured on.
 CURVATURE_SAMPLES = 1024
 #: Quadrature points per bone for the curvature a bone covers (the smoothed curvature is

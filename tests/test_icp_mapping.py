@@ -399,3 +399,26 @@ def test_the_zigzag_fixture_puts_a_joint_on_each_corner():
             assert all(min(p, 1 - p) < 0.1 for p in places)
     spans = np.diff(icp) / np.diff(planned.line.s)
     assert np.all(np.abs(spans - 1.0) < 0.25)
+
+
+def test_a_loop_stopped_at_the_cap_is_told(worm, monkeypatch):
+    """A loop that still moves at its last pass is not settled, and convert says so."""
+    import sketchanim.engine.pipeline as pipeline
+
+    skeleton, view, line, px = worm
+    loa = s_line(px[0], line.projected_length / 2, 0.75 * line.projected_length)
+    project = rigid_pose_projector(skeleton, line, view)
+    capped = icp_mappings(project, [loa], line.s, max_iterations=2)
+    assert capped.iterations.tolist() == [2] and not capped.settled[0]
+    full = icp_mappings(project, [loa], line.s)
+    assert full.settled[0] and full.iterations[0] > 2
+
+    def two_passes(*args, **kwargs):
+        return icp_mappings(*args, **kwargs, max_iterations=2)
+
+    monkeypatch.setattr(pipeline, "icp_mappings", two_passes)
+    key = dataclasses.replace(key_stroke("k", loa, 0.0, start="Worm0", end="Worm9"), mapping="icp")
+    result = convert_sketch(sketch_of(key), skeleton)
+    assert result.warnings == (
+        "stroke 'k': the ICP mapping was still moving after 2 passes; its last mapping is used",
+    )
