@@ -21,7 +21,8 @@ Symbols (one body line of ``J`` joint groups, one line of action)
               ``from`` end), the polyline through the samples
     L         its length, pixels
     b_i       the projected position of joint group ``i`` in the current pose, pixels
-    l_i       the projected length of bone ``i`` (groups ``i`` to ``i + 1``), pixels
+    l_i       the length of bone ``i`` (``b_i`` to ``b_{i+1}``): its projected length in
+              that pose, pixels
     s_i       the parameter group ``i`` maps to; bone ``i`` covers ``[s_i, s_{i+1}]``
     κ(s)      the line's curvature: turning angle per unit of ``s`` (radians), smoothed
 
