@@ -83,6 +83,10 @@ class MatchedPose:
         not purely about ``f``).
     idle_lines : tuple of int
         Lines left with nothing to match (every segment claimed by earlier lines).
+    angles : dict joint -> (T,) float, radians
+        The turn about its view's ``f`` each joint was given relative to its parent (the
+        solved ``θ`` of a claimed joint, the given one of an eased joint): its local rotation
+        is that turn about the parent's image of ``f``, composed before its rest rotation.
     """
 
     rotations: FloatArray
@@ -91,6 +95,29 @@ class MatchedPose:
     claimed: dict[int, int] = field(default_factory=dict)
     inexact_frames: int = 0
     idle_lines: tuple[int, ...] = ()
+    angles: dict[int, FloatArray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EasedJoints:
+    """Joints whose pose is given rather than solved (a track's joints joining or leaving
+    its line, :mod:`sketchanim.engine.tracks`).
+
+    Attributes
+    ----------
+    axis : (3,) float
+        The world axis the turns are about: the view's ``f`` (the same array object, so
+        turns about it compose as angles).
+    angles : dict joint -> (T,) float, radians
+        Each joint's turn about ``axis`` relative to its parent, as :attr:`MatchedPose.angles`.
+    translations : dict joint -> (T, 3) float
+        Local translations set as given (a stretched bone's child easing back to its rest
+        length).
+    """
+
+    axis: FloatArray
+    angles: dict[int, FloatArray] = field(default_factory=dict)
+    translations: dict[int, FloatArray] = field(default_factory=dict)
 
 
 def assign_segments(lines: Sequence[BodyLine]) -> dict[int, tuple[int, Segment]]:
@@ -166,15 +193,23 @@ class _Turn:
         along = (v @ k) * k
         return (v - along) * self._cos + cross * self._sin + along
 
+    def apply_each(self, vectors: FloatArray) -> FloatArray:
+        """Turn one vector a frame, ``(T, 3)`` (Rodrigues, or the matrices)."""
+        return vectors if self.identity else self._each(vectors, inverse=False)
+
     def inverse_apply(self, vectors: FloatArray) -> FloatArray:
         """Undo the turn (never the identity: a claimed joint has turned) on ``(T, 3)``."""
+        return self._each(vectors, inverse=True)
+
+    def _each(self, vectors: FloatArray, *, inverse: bool) -> FloatArray:
         if self.matrix is not None:
-            return np.einsum("tji,tj->ti", self.matrix, vectors)
+            return np.einsum("tji,tj->ti" if inverse else "tij,tj->ti", self.matrix, vectors)
         k = self.axis
         assert k is not None
         cross = vectors @ self._skew.T
         along = (vectors @ k)[:, None] * k
-        return (vectors - along) * self._cos - cross * self._sin + along
+        sin = -self._sin if inverse else self._sin  # the reverse turn: sin(−θ) = −sin θ
+        return (vectors - along) * self._cos + cross * sin + along
 
     def local_axis(self, axis: FloatArray, parent_rest: FloatArray, n_frames: int) -> FloatArray:
         """A world axis in the parent's local frame: ``U_rest^T G^T axis``, ``(3,)`` when
@@ -189,6 +224,7 @@ def match_skeleton(
     targets: Sequence[LineTargets],
     *,
     stretch: bool = True,
+    eased: Sequence[EasedJoints] = (),
 ) -> MatchedPose:
     """Solve the pose of every frame so the body lines follow their dynamic lines.
 
@@ -201,6 +237,10 @@ def match_skeleton(
     stretch : bool
         Solve bone lengths (squash and stretch, eq 5.10); False keeps rest lengths and
         matches directions only.
+    eased : sequence of EasedJoints
+        Joints turned by given angles and translations set as given, in place of the rest
+        pose, for joints no line claims (a claim wins); the joints below them are matched
+        from where they put them.
 
     Notes
     -----
@@ -245,6 +285,22 @@ def match_skeleton(
         wanted.update(skeleton.ancestors(seg.child))
     for line in lines:
         wanted.update(skeleton.ancestors(line.root))
+    given: dict[int, tuple[FloatArray, FloatArray]] = {}  # joint -> (axis, angles)
+    placed: dict[int, FloatArray] = {}  # joint -> its given local translations
+    lengthened = {seg.child for _, seg in claims.values() if stretch and not seg.degenerate}
+    for ease in eased:
+        for j, angle in ease.angles.items():
+            if j not in claims:
+                given[j] = (ease.axis, angle)
+                wanted.update(skeleton.ancestors(j))
+        for j, moved in ease.translations.items():
+            if j in lengthened:  # a line solves its length
+                continue
+            placed[j] = moved
+            translations[:, j] = moved
+            wanted.update(skeleton.ancestors(j))
+    rest_linear_t = rest_linear.transpose(0, 2, 1)
+    angles: dict[int, FloatArray] = {}
 
     turns: dict[int, _Turn] = {}
     positions: dict[int, FloatArray] = {}
@@ -259,11 +315,21 @@ def match_skeleton(
             pos = solved[j]
         elif p < 0:
             pos = translations[:, j]
+        elif j in placed:  # a given length: the rest offset in the parent's frame, moved
+            pos = positions[p] + parent_turn.apply_each(placed[j] @ rest_linear_t[p])
         else:
             pos = positions[p] + parent_turn.apply(rest_pos[j] - rest_pos[p], n_frames)
         turn = parent_turn
         claim = claims.get(j)
-        if claim is not None and not claim[1].degenerate:
+        if j in given:
+            f, theta = given[j]
+            turn = parent_turn.then(f, theta)
+            axis = f if p < 0 else parent_turn.local_axis(f, rest_frame[p], n_frames)
+            rotations[:, j] = multiply_quaternions(
+                axis_angle_quaternions(axis, theta), skeleton.rotations[j]
+            )
+            angles[j] = theta
+        elif claim is not None and not claim[1].degenerate:
             line_index, seg = claim
             tgt = targets[line_index]
             view = tgt.view
@@ -271,6 +337,7 @@ def match_skeleton(
             bone = parent_turn.apply(rest_pos[child] - rest_pos[j], n_frames)
             chord = tgt.points[:, seg.child_group] - tgt.points[:, seg.parent_group]
             theta, child_pos, k, missed = solve_bone(view, pos, bone, chord, stretch=stretch)
+            angles[j] = theta
             inexact += missed
             f = view.forward
             turn = parent_turn.then(f, theta)
@@ -295,6 +362,7 @@ def match_skeleton(
         positions[j] = pos
 
     claimed = {j: li for j, (li, _) in claims.items()}
+    stretched.extend((int(parents[j]), j) for j in placed)
     # The differential twist of eq 5.12, about each bone the line solved.
     rotations, translations = twist_pose(
         skeleton, rotations, translations, lines, [t.twist for t in targets], claimed
@@ -306,6 +374,7 @@ def match_skeleton(
         claimed=claimed,
         inexact_frames=inexact,
         idle_lines=idle,
+        angles=angles,
     )
 
 
