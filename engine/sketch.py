@@ -121,6 +121,10 @@ class Stroke:
     stiffness, damping : float or None
         The elastic chain's spring (1/s²) and damper (1/s); None: the defaults of
         :mod:`~sketchanim.engine.elastic`.
+    track : str or None
+        A ``key`` stroke's track (§4.3, :mod:`~sketchanim.engine.tracks`): the keys of one
+        track interpolate together although their body lines differ; None: the key
+        belongs to its body line's own keys.
     twist : tuple of TwistCan
         Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
         empty for none.
@@ -163,6 +167,8 @@ class Stroke:
     interpolation: str | None = None
     stiffness: float | None = None
     damping: float | None = None
+    # changing bone sets Ω(t) (§4.3)
+    track: str | None = None
     twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)

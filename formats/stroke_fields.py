@@ -66,6 +66,7 @@ FIELDS = (
     "loop",  # §5.3.1: looping key lines
     "twist",  # twist cans (§4.3.1, §5.3.3): a list in JSON, "s angle; s u angle" in SVG
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
+    "track",  # keys whose body lines change over time (§4.3)
 )  # fmt: skip
 
 #: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
@@ -103,7 +104,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
         ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``,
-        ``influence``, ``loop``, ``loop_period`` and ``twist``.
+        ``influence``, ``loop``, ``loop_period``, ``twist``, ``interpolation``,
+        ``stiffness``, ``damping`` and ``track``, where given.
 
     Raises
     ------
@@ -149,7 +151,22 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     if "twist" in values:
         fields["twist"] = twist_cans(values["twist"], kind, place, text=text)
     fields.update(_elastic_fields(values, place, text))
+    if "track" in values:
+        fields["track"] = _track(values["track"], kind, place("track"), text)
     return fields
+
+
+def _track(value: Any, kind: str, where: str, text: bool) -> str:
+    """A key stroke's track name (§4.3): a non-empty name, on a stroke of kind ``key``."""
+    name = value.strip() if text and isinstance(value, str) else value
+    if not isinstance(name, str) or not name:
+        raise InputError("'track' must be a track name (a non-empty string)", where=where)
+    if kind != KEY:
+        raise InputError(
+            f'a track holds key strokes; this stroke is of kind {kind!r} (give it "kind": "key")',
+            where=where,
+        )
+    return name
 
 
 def _elastic_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[str, Any]:

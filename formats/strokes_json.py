@@ -54,6 +54,7 @@ STROKE_KEYS = {
     "loop",  # §5.3.1
     "twist",  # twist cans, a list (stroke_fields.twist_cans)
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
+    "track",  # keys whose body lines change over time (§4.3)
 }  # fmt: skip
 
 

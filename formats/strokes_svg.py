@@ -83,6 +83,7 @@ ATTRIBUTES = (
     "data-influence", "data-loop",  # §5.3.1: over-sketched keys, looping key lines
     "data-twist",  # twist cans: "s angle; …" on a key, "s u angle; …" on a space-time curve
     "data-interpolation", "data-stiffness", "data-damping",  # elastic key lines (§4.2)
+    "data-track",  # keys whose body lines change over time (§4.3)
 )  # fmt: skip
 #: The arc-length spacing (canvas pixels) curve segments are sampled at.
 SAMPLE_SPACING_PX = 2.0
