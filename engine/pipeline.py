@@ -65,6 +65,17 @@ from .space_time import (
 from .stretch_limits import limit_stretch
 from .strokes import arc_length_parameter, clean_stroke, is_a_tap, sample_polyline
 from .tolerances import DISTINCT_PARAMETER, GRID_ROUNDING, SAME_KEY_TIME, STRETCH_WARNING, TINY
+from .tracks import (
+    Track,
+    TrackKey,
+    TrackMotion,
+    check_track_joints,
+    check_track_key,
+    fast_turns,
+    match_tracks,
+    plan_track,
+    plan_track_motion,
+)
 from .transforms import quaternions_to_matrices
 from .twist import check_cans, curve_twist_field, key_twist_field
 from .view import BUILTIN_VIEWS, View, framing_view
@@ -98,6 +109,9 @@ class PlannedLine:
         The waves layered on its motion (§5.3.2, engine/wave.py).
     overdrawn : tuple of OverdrawnKey
         The keys drawn over its curve, with their times and influence intervals (§5.3.1).
+    track : Track or None
+        A track (§4.3, :mod:`~sketchanim.engine.tracks`): keys whose body lines differ;
+        ``line`` is then its first key's, ``keys`` its keys in time order.
     """
 
     line: BodyLine
@@ -108,6 +122,14 @@ class PlannedLine:
     lead_to: bool | None = None
     waves: tuple[WaveLayer, ...] = ()
     overdrawn: tuple[OverdrawnKey, ...] = ()
+    track: Track | None = None
+
+    @property
+    def body_lines(self) -> tuple[BodyLine, ...]:
+        """Its body lines: a track's keys' (each once, in key order), else ``line``."""
+        if self.track is None:
+            return (self.line,)
+        return tuple({k.line.key: k.line for k in self.track.keys}.values())
 
 
 @dataclass(frozen=True)
@@ -249,6 +271,7 @@ def _plan(
     plans: list[StrokePlan] = []
     warnings: list[str] = []
     waves: list[_WaveDraft] = []  # placed once every other stroke has found its line
+    tracks: dict[str, _TrackDraft] = {}  # by name, planned once every stroke is read
 
     for order, raw in enumerate(strokes):
         ref = raw.body_line or default_body_line
@@ -310,6 +333,19 @@ def _plan(
         if stroke.kind == WAVE:
             waves.append(_WaveDraft(len(plans), stroke, raw, path, view_name, order, by_default))
             plans.append(StrokePlan(raw))
+            continue
+        if stroke.track is not None:  # §4.3: planned with its track once all are read
+            track = tracks.setdefault(stroke.track, _TrackDraft(view_name, order))
+            if track.view != view_name:
+                raise InputError(
+                    f"track {stroke.track!r} is drawn in view {track.view!r} by "
+                    f"{track.keys[0][0].where} and in view {view_name!r} here; the keys of a "
+                    "track share one view",
+                    where=stroke.where,
+                )
+            check_track_key(stroke, stroke.track)
+            track.keys.append((stroke, path, len(plans)))
+            plans.append(StrokePlan(raw, classify_stroke(stroke)))
             continue
         key = frozenset(path)
         draft = by_key.get(key)
@@ -443,9 +479,92 @@ def _plan(
             for index in draft.plan_index:
                 plans[index] = dataclasses.replace(plans[index], loop_period=period)
         planned.append(PlannedLine(line, view, keys, draft.order, draft.curve, waves=waves_on))
+    if skeleton is not None and rest is not None:
+        planned += _plan_tracks(tracks, by_key, plans, warnings, skeleton, views, rest)
     if depths is not None:
         planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
+    if tracks and skeleton is not None:
+        check_track_joints(
+            [(p.track, p.body_lines, _first_stroke(p)) for p in planned], skeleton.names
+        )
     return plans, planned, warnings
+
+
+@dataclass
+class _TrackDraft:
+    """A track while its keys are being gathered: each key with its joint path and the
+    place of its StrokePlan."""
+
+    view: str
+    order: int
+    keys: list[tuple[Stroke, list[int], int]] = field(default_factory=list)
+
+
+def _plan_tracks(
+    tracks: dict[str, _TrackDraft],
+    by_key: dict[frozenset[int], _LineDraft],
+    plans: list[StrokePlan],
+    warnings: list[str],
+    skeleton: Skeleton,
+    views: dict[str, View],
+    rest: FloatArray,
+) -> list[PlannedLine]:
+    """Each track's line (§4.3): its keys on their own body lines (a line's reference
+    mapping applies to them), checked by :func:`~sketchanim.engine.tracks.plan_track`."""
+    out = []
+    for name, draft in tracks.items():
+        view = views[draft.view]
+        keys = []
+        for stroke, path, index in draft.keys:
+            other = by_key.get(frozenset(path))
+            if other is not None and (other.curve is not None or other.keys or other.waves):
+                label = other.line.label
+                if other.curve is not None:
+                    problem = (
+                        f"is driven by the space-time curve {other.curve.stroke.where}; keys on a "
+                        "track are not drawn over a curve (over-sketched keys take no track)"
+                    )
+                elif other.keys:
+                    problem = (
+                        f"has keys of its own ({other.keys[0].where}); give them the track "
+                        "too, or put this key on no track"
+                    )
+                else:
+                    problem = (
+                        f"carries a wave ({other.waves[0].stroke.where}); waves are not "
+                        "layered on tracks"
+                    )
+                raise InputError(
+                    f"track {name!r}: its body line {label} {problem}", where=stroke.where
+                )
+            try:
+                line = (
+                    other.line if other is not None else plan_body_line(skeleton, path, view, rest)
+                )
+            except InputError as err:
+                raise err.located(where=stroke.where) from None
+            if line.projected_length <= 0:
+                raise InputError(
+                    f"track {name!r}: its body line {line.label} is seen end-on in view "
+                    f"{view.name!r} and has nothing to match",
+                    where=stroke.where,
+                )
+            keys.append(TrackKey(stroke, line))
+            plans[index] = dataclasses.replace(plans[index], line=line)
+            if is_reversed(stroke, line):
+                warnings.append(reversed_key_warning(stroke, line, skeleton))
+        track = plan_track(name, keys, skeleton.names)
+        strokes = tuple(k.stroke for k in track.keys)
+        out.append(PlannedLine(track.keys[0].line, view, strokes, draft.order, track=track))
+    return out
+
+
+def _first_stroke(planned: PlannedLine) -> Stroke:
+    """The stroke a message about a planned line names: its curve, else its first key,
+    else its first wave."""
+    if planned.curve is not None:
+        return planned.curve.stroke
+    return planned.keys[0] if planned.keys else planned.waves[0].stroke
 
 
 def _pass_over(
@@ -820,6 +939,13 @@ def refinement_times(
         # a bone turning about itself (twist cans) turns as much
         twist = np.abs(np.diff(line.twist[:, joint_samples(planned.line, line.s)], axis=0))
         worst = np.maximum(worst, np.degrees(twist.max(axis=1, initial=0.0)))
+    return split_steps(times, worst)
+
+
+def split_steps(times: FloatArray, worst: FloatArray) -> FloatArray:
+    """Times to add so no step of ``times`` turns more than :data:`REFINE_TURN_DEG`, given
+    each step's largest turn ``worst (T−1,)`` degrees: each step split evenly into as many
+    parts as its turn needs (at most :data:`MAX_REFINE`)."""
     parts = np.minimum(np.ceil(worst / REFINE_TURN_DEG), MAX_REFINE).astype(np.int64)
     extra = [
         times[k] + (times[k + 1] - times[k]) * np.arange(1, n) / n
@@ -900,46 +1026,13 @@ def convert_sketch(
         raise InputError("no body line of the stroke file can be matched in its view")
     held = options.stretch_limits if options.stretch != STRETCH_OFF else None
     hop_plans: dict[int, HopMotion] = {}  # planned once, sampled at each pass's times
-    dynamic = build_dynamic_lines(
-        lines,
-        times,
-        line_samples=options.line_samples,
-        stretch_limits=held,
-        warnings=warnings,
-        hop_plans=hop_plans,
-    )
-    # Where the drawing turns the body fast between two frames (a loop dashed off, keys
-    # milliseconds apart), samples are added between them, so that a client interpolating
-    # the frames never sweeps through a wrong pose.
-    for _ in range(REFINE_PASSES):
-        extra = refinement_times(lines, dynamic, times)
-        if not len(extra):
-            break
-        check_limit(
-            limits,
-            "max_frames",
-            len(times) + len(extra),
-            what=f"the clip, with {len(extra)} samples added where the body turns fast "
-            "between frames,",
+    if any(p.track is not None for p in lines):
+        pose, times = _match_with_tracks(
+            rest, lines, times, options, held, warnings, hop_plans, limits
         )
-        times = np.union1d(times, extra)
-        dynamic = build_dynamic_lines(
-            lines,
-            times,
-            line_samples=options.line_samples,
-            stretch_limits=held,
-            hop_plans=hop_plans,
-        )
-    targets = [
-        LineTargets(
-            line=p.line,
-            view=p.view,
-            points=d.at(p.line.s),
-            twist=d.twist[:, joint_samples(p.line, d.s)] if np.any(d.twist) else None,
-        )
-        for p, d in zip(lines, dynamic, strict=True)
-    ]
-    pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
+    else:
+        times, targets = _line_targets(lines, times, options, held, warnings, hop_plans, limits)
+        pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
     if not (np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations))):
         perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
         raise InputError(
@@ -976,6 +1069,137 @@ def convert_sketch(
         turned=turned,
         rest=rest,
     )
+
+
+def _line_targets(
+    lines: Sequence[PlannedLine],
+    times: FloatArray,
+    options: ConvertOptions,
+    held: tuple[float, float] | None,
+    warnings: list[str] | None,
+    hop_plans: dict[int, HopMotion],
+    limits: Limits,
+) -> tuple[FloatArray, list[LineTargets]]:
+    """The lines' dynamic lines at their group parameters (the matcher's targets), and the
+    output times with the samples added where a line turns fast between two of them."""
+    dynamic = build_dynamic_lines(
+        lines,
+        times,
+        line_samples=options.line_samples,
+        stretch_limits=held,
+        warnings=warnings,
+        hop_plans=hop_plans,
+    )
+    # Where the drawing turns the body fast between two frames (a loop dashed off, keys
+    # milliseconds apart), samples are added between them, so that a client interpolating
+    # the frames never sweeps through a wrong pose.
+    for _ in range(REFINE_PASSES):
+        extra = refinement_times(lines, dynamic, times)
+        if not len(extra):
+            break
+        times = _with_samples(times, extra, limits)
+        dynamic = build_dynamic_lines(
+            lines,
+            times,
+            line_samples=options.line_samples,
+            stretch_limits=held,
+            hop_plans=hop_plans,
+        )
+    targets = [
+        LineTargets(
+            line=p.line,
+            view=p.view,
+            points=d.at(p.line.s),
+            twist=d.twist[:, joint_samples(p.line, d.s)] if np.any(d.twist) else None,
+        )
+        for p, d in zip(lines, dynamic, strict=True)
+    ]
+    return times, targets
+
+
+def _with_samples(times: FloatArray, extra: FloatArray, limits: Limits) -> FloatArray:
+    """``times`` with the samples ``extra`` added, within ``limits.max_frames``."""
+    check_limit(
+        limits,
+        "max_frames",
+        len(times) + len(extra),
+        what=f"the clip, with {len(extra)} samples added where the body turns fast between frames,",
+    )
+    return np.union1d(times, extra)
+
+
+def _match_with_tracks(
+    rest: Skeleton,
+    lines: Sequence[PlannedLine],
+    times: FloatArray,
+    options: ConvertOptions,
+    held: tuple[float, float] | None,
+    warnings: list[str],
+    hop_plans: dict[int, HopMotion],
+    limits: Limits,
+) -> tuple[MatchedPose, FloatArray]:
+    """The match of lines some of which are tracks (§4.3,
+    :func:`~sketchanim.engine.tracks.match_tracks`), and its output times: samples are added
+    where a joint a track turns would turn more than :data:`REFINE_TURN_DEG` between two
+    (the lines of their own add theirs as :func:`refinement_times` finds them)."""
+    free = [p for p in lines if p.track is None]
+    times, targets = _line_targets(free, times, options, held, warnings, hop_plans, limits)
+    motions = {
+        id(p): track_motion(p, rest, options.line_samples, held, warnings)
+        for p in lines
+        if p.track is not None
+    }
+    on_tracks = sorted({j for p in lines if p.track for b in p.body_lines for j in b.joints})
+    stretch = options.stretch != STRETCH_OFF
+
+    def entries() -> list[LineTargets | TrackMotion]:
+        own = iter(targets)
+        return [motions[id(p)] if p.track is not None else next(own) for p in lines]
+
+    pose = match_tracks(rest, entries(), times, stretch=stretch)
+    for _ in range(REFINE_PASSES):
+        extra = split_steps(times, fast_turns(pose.rotations, on_tracks))
+        if not len(extra):
+            break
+        times = _with_samples(times, extra, limits)
+        times, targets = _line_targets(free, times, options, held, None, hop_plans, limits)
+        pose = match_tracks(rest, entries(), times, stretch=stretch)
+    return pose, times
+
+
+def track_motion(
+    planned: PlannedLine,
+    skeleton: Skeleton,
+    line_samples: int,
+    stretch_limits: tuple[float, float] | None,
+    warnings: list[str] | None,
+) -> TrackMotion:
+    """A track's keys as the matcher takes them (§4.3): each key's stroke as a line of
+    action on its own body line (oriented, smoothed, arc-length parameterised as any key),
+    its length held within ``stretch_limits`` like a dynamic line's (a warning added when
+    the stroke asks for more), at its joint groups."""
+    track = planned.track
+    assert track is not None
+    points = []
+    for key in track.keys:
+        line = key.line
+        s = line_parameters(line, line_samples)
+        samples = key_line_points(key.stroke, line, s)[None]
+        joints = joint_samples(line, s)
+        if stretch_limits is not None:
+            anchor = int(np.argmin(np.abs(s - line.s[line.root_group])))
+            samples, low, high = limit_stretch(
+                samples, line.projected_length, stretch_limits, anchor, joints
+            )
+            lo, hi = stretch_limits
+            if (low < lo or high > hi) and warnings is not None:
+                warnings.append(
+                    f"{key.stroke.where} (track {track.name!r}): the stroke asks for "
+                    f"{high:.2f} times the length of body line {line.label}; held within "
+                    f"{lo:g} to {hi:g} (--stretch-limits)"
+                )
+        points.append(samples[0, joints])
+    return plan_track_motion(track, planned.view, points, skeleton.names)
 
 
 def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:
@@ -1081,8 +1305,8 @@ def overstretch_warnings(skeleton: Skeleton, clip: Clip, lines: Sequence[Planned
     :data:`STRETCH_WARNING` times its rest length at some frame."""
     rest = skeleton.rest_positions()
     out = []
-    for planned in lines:
-        path = list(planned.line.joints)
+    for line in (b for planned in lines for b in planned.body_lines):
+        path = list(line.joints)
         rest_length = float(np.linalg.norm(np.diff(rest[path], axis=0), axis=-1).sum())
         if rest_length <= 0:
             continue
@@ -1091,7 +1315,7 @@ def overstretch_warnings(skeleton: Skeleton, clip: Clip, lines: Sequence[Planned
         ratio = float(length[k]) / rest_length
         if ratio > STRETCH_WARNING:
             out.append(
-                f"body line {planned.line.label} stretches to {ratio:.1f} times its rest length "
+                f"body line {line.label} stretches to {ratio:.1f} times its rest length "
                 f"(at {clip.times[k]:.3f} s): is the stroke a line of action, or an outline or "
                 "several strokes drawn as one?"
             )
