@@ -66,7 +66,18 @@ def describe_strokes(
             entry["influence"] = [_r(key.interval[0]), _r(key.interval[1])]
         if plan.loop_period is not None:
             entry["loop_period"] = _r(plan.loop_period)
-        if plan.overdrawn is None and stroke.kind == "key" and stroke.key_time is None:
+        if stroke.track is not None:  # §4.3: keys whose body lines change
+            entry["track"] = stroke.track
+            if stroke.key_time is not None:
+                entry["key_time"] = _r(stroke.key_time)
+            if stroke.body_line is not None:  # as written: --character resolves it
+                entry["body_line_named"] = stroke.body_line.describe()
+        if (
+            plan.overdrawn is None
+            and stroke.kind == "key"
+            and stroke.key_time is None
+            and stroke.track is None
+        ):
             entry["note"] = (
                 "a key without key_time: its time is found on the space-time curve it is "
                 "drawn over (give --character to see it)"
@@ -175,6 +186,11 @@ def format_strokes(d: dict[str, Any]) -> str:
                 )
             if "loop_period" in s:
                 lines.append(f"    its body line's keys loop every {s['loop_period']:.3f} s")
+            if "track" in s:
+                on = f", body line {s.get('body_line', s.get('body_line_named'))}"
+                if "body_line" not in s and "body_line_named" not in s:
+                    on = ""
+                lines.append(f"    on track {s['track']!r} at {s['key_time']:.3f} s{on}")
             if "skipped" in s:
                 lines.append(f"    {s['skipped']}")
             continue

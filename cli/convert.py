@@ -148,6 +148,12 @@ def run_convert(
             what = f"space-time {planned.curve.summary}" + (f" ({hops} hops)" if hops > 1 else "")
             if n:
                 what += f", {n} key{'s' if n != 1 else ''} drawn over it"
+        elif planned.track is not None:  # §4.3: one line of action over several body lines
+            what = f"{n} key{'s' if n != 1 else ''} on body lines {', '.join(planned.track.labels)}"
+            lines.append(
+                f"  {role} track {planned.track.name!r} in view {planned.view.name!r}: {what}"
+            )
+            continue
         else:
             what = f"{n} key{'s' if n != 1 else ''}"
             period = loop_period(planned.keys, np.array([k.key_time for k in planned.keys]))

@@ -93,12 +93,23 @@ def elastic_settings(keys: Sequence[Stroke]) -> tuple[float, float] | None:
 
 def with_default_interpolation(sketch: Sketch, interpolation: str) -> Sketch:
     """``sketch`` with ``interpolation`` on every stroke that names none (``convert
-    --interpolation``); a stroke's own field wins."""
+    --interpolation``); a stroke's own field wins. Keys on a track (§4.3) keep the polar
+    interpolation, an elastic chain being one body line: the sketch then warns once."""
     strokes = tuple(
-        s if s.interpolation is not None else dataclasses.replace(s, interpolation=interpolation)
+        s
+        if s.interpolation is not None or s.track is not None
+        else dataclasses.replace(s, interpolation=interpolation)
         for s in sketch.strokes
     )
-    return dataclasses.replace(sketch, strokes=strokes)
+    warnings = sketch.warnings
+    tracks = dict.fromkeys(s.track for s in sketch.strokes if s.track is not None)
+    if interpolation == INTERPOLATION_ELASTIC and tracks:
+        names = ", ".join(repr(t) for t in tracks)
+        warnings += (
+            f"--interpolation elastic: the keys of track {names} keep the polar interpolation "
+            "(an elastic chain simulates one body line; a track's body lines change)",
+        )
+    return dataclasses.replace(sketch, strokes=strokes, warnings=warnings)
 
 
 def chain_groups(n_segments: int, links: int) -> NDArray[np.intp]:

@@ -46,12 +46,16 @@ class DrawnLine:
     joints : tuple of int
         The body line's joints, in the rendered skeleton.
     waves : tuple of WaveLayer
+    shown : (float, float) or None
+        The times (from, until) its body is drawn: a track's key line is drawn while its key
+        is the nearest (§4.3); None: always.
     """
 
     keys: tuple[tuple[FloatArray, float], ...]
     curve: SpaceTimeCurve | None
     joints: tuple[int, ...]
     waves: tuple[WaveLayer, ...] = ()
+    shown: tuple[float, float] | None = None
 
 
 def drawn_lines(lines: Sequence[PlannedLine], view: str) -> list[DrawnLine]:
@@ -60,12 +64,33 @@ def drawn_lines(lines: Sequence[PlannedLine], view: str) -> list[DrawnLine]:
     for planned in lines:
         if planned.view.name != view:
             continue
+        if planned.track is not None:
+            out.extend(_track_lines(planned))
+            continue
         keys = tuple(
             (np.asarray(k.points, dtype=np.float64), float(k.key_time or 0.0)) for k in planned.keys
         )
         curve = line_curve(planned) if planned.curve is not None else None
         out.append(DrawnLine(keys, curve, tuple(planned.line.joints), planned.waves))
     return out
+
+
+def _track_lines(planned: PlannedLine) -> list[DrawnLine]:
+    """A track's keys, each with its own body line, drawn from half way to the key before
+    until half way to the key after."""
+    assert planned.track is not None
+    keys = planned.track.keys
+    times = [k.time for k in keys]
+    bounds = [-np.inf, *((a + b) / 2.0 for a, b in zip(times[:-1], times[1:], strict=True)), np.inf]
+    return [
+        DrawnLine(
+            ((np.asarray(k.stroke.points, dtype=np.float64), k.time),),
+            None,
+            tuple(k.line.joints),
+            shown=(float(bounds[i]), float(bounds[i + 1])),
+        )
+        for i, k in enumerate(keys)
+    ]
 
 
 def key_times(lines: Sequence[PlannedLine]) -> list[float]:
@@ -120,6 +145,8 @@ def stroke_overlay(
             phase = wave.direction * (time - wave.start) / wave.period
             at_from = periodic_points(wave, np.array([-phase - np.floor(-phase)]))
             dots.append(Dots2D(camera.canvas_to_image(at_from), WAVE_COLOR, 5.0 + 3.0 * scale))
+        if line.shown is not None and not line.shown[0] <= time < line.shown[1]:
+            continue
         body = camera.project(joints[list(line.joints)])
         if np.all(np.isfinite(body)):
             strokes.append(Stroke2D(body, BODY_COLOR, 1.0, 0.7))

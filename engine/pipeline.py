@@ -309,6 +309,8 @@ def _plan(
             if stroke.kind in (WAVE, REFERENCE):  # layers, not keys or curves
                 plans.append(StrokePlan(raw))
                 continue
+            if stroke.track is not None:
+                check_track_key(stroke, stroke.track)
             classified = classify_stroke(used)
             warnings.extend(classified.warnings)
             check_cans(stroke.twist, on_curve=classified.kind == SPACE_TIME, where=stroke.where)
