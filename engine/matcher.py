@@ -19,7 +19,7 @@ meets that cone where a quadratic vanishes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,29 +108,40 @@ class EasedJoints:
     axis : (3,) float
         The world axis the turns are about: the view's ``f`` (the same array object, so
         turns about it compose as angles).
+    line : int
+        The index of the line (in the matcher's targets) they belong to: no later line
+        claims them or ``held``.
     angles : dict joint -> (T,) float, radians
         Each joint's turn about ``axis`` relative to its parent, as :attr:`MatchedPose.angles`.
     translations : dict joint -> (T, 3) float
         Local translations set as given (a stretched bone's child easing back to its rest
         length).
+    held : frozenset of int
+        Joints kept at rest for the line (a track's joints off its line at that time).
     """
 
     axis: FloatArray
+    line: int
     angles: dict[int, FloatArray] = field(default_factory=dict)
     translations: dict[int, FloatArray] = field(default_factory=dict)
+    held: frozenset[int] = frozenset()
 
 
-def assign_segments(lines: Sequence[BodyLine]) -> dict[int, tuple[int, Segment]]:
+def assign_segments(
+    lines: Sequence[BodyLine], reserved: Mapping[int, int] | None = None
+) -> dict[int, tuple[int, Segment]]:
     """Which line and segment rotates each joint (DESIGN.md "Several lines").
 
     Lines are taken in order (the caller sorts them root-side first); a joint claimed by an
     earlier line, rotated or kept at rest as degenerate, is not rotated again, and an offset
-    segment claims nothing.
+    segment claims nothing. A joint ``reserved`` for line ``i`` (a track's joint off its
+    current line) is claimed by no line after ``i``.
     """
+    reserved = reserved or {}
     claims: dict[int, tuple[int, Segment]] = {}
     for index, line in enumerate(lines):
         for seg in line.segments:
-            if seg.offset or seg.joint in claims:
+            if seg.offset or seg.joint in claims or reserved.get(seg.joint, index) < index:
                 continue
             claims[seg.joint] = (index, seg)
     return claims
@@ -239,8 +250,8 @@ def match_skeleton(
         matches directions only.
     eased : sequence of EasedJoints
         Joints turned by given angles and translations set as given, in place of the rest
-        pose, for joints no line claims (a claim wins); the joints below them are matched
-        from where they put them.
+        pose, where no earlier line claims them (its claim wins); the joints below them are
+        matched from where they put them, and no later line claims them.
 
     Notes
     -----
@@ -261,7 +272,8 @@ def match_skeleton(
     rest_inverse = np.linalg.inv(rest_linear)
 
     lines = [t.line for t in targets]
-    claims = assign_segments(lines)
+    reserved = {j: e.line for e in eased for j in (*e.held, *e.angles)}
+    claims = assign_segments(lines, reserved)
     idle = tuple(i for i in range(len(lines)) if not any(li == i for li, _ in claims.values()))
 
     rotations = np.empty((n_frames, skeleton.n_joints, 4))

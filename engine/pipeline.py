@@ -69,7 +69,6 @@ from .tracks import (
     Track,
     TrackKey,
     TrackMotion,
-    check_track_joints,
     check_track_key,
     fast_turns,
     match_tracks,
@@ -485,10 +484,6 @@ def _plan(
         planned += _plan_tracks(tracks, by_key, plans, warnings, skeleton, views, rest)
     if depths is not None:
         planned.sort(key=lambda p: (int(depths[p.line.root]), p.order))
-    if tracks and skeleton is not None:
-        check_track_joints(
-            [(p.track, p.body_lines, _first_stroke(p)) for p in planned], skeleton.names
-        )
     return plans, planned, warnings
 
 
@@ -559,14 +554,6 @@ def _plan_tracks(
         strokes = tuple(k.stroke for k in track.keys)
         out.append(PlannedLine(track.keys[0].line, view, strokes, draft.order, track=track))
     return out
-
-
-def _first_stroke(planned: PlannedLine) -> Stroke:
-    """The stroke a message about a planned line names: its curve, else its first key,
-    else its first wave."""
-    if planned.curve is not None:
-        return planned.curve.stroke
-    return planned.keys[0] if planned.keys else planned.waves[0].stroke
 
 
 def _pass_over(

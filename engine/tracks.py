@@ -40,13 +40,18 @@ join or leave the shared line have zero angular velocity there too, so a joint c
 role at a key keeps a bounded speed: its canvas direction is continuous, and its speed
 changes by at most its parent's.
 
+Several lines (DESIGN.md): a track is solved in its place root-side first, by the depth of
+its (one) root. It keeps every joint one of its keys turns in every frame — held at rest
+where it is off the current line, eased between keys — so a line solved after it never
+turns such a joint, in no frame (its segments from it are offsets, as from any joint an
+earlier line claims): a wing line rooted on a track's spine follows the spine whichever leg
+the track is on. A joint a line solved before the track claims is never the track's.
+
 Restrictions, each an :class:`InputError` on the stroke: the keys of a track share one
 view and one root joint (the primary line's root carries the body: it must be one joint),
 consecutive keys share a bone, key times are distinct frames, and a track's keys take no
 ``loop``, elastic interpolation, twist cans or ``influence``, nor the body line of a
-space-time curve or of keys of their own. A joint a track turns is turned by no body line
-solved after it (the earlier lines, root-side first, keep theirs: the track then does not
-turn it, as with any two lines).
+space-time curve, of keys of their own or of a wave.
 """
 
 from __future__ import annotations
@@ -156,12 +161,15 @@ class TrackMotion:
         Each key's line at its joint groups, canvas pixels (squash and stretch limited).
     spans : tuple of Span
         One between each two consecutive keys.
+    joints : frozenset of int
+        Every joint one of its keys' lines turns: the track keeps them in every frame.
     """
 
     track: Track
     view: View
     points: tuple[FloatArray, ...]
     spans: tuple[Span, ...]
+    joints: frozenset[int]
 
     @property
     def root_points(self) -> FloatArray:
@@ -249,38 +257,6 @@ def turned_joints(line: BodyLine) -> set[int]:
     return {seg.joint for seg in line.segments if not seg.offset}
 
 
-def check_track_joints(
-    lines: Sequence[tuple[Track | None, Sequence[BodyLine], Stroke]], names: Sequence[str]
-) -> None:
-    """Refuse a joint a track turns that another line turns after it (DESIGN.md "Several
-    lines": lines are solved root-side first, an earlier line keeps its joints).
-
-    ``lines`` are in solving order, each its track (None for a line of its own), its body
-    lines and its first stroke. A line solved before a track may share joints with it (the
-    track never turns them, in every frame, as two lines share joints); a joint some track
-    turns in one of its keys can be turned by no later line, as the track leaves it at other
-    times, nor by another track.
-    """
-    owner: dict[int, int] = {}
-    for index, (track, body_lines, stroke) in enumerate(lines):
-        for joint in sorted(set().union(*(turned_joints(line) for line in body_lines))):
-            first = owner.setdefault(joint, index)
-            if first == index:
-                continue
-            earlier_track, _, earlier_stroke = lines[first]
-            if earlier_track is None and track is None:
-                continue
-            if earlier_track is None:
-                continue  # the earlier line keeps it: the track never turns it
-            what = f"track {track.name!r}" if track is not None else "its body line"
-            raise InputError(
-                f"joint {names[joint]} is turned by track {earlier_track.name!r} "
-                f"({earlier_stroke.where}) and by {what}; a joint a track turns is turned "
-                "by no other line solved after it",
-                where=stroke.where,
-            )
-
-
 def plan_track_motion(
     track: Track, view: View, points: Sequence[FloatArray], names: Sequence[str]
 ) -> TrackMotion:
@@ -291,7 +267,8 @@ def plan_track_motion(
     spans = []
     for k in range(len(keys) - 1):
         spans.append(_span(keys, times, angles, lengths, points, k, names))
-    return TrackMotion(track, view, tuple(np.asarray(p) for p in points), tuple(spans))
+    joints = frozenset().union(*(turned_joints(k.line) for k in keys))
+    return TrackMotion(track, view, tuple(np.asarray(p) for p in points), tuple(spans), joints)
 
 
 def _outward_bones(line: BodyLine) -> list[tuple[int, Segment]]:
@@ -498,9 +475,12 @@ def eased_joints(
     poses: Sequence[KeyPose],
     times: FloatArray,
     rest_translations: FloatArray,
+    line: int,
 ) -> EasedJoints:
     """The joints keys ``k`` and ``k+1`` turn that their shared line does not constrain, at
-    ``times (T,)`` between them: turns and lengths eased by the smoothstep (module notes)."""
+    ``times (T,)`` between them: turns and lengths eased by the smoothstep (module notes);
+    the track's other joints held at rest. ``line`` is the track's place in the matcher's
+    lines."""
     span = motion.spans[k]
     t0, t1 = motion.track.keys[k].time, motion.track.keys[k + 1].time
     ease = hermite_basis((np.asarray(times) - t0) / (t1 - t0))[2]  # 3u² − 2u³
@@ -515,7 +495,8 @@ def eased_joints(
         a = start.translations.get(joint, rest_translations[joint])
         b = end.translations.get(joint, rest_translations[joint])
         translations[joint] = a + (b - a) * ease[:, None]
-    return EasedJoints(axis=motion.view.forward, angles=angles, translations=translations)
+    held = motion.joints - span.constrained - set(angles)
+    return EasedJoints(motion.view.forward, line, angles, translations, frozenset(held))
 
 
 def fast_turns(rotations: FloatArray, joints: Sequence[int]) -> FloatArray:
@@ -621,12 +602,14 @@ def _group(
             continue
         state = int(states[index][0])
         k = state // 2
-        if state % 2 == 0:  # at key k: its own line, as drawn
+        if state % 2 == 0:  # at key k: its own line, as drawn; the rest of the track at rest
             line = entry.track.keys[k].line
             points = np.broadcast_to(entry.points[k], (len(frames), *entry.points[k].shape))
             targets.append(LineTargets(line, entry.view, np.array(points)))
+            held = entry.joints - turned_joints(line)
+            eased.append(EasedJoints(entry.view.forward, index, held=frozenset(held)))
             continue
         at = times[frames]
         targets.append(LineTargets(entry.spans[k].line, entry.view, span_points(entry, k, at)))
-        eased.append(eased_joints(entry, k, poses[index], at, rest_translations))
+        eased.append(eased_joints(entry, k, poses[index], at, rest_translations, index))
     return targets, eased
