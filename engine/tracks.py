@@ -469,6 +469,12 @@ def key_pose(pose: MatchedPose, line: BodyLine, index: int, frame: int = 0) -> K
     return KeyPose(angles, translations)
 
 
+def smoothstep(u: FloatArray) -> FloatArray:
+    """``3u² − 2u³`` (the Hermite basis' ``h01``): 0 at ``u = 0`` and 1 at ``u = 1`` with
+    zero slope at both, its steepest slope 1.5 at ``u = ½``."""
+    return hermite_basis(u)[2]
+
+
 def eased_joints(
     motion: TrackMotion,
     k: int,
@@ -483,7 +489,7 @@ def eased_joints(
     lines."""
     span = motion.spans[k]
     t0, t1 = motion.track.keys[k].time, motion.track.keys[k + 1].time
-    ease = hermite_basis((np.asarray(times) - t0) / (t1 - t0))[2]  # 3u² − 2u³
+    ease = smoothstep((np.asarray(times) - t0) / (t1 - t0))
     start, end = poses[k], poses[k + 1]
     angles = {}
     for joint in sorted((set(start.angles) | set(end.angles)) - span.constrained):
