@@ -93,6 +93,20 @@ PICTURES: dict[str, tuple[str, str, list[str]]] = {
         "dragon.glb",
         ["--sheet", "5x2", "--size", "320x240"],
     ),
+    # A track (issue 13, §4.3): one line of action passing from the left leg to the right,
+    # back, then to the raised left arm and the raised right arm; keys and the frames between.
+    "humanoid_track_sheet.png": (
+        "humanoid_track.json",
+        "humanoid.glb",
+        [
+            "--sheet",
+            "5x2",
+            "--size",
+            "240x320",
+            "--frames",
+            "0,0.3,0.6,0.9,1.2,1.5,1.8,2,2.2,2.4",
+        ],
+    ),  # fmt: skip
     # Contacts on the exact path (issue 13): both feet planted while the hips sway and drop.
     "humanoid_planted_sheet.png": (
         "humanoid_planted.json",
