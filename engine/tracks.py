@@ -421,9 +421,11 @@ def track_states(key_times: FloatArray, times: FloatArray) -> IntArray:
     keys = np.asarray(key_times, dtype=np.float64)
     k = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, len(keys) - 1)
     states = 2 * k + 1
-    nearest = np.abs(t[:, None] - keys[None, :])
-    at_key = nearest.min(axis=1) <= TIME_TOLERANCE
-    states = np.where(at_key, 2 * nearest.argmin(axis=1), states)
+    after = np.minimum(k + 1, len(keys) - 1)  # the keys either side are the nearest
+    near_after = np.abs(keys[after] - t) < np.abs(t - keys[k])
+    nearest = np.where(near_after, after, k)
+    at_key = np.abs(t - keys[nearest]) <= TIME_TOLERANCE
+    states = np.where(at_key, 2 * nearest, states)
     states = np.where(t <= keys[0], 0, states)
     states = np.where(t >= keys[-1], 2 * (len(keys) - 1), states)
     return states.astype(np.intp)
