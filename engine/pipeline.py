@@ -534,10 +534,11 @@ def _plan_tracks(
                 raise InputError(
                     f"track {name!r}: its body line {label} {problem}", where=stroke.where
                 )
+            mapped = None  # a reference drawn for the line in the track's view maps it (eq 3.4)
+            if other is not None and other.reference is not None and other.view == draft.view:
+                mapped = other.line
             try:
-                line = (
-                    other.line if other is not None else plan_body_line(skeleton, path, view, rest)
-                )
+                line = mapped or plan_body_line(skeleton, path, view, rest)
             except InputError as err:
                 raise err.located(where=stroke.where) from None
             if line.projected_length <= 0:

@@ -296,6 +296,67 @@ def test_deterministic_and_a_file_without_track_never_takes_the_track_path(
     assert after.translations.tobytes() == before.translations.tobytes()
 
 
+def test_a_track_of_one_key_holds_it(skeleton) -> None:
+    doc = _doc()
+    doc["strokes"] = doc["strokes"][1:2]
+    result = _convert(doc, skeleton)
+    assert result.clip.n_frames == 19  # 0 to its key time, 0.6 s, every frame its pose
+    rotations = result.clip.rotations
+    np.testing.assert_array_equal(rotations, np.broadcast_to(rotations[0], rotations.shape))
+    plain = copy.deepcopy(doc)
+    del plain["strokes"][0]["track"]  # the same key on no track: the same pose
+    alone = _convert(plain, skeleton).clip
+    np.testing.assert_allclose(result.clip.rotations, alone.rotations, atol=1e-12)
+    np.testing.assert_allclose(result.clip.translations, alone.translations, atol=1e-12)
+
+
+def test_a_key_stretched_too_far_is_held_with_a_warning(skeleton) -> None:
+    """A key three times its body line's length is held within the stretch limits, as a
+    dynamic line is, with a warning naming the key and its track."""
+    doc = _doc()
+    points = np.array(doc["strokes"][1]["points"])
+    points[:, :2] = points[0, :2] + 3.0 * (points[:, :2] - points[0, :2])
+    doc["strokes"][1]["points"] = points.tolist()
+    result = _convert(doc, skeleton)
+    (said,) = [w for w in result.warnings if "stretch-limits" in w]
+    assert said.startswith("stroke 'right1' (strokes[1]) (track 'dance'): the stroke asks for ")
+    assert said.endswith(
+        "times the length of body line mixamorig:Head:mixamorig:RightFoot; held within 0.5 "
+        "to 2 (--stretch-limits)"
+    )
+    from sketchanim.engine.pipeline import body_line_lengths
+
+    key = result.lines[0].track.keys[1]
+    lengths = body_line_lengths(skeleton, result.clip, list(key.line.joints))
+    rest = skeleton.rest_positions()[list(key.line.joints)]
+    assert (
+        lengths[_key_frame(result, 0.6)] < 2.0 * np.linalg.norm(np.diff(rest, axis=0), axis=1).sum()
+    )
+
+
+def test_a_reference_maps_a_track_key_line(skeleton) -> None:
+    """A reference drawn over the rest pose for one of a track's body lines (eq 3.4) maps
+    that key's line: a reference running on 100 px above the head moves every joint's
+    parameter down the line."""
+    from sketchanim.engine.pipeline import classify_strokes
+    from sketchanim.engine.view import framing_view
+
+    doc = _doc()
+    view = framing_view("front", skeleton.rest_positions(), 1000, 1000)
+    chain = "HeadTop_End Head Neck Spine2 Spine1 Spine Hips RightUpLeg RightLeg RightFoot"
+    right = [skeleton.names.index(f"mixamorig:{name}") for name in chain.split()]
+    px = view.project(skeleton.rest_positions()[right])
+    px[0] = px[1] + np.array([0.0, -100.0])  # beyond the head
+    times = np.linspace(0.0, 0.4, len(px))
+    rows = [[float(x), float(y), float(t)] for (x, y), t in zip(px, times, strict=True)]
+    doc["strokes"].append({"id": "ref", "kind": "reference", "body_line": "right", "points": rows})
+    plans, _ = classify_strokes(decode_sketch_json(json.dumps(doc)), skeleton)
+    mapped = plans[-1].line
+    assert plans[1].line is mapped  # the track's key takes the reference's mapping
+    plain, _ = classify_strokes(read_sketch(TRACK), skeleton)
+    assert plain[1].line.s[0] == 0.0 and mapped.s[0] > 0.05
+
+
 # Files, messages and the command line -------------------------------------------------
 
 
