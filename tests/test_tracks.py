@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import FIXTURES
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from support import joint_positions, matched_segment_errors
 
 from sketchanim.cli.main import cli
@@ -58,8 +60,9 @@ def _convert(doc: dict, skeleton, **options) -> ConvertResult:
 
 
 def _key_frame(result: ConvertResult, time: float) -> int:
+    """The frame of a key: its time, or the grid frame within 0.1 ms of it."""
     frame = int(np.argmin(np.abs(result.clip.times - time)))
-    assert abs(result.clip.times[frame] - time) < 1e-9
+    assert abs(result.clip.times[frame] - time) <= 1e-4
     return frame
 
 
@@ -114,19 +117,33 @@ def test_shared_bones_follow_the_interpolated_line_between_keys(result, skeleton
     assert constrained[3] == {"Spine", "Spine1", "LeftUpLeg", "LeftLeg"}  # not the hips
 
 
-def test_continuous_at_every_key(result, skeleton) -> None:
-    """A microsecond either side of each key the pose is the key's: no switch pops."""
-    planned = result.lines[0]
-    motion = track_motion(planned, skeleton, DEFAULT_LINE_SAMPLES, (0.5, 2.0), None)
-    key_times = planned.track.times
-    times = np.sort(np.concatenate([key_times - 1e-6, key_times, key_times + 1e-6]))
+def _gaps_at_keys(skeleton, motion, delta: float) -> np.ndarray:
+    """How far (degrees, every joint's local rotation) the pose ``delta`` seconds before and
+    after each key is from the key's pose: ``(2, M)``, inner keys only on the side with a
+    span. ``delta`` is past the 0.1 ms within which a frame is the key's."""
+    key_times = motion.track.times
+    times = np.sort(np.concatenate([key_times - delta, key_times, key_times + delta]))
     pose = match_tracks(skeleton, [motion], times)
     at_keys = pose.rotations[1::3]
+    gaps = []
     for side in (0, 2):
         dot = np.abs(np.sum(pose.rotations[side::3] * at_keys, axis=-1))
-        assert np.degrees(2 * np.arccos(np.minimum(dot, 1.0))).max() < 1e-3
-    gap = np.abs(pose.translations[0::3] - pose.translations[1::3]).max()
-    assert gap < 1e-6  # metres
+        gaps.append(np.degrees(2 * np.arccos(np.minimum(dot, 1.0))).max(axis=1))
+    return np.array(gaps)
+
+
+def test_continuous_at_every_key(result, skeleton) -> None:
+    """Just past each key, into the span before or after it, the pose tends to the key's
+    as the step shrinks (no switch pops): within 1000°/s times the step, and ten times
+    closer for a step ten times shorter."""
+    planned = result.lines[0]
+    motion = track_motion(planned, skeleton, DEFAULT_LINE_SAMPLES, (0.5, 2.0), None)
+    after = track_states(planned.track.times, planned.track.times + 2e-4)
+    assert after.tolist() == [1, 3, 5, 7, 8]  # in the span after each key (the last holds)
+    coarse, fine = _gaps_at_keys(skeleton, motion, 2e-3), _gaps_at_keys(skeleton, motion, 2e-4)
+    assert coarse.max() < 2.0 and fine.max() < 0.2
+    moving = coarse > 1e-3
+    assert np.all(fine[moving] < 0.15 * coarse[moving])
 
 
 def _largest_key_to_key_turn(result: ConvertResult) -> tuple[float, int]:
@@ -196,6 +213,83 @@ def test_track_states() -> None:
     keys = np.array([0.0, 0.6, 1.2])
     times = np.array([-1.0, 0.0, 0.3, 0.6 - 5e-5, 0.6, 0.9, 1.2, 9.0])
     assert track_states(keys, times).tolist() == [0, 0, 1, 2, 2, 3, 4, 4]
+
+
+LEG_LINES = (
+    ("mixamorig:Head", "mixamorig:LeftFoot", "mixamorig:LeftUpLeg"),
+    ("mixamorig:Head", "mixamorig:RightFoot", "mixamorig:RightUpLeg"),
+    ("mixamorig:LeftHand", "mixamorig:LeftFoot", "mixamorig:LeftShoulder"),
+)
+
+
+def _kicked(skeleton, line: int, angle: float, lean: float, time: float, index: int) -> dict:
+    """A key of line ``LEG_LINES[line]``: its rest projection with the limb beyond the
+    joint turned by ``angle`` and the whole leaning by ``lean`` (radians), drawn in 0.2 s."""
+    from sketchanim.engine.body_line import plan_body_line, resolve_path
+    from sketchanim.engine.sketch import BodyLineRef
+    from sketchanim.engine.view import framing_view
+
+    start, end, joint = LEG_LINES[line]
+    rest = skeleton.rest_positions()
+    view = framing_view("front", rest, 1000, 1000)
+    ref = BodyLineRef(from_joint=start, to_joint=end)
+    body = plan_body_line(skeleton, resolve_path(skeleton, ref, {}), view, rest)
+    px = view.project(rest[[g[0] for g in body.groups]])
+    g = next(i for i, m in enumerate(body.groups) if skeleton.names[m[0]] == joint)
+    part = slice(g + 1, None) if line < 2 else slice(0, g)  # a leg, or the arm
+    for where, turn, about in ((part, angle, px[g].copy()), (slice(None), lean, px[-1].copy())):
+        c, s = np.cos(turn), np.sin(turn)
+        px[where] = (px[where] - about) @ np.array([[c, s], [-s, c]]) + about
+    times = np.linspace(10.0 * index, 10.0 * index + 0.2, len(px))
+    rows = [[float(x), float(y), float(t)] for (x, y), t in zip(px, times, strict=True)]
+    return {
+        "id": f"k{index}",
+        "kind": "key",
+        "track": "t",
+        "key_time": time,
+        "body_line": {"from": start, "to": end},
+        "points": rows,
+    }
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 2),
+            st.floats(-1.2, 1.2),
+            st.floats(-0.4, 0.4),
+            st.floats(0.1, 1.0),
+        ),
+        min_size=2,
+        max_size=4,
+    )
+)
+def test_any_track_meets_its_keys_and_is_continuous_at_them(keys) -> None:
+    """Any keys on the three lines through the hips, in any order and spacing: each key's
+    own line is matched exactly at its time, and the pose either side of a key is its."""
+    skeleton = read_character(HUMANOID).skeleton
+    times = np.cumsum([0.0, *(gap for *_, gap in keys[1:])])
+    doc = {
+        "format": "sketchanim.strokes",
+        "version": 1,
+        "strokes": [
+            _kicked(skeleton, line, angle, lean, float(t), i)
+            for i, ((line, angle, lean, _), t) in enumerate(zip(keys, times, strict=True))
+        ],
+    }
+    result = _convert(doc, skeleton)
+    planned = result.lines[0]
+    positions = joint_positions(skeleton, result.clip)
+    for key in planned.track.keys:
+        s = line_parameters(key.line, DEFAULT_LINE_SAMPLES)
+        drawn = key_line_points(key.stroke, key.line, s)[joint_samples(key.line, s)]
+        frame = _key_frame(result, key.time)
+        pixels = planned.view.project(positions[frame][[g[0] for g in key.line.groups]])
+        error = matched_segment_errors(key.line, pixels, drawn)
+        assert error.angle_deg < 1e-7 and error.length_rel < 1e-9 and error.root_px < 1e-7
+    motion = track_motion(planned, skeleton, DEFAULT_LINE_SAMPLES, (0.5, 2.0), None)
+    assert _gaps_at_keys(skeleton, motion, 1e-3).max() < 1.0  # degrees: under 1000°/s
 
 
 # Other lines and options --------------------------------------------------------------
