@@ -222,9 +222,10 @@ def plan_track(name: str, keys: Sequence[TrackKey], names: Sequence[str]) -> Tra
     root joint, and a bone shared by each two consecutive keys."""
     ordered = sorted(keys, key=lambda k: k.time)
     first = ordered[0]
+    place = {id(k): i for i, k in enumerate(keys)}  # file order
     for before, key in zip(ordered[:-1], ordered[1:], strict=True):
         if key.time - before.time <= TIME_TOLERANCE:
-            later = max(before, key, key=lambda k: keys.index(k))
+            later = max(before, key, key=lambda k: place[id(k)])
             other = before if later is key else key
             raise InputError(
                 f"key_time {later.time:g} s is within {TIME_TOLERANCE:g} s of the key time "

@@ -216,7 +216,9 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
     assert sorted(p.name for p in (tmp_path / "flat").iterdir()) == [
         ".humanoid_5s.usda.sketchanim.json", ".humanoid_keys.usda.sketchanim.json",
         ".humanoid_planted.usda.sketchanim.json", ".humanoid_pose.usda.sketchanim.json",
+        ".humanoid_track.usda.sketchanim.json",
         "humanoid_5s.usda", "humanoid_keys.usda", "humanoid_planted.usda", "humanoid_pose.usda",
+        "humanoid_track.usda",
     ]  # fmt: skip
 
 
