@@ -130,6 +130,10 @@ class Stroke:
         Where a ``key`` stroke's joints lie along it: at their rest proportions, or where
         the ICP loop of §3.5.1 fits the rigid bones (:mod:`~sketchanim.engine.icp_mapping`);
         None: arc length, unless the run says otherwise.
+    track : str or None
+        A ``key`` stroke's track (§4.3, :mod:`~sketchanim.engine.tracks`): the keys of one
+        track interpolate together although their body lines differ; None: the key
+        belongs to its body line's own keys.
     twist : tuple of TwistCan
         Its twist cans (§4.3.1, §5.3.3; :mod:`sketchanim.engine.twist`), in file order;
         empty for none.
@@ -173,6 +177,8 @@ class Stroke:
     stiffness: float | None = None
     damping: float | None = None
     mapping: str | None = None  # ICP re-mapping of key lines (§3.5.1)
+    # changing bone sets Ω(t) (§4.3)
+    track: str | None = None
     twist: tuple[TwistCan, ...] = ()
     where: str = ""
     sample_where: Callable[[int], str] | None = field(default=None, compare=False, repr=False)

@@ -68,6 +68,7 @@ FIELDS = (
     "twist",  # twist cans (§4.3.1, §5.3.3): a list in JSON, "s angle; s u angle" in SVG
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
     "mapping",  # ICP re-mapping of key lines (§3.5.1)
+    "track",  # keys whose body lines change over time (§4.3)
 )  # fmt: skip
 
 #: The largest amplitude scale a wave may ask for (either sign): its angles are multiplied
@@ -105,8 +106,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     dict
         ``kind``, ``body_line``, ``view``, ``key_time``, ``orient``, ``smooth``,
         ``behaviour``, ``start``, ``time_scale``, ``period``, ``gain``, ``speed``,
-        ``influence``, ``loop``, ``loop_period``, ``twist``, the elastic fields and
-        ``mapping``.
+        ``influence``, ``loop``, ``loop_period``, ``twist``, ``interpolation``,
+        ``stiffness``, ``damping``, ``mapping`` and ``track``, where given.
 
     Raises
     ------
@@ -154,6 +155,8 @@ def stroke_fields(values: Mapping[str, Any], place: Place, *, text: bool = False
     fields.update(_elastic_fields(values, place, text))
     if "mapping" in values:
         fields["mapping"] = _choice(values["mapping"], "mapping", MAPPINGS, place, text)
+    if "track" in values:
+        fields["track"] = _track(values["track"], kind, place("track"), text)
     return fields
 
 
@@ -165,6 +168,19 @@ def _choice(value: Any, name: str, choices: tuple[str, ...], place: Place, text:
             f"{name} must be one of {', '.join(choices)} (got {word!r})", where=place(name)
         )
     return str(word)
+
+
+def _track(value: Any, kind: str, where: str, text: bool) -> str:
+    """A key stroke's track name (§4.3): a non-empty name, on a stroke of kind ``key``."""
+    name = value.strip() if text and isinstance(value, str) else value
+    if not isinstance(name, str) or not name:
+        raise InputError("'track' must be a track name (a non-empty string)", where=where)
+    if kind != KEY:
+        raise InputError(
+            f'a track holds key strokes; this stroke is of kind {kind!r} (give it "kind": "key")',
+            where=where,
+        )
+    return name
 
 
 def _elastic_fields(values: Mapping[str, Any], place: Place, text: bool) -> dict[str, Any]:

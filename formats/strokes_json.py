@@ -55,6 +55,7 @@ STROKE_KEYS = {
     "twist",  # twist cans, a list (stroke_fields.twist_cans)
     "interpolation", "stiffness", "damping",  # elastic key lines (§4.2)
     "mapping",  # ICP re-mapping of key lines (§3.5.1)
+    "track",  # keys whose body lines change over time (§4.3)
 }  # fmt: skip
 
 
