@@ -18,7 +18,7 @@ from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.looping import loop_period
 from sketchanim.engine.options import ConvertOptions
-from sketchanim.engine.pipeline import convert_sketch
+from sketchanim.engine.pipeline import ConvertResult, convert_sketch
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.sketch import BodyLineRef, Sketch
 from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
@@ -30,13 +30,14 @@ from sketchanim.formats.registry import read_character, read_sketch, write_clip
 @dataclass(frozen=True)
 class ConvertSummary:
     """What ``convert`` tells its user: a few lines of summary, the warnings, and (for
-    ``--verbose``) the reader's notes; ``timings`` are seconds spent reading the inputs,
-    in the engine and writing (what ``batch --report`` shows)."""
+    ``--verbose``) the reader's notes and more ``details``; ``timings`` are seconds spent
+    reading the inputs, in the engine and writing (what ``batch --report`` shows)."""
 
     lines: tuple[str, ...]
     warnings: tuple[str, ...]
     notes: tuple[str, ...] = ()
     timings: tuple[tuple[str, float], ...] = ()
+    details: tuple[str, ...] = ()
 
 
 def body_line_option(text: str | None, skeleton: Skeleton, sketch: Sketch) -> BodyLineRef | None:
@@ -73,6 +74,7 @@ def run_convert(
     limits: Limits = DEFAULT_LIMITS,
     load_character: Callable[..., Character] = read_character,
     interpolation: str | None = None,
+    solver: str = "exact",
 ) -> ConvertSummary:
     """Convert one stroke file on one character into one output file, or onto standard
     output when ``output`` is None (``output_format`` then says the format).
@@ -113,6 +115,7 @@ def run_convert(
         preserve_volume=preserve_volume,
         default_view=view,
         default_body_line=body_line_option(body_line, character.skeleton, sketch),
+        solver=solver,
     )
     read = time.perf_counter()
     try:
@@ -158,6 +161,10 @@ def run_convert(
         report = result.report
         where = f" at {report.max_shear_joint}" if report.max_shear_joint else ""
         lines.append(f"  --stretch scale: largest shear {report.max_shear_deg:.3f} deg{where}")
+    details: list[str] = []
+    if result.optimized is not None:
+        solver_lines, details = optimize_summary(result, character.skeleton)
+        lines.extend(solver_lines)
     warnings = (*sketch.warnings, *result.warnings, *written)
     if preview is not None and preview_as is not None:
         from .render import render_preview
@@ -170,7 +177,42 @@ def run_convert(
         warnings=tuple(dict.fromkeys(warnings)),
         notes=sketch.notes,
         timings=timings,
+        details=tuple(details),
     )
+
+
+def optimize_summary(result: ConvertResult, skeleton: Skeleton) -> tuple[list[str], list[str]]:
+    """The lines ``convert --solver optimize`` prints about its solve (its steps, the final
+    cost of each term and the fit error against the lines), and the ``--verbose`` details
+    (each step's costs before and after, the pins it held)."""
+    from sketchanim.engine.fit_error import fit_error
+
+    report = result.optimized
+    assert report is not None
+    steps = ", ".join(
+        f"{step.name} {step.iterations} iteration{'s' if step.iterations != 1 else ''}"
+        for step in report.steps
+    )
+    seconds = sum(step.seconds for step in report.steps)
+    costs = ", ".join(f"{term} {value:.3g}" for term, value in report.costs.items())
+    error = fit_error(skeleton, result.clip, result.targets)
+    lines = [
+        f"  solver optimize: {steps} ({seconds:.2f} s)",
+        f"  cost: {costs} (total {report.total:.4g})",
+        f"  fit error: angle {error.angle_deg_max:.3f} deg max ({error.angle_deg_mean:.3f} "
+        f"mean), length {100 * error.length_max:.2f} % max, root {error.root_px_max:.2f} px "
+        f"max ({error.root_px_mean:.2f} mean)",
+    ]
+    details = []
+    for step in report.steps:
+        details.append(
+            f"  {step.name} step: {step.unknowns} unknowns, {step.residuals} residuals, "
+            f"{step.evaluations} evaluations, {step.message}"
+        )
+        for term in step.final:
+            details.append(f"    {term}: {step.initial[term]:.4g} -> {step.final[term]:.4g}")
+    details.extend(f"  pinned: {where}" for where in report.pins)
+    return lines, details
 
 
 def preview_kind(preview: str, output: Path | None) -> str:

@@ -36,6 +36,7 @@ STRETCH_CHOICES = ("translate", "scale", "off")
 FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "usdz", "bvh")
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
+SOLVER_CHOICES = ("exact", "optimize")  # engine.options.SOLVERS
 
 
 class Terminated(BaseException):
@@ -267,6 +268,16 @@ def cli() -> None:
     "the default) or elastic (a sprung chain that overshoots and follows through, still "
     "through every key; stiffness and damping from the keys' fields).",
 )
+@click.option(
+    "--solver",
+    type=click.Choice(SOLVER_CHOICES),
+    default="exact",
+    show_default=True,
+    help="exact: the closed-form matcher (fast, exact on every segment). optimize: "
+    "space-time least squares over all frames (thesis ch. 3-4), started from the exact "
+    "solution: smoother motion, twist cans and contacts (the file's 'contacts', and joints "
+    "on its 'ground' line) as soft terms; prints its cost per term and fit error.",
+)
 @body_line_option
 @drawing_option
 @click.option(
@@ -296,7 +307,12 @@ def cli() -> None:
     "an .mp4 or a folder of frames (as sketchanim render --strokes draws them).",
 )
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
-@click.option("-v", "--verbose", is_flag=True, help="Also say what the stroke reader skipped.")
+@click.option(
+    "-v",
+    "--verbose",
+    is_flag=True,
+    help="Also say what the stroke reader skipped (and, with --solver optimize, each step).",
+)
 @limit_options
 @reports_errors
 def convert(
@@ -309,6 +325,7 @@ def convert(
     preserve_volume: bool,
     view: str | None,
     interpolation: str | None,
+    solver: str,
     body_line: str | None,
     drawing: int | None,
     output_format: str | None,
@@ -347,6 +364,7 @@ def convert(
         preview=preview,
         limits=limits,
         interpolation=interpolation,
+        solver=solver,
     )
     if verbose:
         for line in summary.notes:
@@ -356,6 +374,9 @@ def convert(
     if not quiet:
         for line in summary.lines:
             click.echo(line, err=True)
+        if verbose:
+            for line in summary.details:
+                click.echo(line, err=True)
 
 
 @cli.command()

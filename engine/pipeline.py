@@ -9,6 +9,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,7 +36,7 @@ from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .looping import interpolate_looped_key_lines, loop_period
 from .matcher import LineTargets, MatchedPose, match_skeleton
-from .options import DEFAULT_FPS, ConvertOptions
+from .options import DEFAULT_FPS, SOLVER_OPTIMIZE, ConvertOptions
 from .overdrawn_keys import OverdrawnKey, blend_overdrawn_keys, plan_overdrawn_keys
 from .reference_mapping import reference_mapping
 from .skeleton import Skeleton, forward_kinematics
@@ -69,6 +70,9 @@ from .transforms import quaternions_to_matrices
 from .twist import check_cans, curve_twist_field, key_twist_field
 from .view import BUILTIN_VIEWS, View, framing_view
 from .wave import WaveLayer, apply_waves, plan_wave, rest_motion, sub_line_span
+
+if TYPE_CHECKING:  # imported when the optimiser runs (scipy.optimize is slow to import)
+    from .optimize import OptimizeReport
 
 FloatArray = NDArray[np.float64]
 
@@ -144,7 +148,8 @@ class ConvertResult:
 
     ``turned`` says the character was yawed 180° to face its path's travel
     (:func:`face_travel`): ``lines`` were planned and ``pose`` matched on that turned rest
-    pose, ``rest``.
+    pose, ``rest``. With ``--solver optimize``, ``optimized`` says what the optimiser did
+    and ``targets`` are the lines it matched (the dynamic lines at their joints).
     """
 
     clip: Clip
@@ -154,6 +159,8 @@ class ConvertResult:
     warnings: tuple[str, ...]
     turned: bool = False
     rest: Skeleton | None = None
+    optimized: OptimizeReport | None = None
+    targets: tuple[LineTargets, ...] = ()
 
 
 def resolve_views(
@@ -940,7 +947,12 @@ def convert_sketch(
         for p, d in zip(lines, dynamic, strict=True)
     ]
     pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
-    if not (np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations))):
+    optimized = None
+    if options.solver == SOLVER_OPTIMIZE and _finite(pose):
+        pose, optimized = _optimized(
+            sketch, rest, pose, lines, dynamic, targets, times, options, warnings
+        )
+    if not _finite(pose):
         perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
         raise InputError(
             "the strokes put joints at or behind the eye of perspective view "
@@ -964,8 +976,13 @@ def convert_sketch(
         stretch=options.stretch,
         preserve_volume=options.preserve_volume,
     )
-    if sketch.contacts:  # beyond the thesis: feet pinned on the exact path (engine/contacts)
+    if sketch.contacts and optimized is None:  # beyond the thesis: the exact path's contacts
         clip = pin_contacts(skeleton, clip, sketch.contacts, warnings)
+    if sketch.ground is not None and optimized is None:
+        warnings.append(
+            "'ground' is used by --solver optimize only; the exact path does not pin joints "
+            "on the ground line (give 'contacts' for that)"
+        )
     warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,
@@ -975,7 +992,47 @@ def convert_sketch(
         warnings=tuple(warnings),
         turned=turned,
         rest=rest,
+        optimized=optimized,
+        targets=tuple(targets),
     )
+
+
+def _finite(pose: MatchedPose) -> bool:
+    return bool(np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations)))
+
+
+def _optimized(
+    sketch: Sketch,
+    rest: Skeleton,
+    pose: MatchedPose,
+    lines: Sequence[PlannedLine],
+    dynamic: Sequence[DynamicLine],
+    targets: Sequence[LineTargets],
+    times: FloatArray,
+    options: ConvertOptions,
+    warnings: list[str],
+) -> tuple[MatchedPose, OptimizeReport]:
+    """``--solver optimize`` (:mod:`~sketchanim.engine.optimize`), started from the exact
+    solve without its twist (the optimiser's 3D step honours the cans instead)."""
+    from .optimize import optimize_pose
+    from .optimize_inputs import solver_lines
+
+    stretch = options.stretch != STRETCH_OFF
+    start = pose
+    if any(t.twist is not None for t in targets):
+        untwisted = [dataclasses.replace(t, twist=None) for t in targets]
+        start = match_skeleton(rest, untwisted, stretch=stretch)
+    result = optimize_pose(
+        rest,
+        solver_lines(lines, dynamic, times),
+        start,
+        times,
+        contacts=sketch.contacts,
+        ground=sketch.ground,
+        options=options.optimize,
+    )
+    warnings.extend(result.warnings)
+    return result.pose, result.report
 
 
 def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:

@@ -239,6 +239,10 @@ class Sketch:
     strokes : tuple of Stroke, in file order
     contacts : tuple of Contact
         Joints pinned over intervals (empty: none, the clip is the exact match alone).
+    ground : float or None
+        The ground line's canvas row (pixels, +y down) in each line's view: joints of a
+        line of action on it are pinned by ``--solver optimize``
+        (:mod:`sketchanim.engine.contact_pins`); None: no ground.
     notes : tuple of str
         What the reader passed over (elements that are not strokes), for ``--verbose``.
     warnings : tuple of str
@@ -252,5 +256,6 @@ class Sketch:
     body_lines: dict[str, BodyLineRef] = field(default_factory=dict)
     strokes: tuple[Stroke, ...] = ()
     contacts: tuple[Contact, ...] = ()
+    ground: float | None = None
     notes: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()

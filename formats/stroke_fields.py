@@ -534,6 +534,19 @@ def _too_deep(text: str) -> str:
     return "is not valid JSON: arrays and objects nest deeper than the JSON reader follows"
 
 
+def ground_field(value: Any) -> float:
+    """The top-level ``"ground"``: the canvas row (pixels, +y down) of the ground line, a
+    finite number within :data:`MAX_COORDINATE_PX` of 0."""
+    number = finite_number(value, "ground")
+    if abs(number) > MAX_COORDINATE_PX:
+        raise InputError(
+            f"is {number:.6g} px; sketchanim reads at most {MAX_COORDINATE_PX:g} px either way "
+            "from 0",
+            where="ground",
+        )
+    return number
+
+
 CONTACT_KEYS = ("joint", "from", "to")
 
 MAX_CONTACTS = 10_000

@@ -31,6 +31,7 @@ from .stroke_fields import (
     check_stroke_count,
     contacts_field,
     finite_number,
+    ground_field,
     is_number,
     joint_path,
     parse_json,
@@ -42,7 +43,8 @@ FORMAT = "sketchanim.strokes"
 VERSION = 1
 
 TOP_KEYS = {
-    "format", "version", "canvas", "fps", "views", "body_lines", "strokes", "contacts", "extras",
+    "format", "version", "canvas", "fps", "views", "body_lines", "strokes", "contacts", "ground",
+    "extras",
 }  # fmt: skip
 VIEW_KEYS = {"eye", "target", "up", "projection", "ortho_height", "fov_y_deg"}
 STROKE_KEYS = {
@@ -153,6 +155,7 @@ def _sketch(doc: Any, limits: Limits) -> Sketch:
         body_lines=body_lines,
         strokes=tuple(strokes),
         contacts=contacts_field(doc.get("contacts", [])),
+        ground=ground_field(doc["ground"]) if "ground" in doc else None,
     )
 
 
