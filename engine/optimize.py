@@ -11,11 +11,14 @@ and the root's in-plane translation ``(w_u, w_v)(t)`` (the viewing-plane constra
 :mod:`~sketchanim.engine.solver_kinematics`), each trajectory reduced to a Hermite spline
 on a few nodes (:mod:`~sketchanim.engine.hermite_reduction`: ``2N − 1`` for ``N`` keys).
 Following §4.3.1 it is solved in two steps: the planar motion first (``E_ẋ + E_loa``),
-then, when the sketch has twist cans or pinned joints, the 3D terms are added and every
-solved joint (and every pinned limb) gets a full 3D rotation on top of the planar one:
-twist (eq 4.5, the can targets being the planar solve twisted by
-:func:`~sketchanim.engine.twist.twist_pose`, the exact path's reading of the cans) and
-contacts (eq 4.6, :mod:`~sketchanim.engine.contact_pins`).
+then, when the sketch has twist cans or pinned joints, the 3D terms are added and the joints
+they act on (each pinned joint with the two bones above it, each twisted line's joints) get
+a full 3D rotation on top of the planar one: twist (eq 4.5, the can targets being the
+planar solve twisted by :func:`~sketchanim.engine.twist.twist_pose`, the exact path's
+reading of the cans) and contacts (eq 4.6, :mod:`~sketchanim.engine.contact_pins`), with a
+weak pull towards the planar solve for what no term decides (a bone's spin about itself).
+The 3D step starts from the exact path's two-bone IK of each pinned limb
+(:func:`~sketchanim.engine.contacts.pin_contacts`) and its twist of the planar solve.
 
 Initialised from the exact solution: its per-frame angles and root offsets are fitted by the
 splines (least squares), so the optimiser starts next to it.
@@ -87,7 +90,9 @@ from .view import View
 
 FloatArray = NDArray[np.float64]
 
-_TR_OPTIONS: dict[str, object] = {}
+PIN_SLIDE_WARNING = 1e-3
+"""A pinned joint that strays further than this fraction of the character's height from its
+pin is reported (the pins are soft terms, eq 4.6; they hold to about 1e-5 where they can)."""
 TERMS = ("position", "tangent", "smoothness", "twist", "contact", "planar")
 
 
@@ -419,7 +424,10 @@ def _planar_smoothness(
     root: _Unknown,
     x: FloatArray,
 ) -> None:
-    """Eq 4.4 on planar turns: a joint's local rotation turns by ``Δθ`` between frames."""
+    """Eq 4.4 on planar turns: a joint's local rotation turns by ``Δθ`` between frames —
+    exactly, where every turn above the joint is about the same axis (lines in one view); a
+    joint below a line of another view turns about an axis that moves in its parent's frame,
+    and ``Δθ`` is then the planar part of its turn."""
     options = problem.options
     n = len(problem.steps)
     if n == 0:
@@ -597,7 +605,6 @@ class _Step:
             jac=self.jac,
             method="trf",
             tr_solver="lsmr",
-            tr_options=_TR_OPTIONS,
             x_scale="jac",
             ftol=options.tolerance,
             xtol=options.tolerance,
@@ -939,6 +946,22 @@ def optimize_pose(
             final_local[:, u.joint] = final_local[:, u.joint] @ exp_rotations(u.values(x3))
         root_values = root3.values(x3)
 
+    warnings.extend(
+        f"--solver optimize: the {r.name} step stopped after {r.evaluations} evaluations "
+        "before it converged; its result is used as it is"
+        for r in reports
+        if r.status == 0
+    )
+    if pins:
+        placed = pose_local(chain, final_local, root_values).positions
+        for pin in pins:
+            held = placed[pin.plan.frames, pin.plan.joint]
+            slide = float(np.linalg.norm(held - pin.position, axis=-1).max())
+            if slide > PIN_SLIDE_WARNING * height:
+                warnings.append(
+                    f"{pin.plan.where} is held only within {slide:.3g} m (the lines pull it "
+                    "away, or the limb cannot reach); the joint slides there"
+                )
     pose = _to_pose(skeleton, chain, exact, final_local, root_values)
     report_out = OptimizeReport(
         steps=tuple(reports),

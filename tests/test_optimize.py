@@ -299,9 +299,17 @@ def test_the_position_integral_is_exact_on_a_piecewise_linear_stroke() -> None:
             assert got[t] == pytest.approx(want / 500**2, rel=1e-6)
 
 
-def test_the_analytic_jacobians_are_the_derivatives(humanoid, monkeypatch) -> None:
-    """Both steps' sparse Jacobians against central differences (a contact, so the 3D step
-    has every kind of term but twist; the twist term shares the orientation code)."""
+@pytest.mark.parametrize(
+    "strokes, character, steps",
+    [
+        (PLANTED, "humanoid", {"planar", "3D"}),  # contacts: every term but twist
+        (TWIST, "worm", {"planar", "3D"}),  # twist cans
+        (STROKES / "worm_perspective.json", "worm", {"planar"}),  # a perspective view
+    ],
+    ids=["contacts", "twist", "perspective"],
+)
+def test_the_analytic_jacobians_are_the_derivatives(strokes, character, steps, monkeypatch) -> None:
+    """Each step's sparse Jacobian against central differences."""
     captured = {}
     solve = optimize_module._Step.solve
 
@@ -310,9 +318,10 @@ def test_the_analytic_jacobians_are_the_derivatives(humanoid, monkeypatch) -> No
         return solve(self, x0, options)
 
     monkeypatch.setattr(optimize_module._Step, "solve", spy)
-    sketch = read_sketch_json(PLANTED)
-    convert_sketch(sketch, humanoid, ConvertOptions(solver="optimize", fps=8))
-    assert set(captured) == {"planar", "3D"}
+    sketch = read_sketch_json(strokes)
+    skeleton = read_character_gltf(CHARACTERS / f"{character}.glb").skeleton
+    convert_sketch(sketch, skeleton, ConvertOptions(solver="optimize", fps=8))
+    assert set(captured) == steps
     rng = np.random.default_rng(3)
     for step, x0 in captured.values():
         x = x0 + rng.normal(0.0, 0.05, len(x0))
