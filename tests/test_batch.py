@@ -214,9 +214,11 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
                      tmp_path / "flat", "--format", "usda", "-q", "-j", "1")  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in (tmp_path / "flat").iterdir()) == [
-        ".humanoid_5s.usda.sketchanim.json", ".humanoid_keys.usda.sketchanim.json",
-        ".humanoid_planted.usda.sketchanim.json", ".humanoid_pose.usda.sketchanim.json",
-        "humanoid_5s.usda", "humanoid_keys.usda", "humanoid_planted.usda", "humanoid_pose.usda",
+        ".humanoid_5s.usda.sketchanim.json", ".humanoid_ground.usda.sketchanim.json",
+        ".humanoid_keys.usda.sketchanim.json", ".humanoid_planted.usda.sketchanim.json",
+        ".humanoid_pose.usda.sketchanim.json",
+        "humanoid_5s.usda", "humanoid_ground.usda", "humanoid_keys.usda",
+        "humanoid_planted.usda", "humanoid_pose.usda",
     ]  # fmt: skip
 
 
