@@ -1,8 +1,9 @@
 """``--solver optimize``: the lines of action matched by space-time optimisation (chapter 3
 §3, chapter 4 §3), all frames at once, with ``scipy.optimize.least_squares``.
 
-The problem (eq 4.3 with eq 3.2's objective, the terms in
-:mod:`~sketchanim.engine.objective_terms`):
+The problem (eq 4.3 with eq 3.2's objective; the terms' mathematics in
+:mod:`~sketchanim.engine.objective_terms`, their residuals and Jacobian rows in
+:mod:`~sketchanim.engine.residual_blocks`):
 
     min  ∫ E_ẋ(t) + E_loa(t) [+ E_twist(t) + E_⊥(t)] dt
 
@@ -45,7 +46,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,31 +60,40 @@ from .contacts import pin_contacts
 from .hermite_reduction import HermiteBasis, hermite_weights, refined_nodes
 from .matcher import MatchedPose, assign_segments
 from .objective_terms import (
-    SQRT3,
     SegmentIntegrals,
     StrokeMoments,
-    position_residuals,
     segment_integrals,
     stroke_moments,
-    tangent_residuals,
     trapezoid_weights,
 )
 from .options import OptimizeOptions, Remap
+from .residual_blocks import (
+    Assembly,
+    Objective,
+    PointTerm,
+    Unknown,
+    layout_unknowns,
+    line_terms,
+    local_motions,
+    local_smoothness,
+    orientation_term,
+    planar_motions,
+    planar_prior,
+    planar_smoothness,
+    position_pin,
+)
 from .skeleton import Skeleton
 from .sketch import Contact
 from .solver_kinematics import (
     Chain,
-    Motion,
     Posed,
     exp_rotations,
-    inverse_jacobians,
     log_rotations,
     make_chain,
     pose_local,
     pose_planar,
-    projection_jacobian,
-    right_jacobian,
 )
+from .tolerances import TINY
 from .transforms import matrices_to_quaternions, quaternions_to_matrices
 from .twist import twist_pose
 from .view import View
@@ -93,7 +103,6 @@ FloatArray = NDArray[np.float64]
 PIN_SLIDE_WARNING = 1e-3
 """A pinned joint that strays further than this fraction of the character's height from its
 pin is reported (the pins are soft terms, eq 4.6; they hold to about 1e-5 where they can)."""
-TERMS = ("position", "tangent", "smoothness", "twist", "contact", "planar")
 
 
 @dataclass(frozen=True)
@@ -157,411 +166,6 @@ class OptimizeResult:
     warnings: tuple[str, ...] = ()
 
 
-# --- the unknowns ----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Unknown:
-    """A Hermite-reduced trajectory of ``size`` components: a joint's (``joint`` ≥ 0) or the
-    root's (``joint`` −1), its coefficients at ``offset`` in the parameter vector."""
-
-    joint: int
-    basis: HermiteBasis
-    size: int
-    offset: int
-
-    @property
-    def n_columns(self) -> int:
-        return self.basis.n_coefficients * self.size
-
-    def values(self, x: FloatArray) -> FloatArray:
-        block = x[self.offset : self.offset + self.n_columns]
-        return self.basis.evaluate(block.reshape(-1, self.size))
-
-
-def _layout(
-    joints: Sequence[int], bases: dict[int, HermiteBasis], size: int, root: HermiteBasis
-) -> tuple[list[_Unknown], _Unknown]:
-    unknowns = []
-    offset = 0
-    for j in joints:
-        unknowns.append(_Unknown(j, bases[j], size, offset))
-        offset += unknowns[-1].n_columns
-    return unknowns, _Unknown(-1, root, 2, offset)
-
-
-# --- residual assembly -----------------------------------------------------------------
-
-
-class _Assembly:
-    """Residual blocks and the triplets of their sparse Jacobian."""
-
-    def __init__(self, jacobian: bool):
-        self.jacobian = jacobian
-        self.blocks: list[FloatArray] = []
-        self.terms: dict[str, float] = dict.fromkeys(TERMS, 0.0)
-        self.n_rows = 0
-        self.rows: list[NDArray[np.intp]] = []
-        self.cols: list[NDArray[np.intp]] = []
-        self.vals: list[FloatArray] = []
-
-    def block(self, term: str, values: FloatArray, rest: float = 0.0) -> int:
-        """Add residuals ``(n, R)`` of ``term`` (plus a constant cost ``rest``); their first
-        row."""
-        offset = self.n_rows
-        self.blocks.append(values.ravel())
-        self.n_rows += values.size
-        self.terms[term] += float(np.sum(values * values)) + rest
-        return offset
-
-    def derivative(
-        self,
-        offset: int,
-        width: int,
-        row_frames: NDArray[np.intp],
-        frames: NDArray[np.intp],
-        deriv: FloatArray,
-        unknown: _Unknown,
-        component: int,
-    ) -> None:
-        """``∂ r / ∂ (unknown's component at frames)``: ``deriv (n, R)`` for the block's rows
-        ``row_frames`` (its row groups), spread over the spline's coefficients."""
-        basis = unknown.basis
-        rows = offset + row_frames[:, None, None] * width + np.arange(width)[None, :, None]
-        cols = unknown.offset + basis.columns[frames][:, None, :] * unknown.size + component
-        vals = deriv[:, :, None] * basis.weights[frames][:, None, :]
-        shape = vals.shape
-        self.rows.append(np.broadcast_to(rows, shape).ravel())
-        self.cols.append(np.broadcast_to(cols, shape).ravel())
-        self.vals.append(vals.ravel())
-
-    def residuals(self) -> FloatArray:
-        return np.concatenate(self.blocks) if self.blocks else np.zeros(0)
-
-    def matrix(self, n_columns: int) -> csr_matrix:
-        if not self.rows:
-            return csr_matrix((self.n_rows, n_columns))
-        return csr_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(self.n_rows, n_columns),
-        )
-
-
-@dataclass(frozen=True)
-class _PointTerm:
-    """A primary line's root on its stroke, where no matched segment starts at the root."""
-
-    joint: int
-    target: FloatArray  # (T, 2) pixels
-    scale: float
-
-
-@dataclass
-class _Problem:
-    """Everything fixed over the solve."""
-
-    skeleton: Skeleton
-    chain: Chain
-    lines: Sequence[SolverLine]
-    views: dict[int, View]  # segment term index -> its view
-    segments: list[SegmentIntegrals]
-    points: list[tuple[_PointTerm, View]]
-    times: FloatArray
-    weights: FloatArray  # (T,) trapezoid
-    steps: FloatArray  # (T-1,)
-    options: OptimizeOptions
-    height: float
-    axes: dict[int, FloatArray]  # solved joint -> its action plane's normal
-    bases: dict[int, HermiteBasis]  # joint -> its spline
-    root_basis: HermiteBasis
-    mappings: list[FloatArray] = field(default_factory=list)  # per line (T, G)
-
-
-def _motions_planar(
-    problem: _Problem, unknowns: Sequence[_Unknown], root: _Unknown
-) -> list[tuple[Motion, _Unknown, int]]:
-    n_frames = len(problem.times)
-    out = [
-        (Motion(u.joint, np.broadcast_to(problem.axes[u.joint], (n_frames, 3))), u, 0)
-        for u in unknowns
-    ]
-    for d in range(2):
-        out.append((Motion(-1, np.broadcast_to(problem.chain.plane[d], (n_frames, 3))), root, d))
-    return out
-
-
-def _motions_local(
-    problem: _Problem, unknowns: Sequence[_Unknown], root: _Unknown, posed: Posed, x: FloatArray
-) -> list[tuple[Motion, _Unknown, int]]:
-    n_frames = len(problem.times)
-    out = []
-    for u in unknowns:
-        axes = posed.frames[:, u.joint] @ right_jacobian(u.values(x))  # (T, 3, 3)
-        for i in range(3):
-            out.append((Motion(u.joint, axes[:, :, i]), u, i))
-    for d in range(2):
-        out.append((Motion(-1, np.broadcast_to(problem.chain.plane[d], (n_frames, 3))), root, d))
-    return out
-
-
-class _Derivatives:
-    """Per-evaluation caches of how each motion moves each point, in the world and on a
-    view's canvas."""
-
-    def __init__(self, chain: Chain, posed: Posed):
-        self.chain = chain
-        self.posed = posed
-        self._world: dict[tuple[int, int], FloatArray] = {}
-        self._pixel: dict[tuple[int, int, int], FloatArray] = {}
-        self._jp: dict[tuple[int, int], FloatArray] = {}
-
-    def world(self, index: int, motion: Motion, joint: int) -> FloatArray:
-        key = (index, joint)
-        got = self._world.get(key)
-        if got is None:
-            if motion.pivot < 0:
-                got = motion.axis
-            else:
-                arm = self.posed.positions[:, joint] - self.posed.positions[:, motion.pivot]
-                got = np.cross(motion.axis, arm)
-            self._world[key] = got
-        return got
-
-    def pixel(self, index: int, motion: Motion, joint: int, view: View) -> FloatArray:
-        key = (index, joint, id(view))
-        got = self._pixel.get(key)
-        if got is None:
-            jp = self.projection(joint, view)
-            got = np.einsum("tij,tj->ti", jp, self.world(index, motion, joint))
-            self._pixel[key] = got
-        return got
-
-    def projection(self, joint: int, view: View) -> FloatArray:
-        key = (joint, id(view))
-        got = self._jp.get(key)
-        if got is None:
-            got = projection_jacobian(view, self.posed.positions[:, joint])
-            self._jp[key] = got
-        return got
-
-
-def _line_terms(
-    problem: _Problem,
-    assembly: _Assembly,
-    posed: Posed,
-    motions: Sequence[tuple[Motion, _Unknown, int]],
-) -> None:
-    """Eq 3.2 (``E_loa``) on every matched segment, and the primary root's point term."""
-    chain = problem.chain
-    options = problem.options
-    n_frames = len(problem.times)
-    frames = np.arange(n_frames)
-    derivs = _Derivatives(chain, posed)
-    projected: dict[tuple[int, int], FloatArray] = {}
-
-    def pixels(joint: int, view: View) -> FloatArray:
-        key = (joint, id(view))
-        got = projected.get(key)
-        if got is None:
-            got = view.project(posed.positions[:, joint])
-            projected[key] = got
-        return got
-
-    for index, term in enumerate(problem.segments):
-        view = problem.views[index]
-        pa, pb = pixels(term.joint, view), pixels(term.child, view)
-        pz = pixels(term.anchor, view) if term.anchor is not None else None
-        c_pos = np.sqrt(options.position_weight * problem.weights * term.length)
-        c_tan = np.sqrt(options.tangent_weight * problem.weights * term.length)
-        r_pos = position_residuals(term, pa, pb, pz) * c_pos[:, None]
-        r_tan, unit_jac, _ = tangent_residuals(term, pa, pb)
-        r_tan = r_tan * c_tan[:, None]
-        rest_pos = float(
-            np.sum(options.position_weight * problem.weights * term.length * term.position_rest)
-        )
-        off_pos = assembly.block("position", r_pos, rest_pos)
-        off_tan = assembly.block("tangent", r_tan)
-        if not assembly.jacobian:
-            continue
-        touched = [term.joint, term.child] + ([term.anchor] if term.anchor is not None else [])
-        for m_index, (motion, unknown, component) in enumerate(motions):
-            moved = [chain.moves(motion, k) for k in touched]
-            if not any(moved):
-                continue
-            zero = np.zeros((n_frames, 2))
-            da = derivs.pixel(m_index, motion, term.joint, view) if moved[0] else zero
-            db = derivs.pixel(m_index, motion, term.child, view) if moved[1] else zero
-            if term.anchor is not None:
-                dz = derivs.pixel(m_index, motion, term.anchor, view) if moved[2] else zero
-                d_a, d_b = da - dz, db - dz
-            else:
-                d_a, d_b = da, db
-            if np.any(d_a) or np.any(d_b):
-                d_pos = np.concatenate([d_a / SQRT3 + d_b / (2.0 * SQRT3), 0.5 * d_b], axis=1)
-                d_pos = d_pos * (term.scale * c_pos)[:, None]
-                assembly.derivative(off_pos, 4, frames, frames, d_pos, unknown, component)
-            d_dir = np.einsum("tij,tj->ti", unit_jac, db - da) * c_tan[:, None]
-            if np.any(d_dir):
-                assembly.derivative(off_tan, 2, frames, frames, d_dir, unknown, component)
-
-    for point, view in problem.points:
-        c = np.sqrt(options.position_weight * problem.weights)
-        got = pixels(point.joint, view)
-        r = (got - point.target) * point.scale * c[:, None]
-        off = assembly.block("position", r)
-        if not assembly.jacobian:
-            continue
-        for m_index, (motion, unknown, component) in enumerate(motions):
-            if chain.moves(motion, point.joint):
-                d = derivs.pixel(m_index, motion, point.joint, view) * (point.scale * c)[:, None]
-                assembly.derivative(off, 2, frames, frames, d, unknown, component)
-
-
-def _planar_smoothness(
-    problem: _Problem,
-    assembly: _Assembly,
-    unknowns: Sequence[_Unknown],
-    root: _Unknown,
-    x: FloatArray,
-) -> None:
-    """Eq 4.4 on planar turns: a joint's local rotation turns by ``Δθ`` between frames —
-    exactly, where every turn above the joint is about the same axis (lines in one view); a
-    joint below a line of another view turns about an axis that moves in its parent's frame,
-    and ``Δθ`` is then the planar part of its turn."""
-    options = problem.options
-    n = len(problem.steps)
-    if n == 0:
-        return
-    before, after = np.arange(n), np.arange(1, n + 1)
-    c = np.sqrt(options.smoothness_weight / problem.steps)
-    for u in unknowns:
-        theta = u.values(x)[:, 0]
-        off = assembly.block("smoothness", (c * np.diff(theta))[:, None])
-        if assembly.jacobian:
-            assembly.derivative(off, 1, before, before, -c[:, None], u, 0)
-            assembly.derivative(off, 1, before, after, c[:, None], u, 0)
-    _root_smoothness(problem, assembly, root, x)
-
-
-def _root_smoothness(problem: _Problem, assembly: _Assembly, root: _Unknown, x: FloatArray) -> None:
-    n = len(problem.steps)
-    before, after = np.arange(n), np.arange(1, n + 1)
-    c = np.sqrt(problem.options.root_smoothness_weight / problem.steps) / problem.height
-    w = root.values(x)
-    off = assembly.block("smoothness", np.diff(w, axis=0) * c[:, None])
-    if assembly.jacobian:
-        for d in range(2):
-            unit = np.zeros((n, 2))
-            unit[:, d] = c
-            assembly.derivative(off, 2, before, before, -unit, root, d)
-            assembly.derivative(off, 2, before, after, unit, root, d)
-
-
-def _local_smoothness(
-    problem: _Problem,
-    assembly: _Assembly,
-    unknowns: Sequence[_Unknown],
-    root: _Unknown,
-    posed: Posed,
-    x: FloatArray,
-) -> None:
-    """Eq 4.4 on full local rotations: ``log(q_j^{-1}(t_i) q_j(t_{i+1}))`` per step."""
-    n = len(problem.steps)
-    if n == 0:
-        return
-    before, after = np.arange(n), np.arange(1, n + 1)
-    c = np.sqrt(problem.options.smoothness_weight / problem.steps)
-    for u in unknowns:
-        local = posed.local[:, u.joint]
-        step = np.swapaxes(local[:-1], -1, -2) @ local[1:]
-        r = log_rotations(step)
-        off = assembly.block("smoothness", r * c[:, None])
-        if not assembly.jacobian:
-            continue
-        jr = right_jacobian(u.values(x))
-        inv_r, inv_l = inverse_jacobians(r)
-        d_before = -(inv_l @ jr[:-1]) * c[:, None, None]
-        d_after = (inv_r @ jr[1:]) * c[:, None, None]
-        for i in range(3):
-            assembly.derivative(off, 3, before, before, d_before[:, :, i], u, i)
-            assembly.derivative(off, 3, before, after, d_after[:, :, i], u, i)
-    _root_smoothness(problem, assembly, root, x)
-
-
-def _planar_prior(
-    problem: _Problem, assembly: _Assembly, unknowns: Sequence[_Unknown], x: FloatArray
-) -> None:
-    """The 3D step's distance from the planar solve, ``w ∫ |φ_j|² dt``: it decides what no
-    other term does (a bone's spin about itself, a knee's swing about the hip-to-foot line),
-    keeping the planar solve's choice there, as the exact path's IK keeps the pose's own
-    knee direction."""
-    frames = np.arange(len(problem.times))
-    c = np.sqrt(problem.options.planar_weight * problem.weights)
-    for u in unknowns:
-        off = assembly.block("planar", u.values(x) * c[:, None])
-        if assembly.jacobian:
-            for i in range(3):
-                unit = np.zeros((len(frames), 3))
-                unit[:, i] = c
-                assembly.derivative(off, 3, frames, frames, unit, u, i)
-
-
-def _orientation_term(
-    problem: _Problem,
-    assembly: _Assembly,
-    term: str,
-    weight: float,
-    joint: int,
-    target: FloatArray,
-    frames: NDArray[np.intp],
-    posed: Posed,
-    motions: Sequence[tuple[Motion, _Unknown, int]],
-) -> None:
-    """``w |log(Q_target^{-1} Q_j)|²`` over ``frames`` (eqs 4.5, 4.6), ``target (n, 3, 3)``."""
-    chain = problem.chain
-    own = posed.frames[frames, joint]
-    r = log_rotations(np.swapaxes(target, -1, -2) @ own)
-    c = np.sqrt(weight * problem.weights[frames])
-    off = assembly.block(term, r * c[:, None])
-    if not assembly.jacobian:
-        return
-    inv_r, _ = inverse_jacobians(r)
-    rows = np.arange(len(frames))
-    lift = (inv_r @ np.swapaxes(own, -1, -2)) * c[:, None, None]
-    for motion, unknown, component in motions:
-        if chain.turns(motion, joint):
-            d = np.einsum("tij,tj->ti", lift, motion.axis[frames])
-            assembly.derivative(off, 3, rows, frames, d, unknown, component)
-
-
-def _position_pin(
-    problem: _Problem,
-    assembly: _Assembly,
-    pin: Pin,
-    posed: Posed,
-    motions: Sequence[tuple[Motion, _Unknown, int]],
-) -> None:
-    """``w_x |x_j − x_j^⊥|²`` over the pin's frames (eq 4.6), in character heights."""
-    chain = problem.chain
-    joint = pin.plan.joint
-    frames = np.flatnonzero(pin.plan.frames)
-    c = np.sqrt(problem.options.contact_weight * problem.weights[frames]) / problem.height
-    r = (posed.positions[frames, joint] - pin.position) * c[:, None]
-    off = assembly.block("contact", r)
-    if not assembly.jacobian:
-        return
-    rows = np.arange(len(frames))
-    for motion, unknown, component in motions:
-        if not chain.moves(motion, joint):
-            continue
-        if motion.pivot < 0:
-            d = np.broadcast_to(motion.axis[frames], (len(frames), 3))
-        else:
-            arm = posed.positions[frames, joint] - posed.positions[frames, motion.pivot]
-            d = np.cross(motion.axis[frames], arm)
-        assembly.derivative(off, 3, rows, frames, d * c[:, None], unknown, component)
-
-
 # --- the two steps ---------------------------------------------------------------------
 
 
@@ -569,15 +173,13 @@ class _Step:
     """One ``least_squares`` problem: evaluate residuals and the sparse Jacobian at ``x``,
     caching the last evaluation (``least_squares`` asks for both at each point)."""
 
-    def __init__(
-        self, name: str, n_columns: int, evaluate: Callable[[FloatArray, bool], _Assembly]
-    ):
+    def __init__(self, name: str, n_columns: int, evaluate: Callable[[FloatArray, bool], Assembly]):
         self.name = name
         self.n_columns = n_columns
         self._evaluate = evaluate
-        self._cache: tuple[bytes, _Assembly] | None = None
+        self._cache: tuple[bytes, Assembly] | None = None
 
-    def assembly(self, x: FloatArray, jacobian: bool) -> _Assembly:
+    def assembly(self, x: FloatArray, jacobian: bool) -> Assembly:
         key = x.tobytes()
         if (
             self._cache is not None
@@ -628,50 +230,58 @@ class _Step:
         return x, report
 
 
-def _planar_step(problem: _Problem, free: Sequence[int]) -> tuple[_Step, list[_Unknown], _Unknown]:
-    unknowns, root = _layout(free, problem.bases, 1, problem.root_basis)
-    n_columns = root.offset + root.n_columns
+def _planar_step(
+    objective: Objective,
+    free: Sequence[int],
+    bases: dict[int, HermiteBasis],
+    root_basis: HermiteBasis,
+) -> tuple[_Step, list[Unknown], Unknown]:
+    """Step 1: one angle per solved joint, and the root; ``E_ẋ + E_loa``."""
+    unknowns, root = layout_unknowns(free, bases, 1, root_basis)
 
-    def evaluate(x: FloatArray, jacobian: bool) -> _Assembly:
-        theta = {u.joint: u.values(x)[:, 0] for u in unknowns}
-        posed = pose_planar(problem.chain, problem.axes, theta, root.values(x))
-        assembly = _Assembly(jacobian)
-        motions = _motions_planar(problem, unknowns, root)
-        _line_terms(problem, assembly, posed, motions)
-        _planar_smoothness(problem, assembly, unknowns, root, x)
+    def evaluate(x: FloatArray, jacobian: bool) -> Assembly:
+        posed = _planar_posed(objective, unknowns, root, x)
+        assembly = Assembly(jacobian)
+        motions = planar_motions(objective, unknowns, root)
+        line_terms(objective, assembly, posed, motions)
+        planar_smoothness(objective, assembly, unknowns, root, x)
         return assembly
 
-    return _Step("planar", n_columns, evaluate), unknowns, root
+    return _Step("planar", root.offset + root.n_columns, evaluate), unknowns, root
+
+
+def _planar_posed(
+    objective: Objective, unknowns: Sequence[Unknown], root: Unknown, x: FloatArray
+) -> Posed:
+    theta = {u.joint: u.values(x)[:, 0] for u in unknowns}
+    return pose_planar(objective.chain, objective.axes, theta, root.values(x))
 
 
 def _full_step(
-    problem: _Problem,
+    objective: Objective,
     free: Sequence[int],
+    bases: dict[int, HermiteBasis],
+    root_basis: HermiteBasis,
     planar_local: FloatArray,
     pins: Sequence[Pin],
     twists: dict[int, FloatArray],
-) -> tuple[_Step, list[_Unknown], _Unknown]:
-    unknowns, root = _layout(free, problem.bases, 3, problem.root_basis)
-    n_columns = root.offset + root.n_columns
-    options = problem.options
-    all_frames = np.arange(len(problem.times))
+) -> tuple[_Step, list[Unknown], Unknown]:
+    """Step 2: a 3D rotation on top of the planar one for each joint the 3D terms act on,
+    and the root; the planar terms plus twist (eq 4.5) and contacts (eq 4.6)."""
+    unknowns, root = layout_unknowns(free, bases, 3, root_basis)
+    options = objective.options
+    all_frames = np.arange(len(objective.times))
 
-    def local_rotations(x: FloatArray) -> FloatArray:
-        local = np.array(planar_local)
-        for u in unknowns:
-            local[:, u.joint] = local[:, u.joint] @ exp_rotations(u.values(x))
-        return local
-
-    def evaluate(x: FloatArray, jacobian: bool) -> _Assembly:
-        posed = pose_local(problem.chain, local_rotations(x), root.values(x))
-        assembly = _Assembly(jacobian)
-        motions = _motions_local(problem, unknowns, root, posed, x) if jacobian else []
-        _line_terms(problem, assembly, posed, motions)
-        _local_smoothness(problem, assembly, unknowns, root, posed, x)
-        _planar_prior(problem, assembly, unknowns, x)
+    def evaluate(x: FloatArray, jacobian: bool) -> Assembly:
+        posed = pose_local(objective.chain, _turned(planar_local, unknowns, x), root.values(x))
+        assembly = Assembly(jacobian)
+        motions = local_motions(objective, unknowns, root, posed, x) if jacobian else []
+        line_terms(objective, assembly, posed, motions)
+        local_smoothness(objective, assembly, unknowns, root, posed, x)
+        planar_prior(objective, assembly, unknowns, x)
         for joint, target in twists.items():
-            _orientation_term(
-                problem,
+            orientation_term(
+                objective,
                 assembly,
                 "twist",
                 options.twist_weight,
@@ -683,10 +293,10 @@ def _full_step(
             )
         for pin in pins:
             frames = np.flatnonzero(pin.plan.frames)
-            _position_pin(problem, assembly, pin, posed, motions)
+            position_pin(objective, assembly, pin, posed, motions)
             held = np.broadcast_to(pin.frame, (len(frames), 3, 3))
-            _orientation_term(
-                problem,
+            orientation_term(
+                objective,
                 assembly,
                 "contact",
                 options.contact_orientation_weight,
@@ -698,7 +308,16 @@ def _full_step(
             )
         return assembly
 
-    return _Step("3D", n_columns, evaluate), unknowns, root
+    return _Step("3D", root.offset + root.n_columns, evaluate), unknowns, root
+
+
+def _turned(planar_local: FloatArray, unknowns: Sequence[Unknown], x: FloatArray) -> FloatArray:
+    """The planar solve's local rotations ``(T, J, 3, 3)`` times each unknown's
+    ``exp(φ_j)``."""
+    local = np.array(planar_local)
+    for u in unknowns:
+        local[:, u.joint] = local[:, u.joint] @ exp_rotations(u.values(x))
+    return local
 
 
 # --- set-up ----------------------------------------------------------------------------
@@ -730,43 +349,42 @@ def _anchor_group(line: BodyLine, seg: Segment, matched: Sequence[Segment]) -> i
 
 
 def _segment_terms(
-    problem_lines: Sequence[SolverLine],
+    lines: Sequence[SolverLine],
     mappings: Sequence[FloatArray],
     matched: Sequence[Sequence[Segment]],
     moments: Sequence[StrokeMoments],
-) -> tuple[list[SegmentIntegrals], dict[int, View], list[tuple[_PointTerm, View]]]:
-    terms: list[SegmentIntegrals] = []
-    views: dict[int, View] = {}
-    points: list[tuple[_PointTerm, View]] = []
+) -> tuple[list[tuple[SegmentIntegrals, View]], list[tuple[PointTerm, View]]]:
+    """Each matched segment's eq 3.2 integrals under the lines' ``mappings`` (per line
+    ``(T, G)``), and the primary root's point term when no run starts at it."""
+    terms: list[tuple[SegmentIntegrals, View]] = []
+    points: list[tuple[PointTerm, View]] = []
     for index, (sl, mapping, segs, mom) in enumerate(
-        zip(problem_lines, mappings, matched, moments, strict=True)
+        zip(lines, mappings, matched, moments, strict=True)
     ):
         line = sl.line
-        scale = 1.0 / max(line.projected_length, 1e-12)
+        scale = 1.0 / max(line.projected_length, TINY)
         starts_at_root = False
         for seg in segs:
             group = _anchor_group(line, seg, segs)
             absolute = index == 0 and group == line.root_group
             starts_at_root |= absolute
             anchor = None if absolute else line.groups[group][0]
-            views[len(terms)] = sl.view
-            terms.append(
-                segment_integrals(
-                    mom,
-                    line=index,
-                    joint=seg.joint,
-                    child=seg.child,
-                    s_joint=mapping[:, seg.parent_group],
-                    s_child=mapping[:, seg.child_group],
-                    anchor=anchor,
-                    s_anchor=None if anchor is None else mapping[:, group],
-                    scale=scale,
-                )
+            integrals = segment_integrals(
+                mom,
+                line=index,
+                joint=seg.joint,
+                child=seg.child,
+                s_joint=mapping[:, seg.parent_group],
+                s_child=mapping[:, seg.child_group],
+                anchor=anchor,
+                s_anchor=None if anchor is None else mapping[:, group],
+                scale=scale,
             )
+            terms.append((integrals, sl.view))
         if index == 0 and not starts_at_root:
             target = mom.point(mapping[:, line.root_group])
-            points.append((_PointTerm(line.root, target, scale), sl.view))
-    return terms, views, points
+            points.append((PointTerm(line.root, target, scale), sl.view))
+    return terms, points
 
 
 def _initial_turns(
@@ -850,12 +468,9 @@ def optimize_pose(
 
     mappings = [np.broadcast_to(sl.line.s, (n_frames, len(sl.line.s))).copy() for sl in lines]
     moments = [stroke_moments(sl.s, sl.points) for sl in lines]
-    segments, views, points = _segment_terms(lines, mappings, matched, moments)
-    problem = _Problem(
-        skeleton=skeleton,
+    segments, points = _segment_terms(lines, mappings, matched, moments)
+    objective = Objective(
         chain=chain,
-        lines=lines,
-        views=views,
         segments=segments,
         points=points,
         times=times,
@@ -864,13 +479,10 @@ def optimize_pose(
         options=options,
         height=height,
         axes=axes,
-        bases=bases,
-        root_basis=root_basis,
-        mappings=mappings,
     )
 
     # Step 1: the planar motion, from the exact solve's angles and root offsets.
-    step, unknowns, root = _planar_step(problem, free)
+    step, unknowns, root = _planar_step(objective, free, bases, root_basis)
     initial = _initial_turns(chain, exact, axes)
     x = np.zeros(step.n_columns)
     for u in unknowns:
@@ -879,30 +491,27 @@ def optimize_pose(
     x[root.offset : root.offset + root.n_columns] = root.basis.fit(offsets).ravel()
     x, report = step.solve(x, options)
     reports = [report]
-    rounds = 1
     if options.remap is not None:
-        for _ in range(options.remap_rounds):
-            posed = _planar_posed(problem, unknowns, root, x)
-            problem.mappings = _remapped(problem, posed, options.remap)
-            problem.segments, problem.views, problem.points = _segment_terms(
-                lines, problem.mappings, matched, moments
-            )
-            step, unknowns, root = _planar_step(problem, free)
+        for round_ in range(2, options.remap_rounds + 2):
+            posed = _planar_posed(objective, unknowns, root, x)
+            mappings = _remapped(lines, mappings, posed, options.remap)
+            segments, points = _segment_terms(lines, mappings, matched, moments)
+            objective = replace(objective, segments=segments, points=points)
+            step, unknowns, root = _planar_step(objective, free, bases, root_basis)
             x, report = step.solve(x, options)
-            reports.append(replace(report, name=f"planar (round {rounds + 1})"))
-            rounds += 1
-    planar = _planar_posed(problem, unknowns, root, x)
+            reports.append(replace(report, name=f"planar (round {round_})"))
+    planar = _planar_posed(objective, unknowns, root, x)
     root_values = root.values(x)
     root_coefficients = x[root.offset : root.offset + root.n_columns]
 
     # Step 2: twist cans and pins, on full 3D rotations.
     claimed = {j: index for j, (index, _) in claims.items()}
-    twists, twisted_local = _twist_targets(skeleton, problem, planar, exact, claimed)
+    twists, twisted_local = _twist_targets(skeleton, lines, chain, planar, exact, claimed)
     ground_plans: list[PinPlan] = []
     if ground is not None:
         group_points = [
             np.stack([m.point(mp[:, g]) for g in range(mp.shape[1])], axis=1)
-            for m, mp in zip(moments, problem.mappings, strict=True)
+            for m, mp in zip(moments, mappings, strict=True)
         ]
         ground_plans = plan_ground_pins(
             skeleton,
@@ -913,7 +522,6 @@ def optimize_pose(
     plans = [*contact_plans, *ground_plans]
     pins = pin_targets(plans, planar.positions, planar.frames)
     final_local = planar.local
-    warnings: list[str] = []
     if pins or twists:
         # The 3D step frees what its terms act on: each pinned limb and each twisted line's
         # joints; every other joint keeps its planar solution.
@@ -922,13 +530,12 @@ def optimize_pose(
             held = times[plan.frames]
             for j in plan.limb:
                 nodes = refined_nodes(
-                    problem.bases[j].nodes,
-                    float(held[0]),
-                    float(held[-1]),
-                    options.pin_node_spacing,
+                    bases[j].nodes, float(held[0]), float(held[-1]), options.pin_node_spacing
                 )
-                problem.bases[j] = hermite_weights(nodes, times)
-        full, unknowns3, root3 = _full_step(problem, free3, planar.local, pins, twists)
+                bases[j] = hermite_weights(nodes, times)
+        full, unknowns3, root3 = _full_step(
+            objective, free3, bases, root_basis, planar.local, pins, twists
+        )
         # Started where the exact path would put the limbs and twist the lines: its
         # two-bone IK on each pinned limb, its twist of the planar solve.
         start = _ik_start(skeleton, chain, exact, planar, root_values, plans, times)
@@ -941,17 +548,15 @@ def optimize_pose(
         x3[root3.offset : root3.offset + root3.n_columns] = root_coefficients
         x3, report3 = full.solve(x3, options)
         reports.append(report3)
-        final_local = np.array(planar.local)
-        for u in unknowns3:
-            final_local[:, u.joint] = final_local[:, u.joint] @ exp_rotations(u.values(x3))
+        final_local = _turned(planar.local, unknowns3, x3)
         root_values = root3.values(x3)
 
-    warnings.extend(
+    warnings = [
         f"--solver optimize: the {r.name} step stopped after {r.evaluations} evaluations "
         "before it converged; its result is used as it is"
         for r in reports
         if r.status == 0
-    )
+    ]
     if pins:
         placed = pose_local(chain, final_local, root_values).positions
         for pin in pins:
@@ -967,26 +572,21 @@ def optimize_pose(
         steps=tuple(reports),
         costs=dict(reports[-1].final),
         pins=tuple(p.plan.where for p in pins),
-        rounds=rounds,
+        rounds=1 + (options.remap_rounds if options.remap is not None else 0),
     )
     return OptimizeResult(pose=pose, report=report_out, warnings=tuple(warnings))
 
 
-def _planar_posed(
-    problem: _Problem, unknowns: Sequence[_Unknown], root: _Unknown, x: FloatArray
-) -> Posed:
-    theta = {u.joint: u.values(x)[:, 0] for u in unknowns}
-    return pose_planar(problem.chain, problem.axes, theta, root.values(x))
-
-
-def _remapped(problem: _Problem, posed: Posed, remap: Remap) -> list[FloatArray]:
+def _remapped(
+    lines: Sequence[SolverLine], mappings: Sequence[FloatArray], posed: Posed, remap: Remap
+) -> list[FloatArray]:
     """Each line's mapping re-solved per frame by ``remap`` (the ICP seam, eq 3.3)."""
     out = []
-    for sl, mapping in zip(problem.lines, problem.mappings, strict=True):
+    for sl, mapping in zip(lines, mappings, strict=True):
         groups = [g[0] for g in sl.line.groups]
         bones = sl.view.project(posed.positions[:, groups])
         new = np.empty_like(mapping)
-        for t in range(len(problem.times)):
+        for t in range(len(mapping)):
             new[t] = remap(sl.points[t], bones[t], mapping[t])
         out.append(new)
     return out
@@ -994,7 +594,8 @@ def _remapped(problem: _Problem, posed: Posed, remap: Remap) -> list[FloatArray]
 
 def _twist_targets(
     skeleton: Skeleton,
-    problem: _Problem,
+    lines: Sequence[SolverLine],
+    chain: Chain,
     planar: Posed,
     exact: MatchedPose,
     claimed: dict[int, int],
@@ -1002,11 +603,9 @@ def _twist_targets(
     """Eq 4.5's targets ``q_j^can(t)``: the planar solve twisted by the cans as the exact
     path twists (:func:`~sketchanim.engine.twist.twist_pose`), for every joint a line with
     cans turns; and the twisted pose's local rotations ``(T, J, 3, 3)``."""
-    lines = problem.lines
     twists = [sl.twist for sl in lines]
     if not any(t is not None and np.any(t) for t in twists):
         return {}, planar.local
-    chain = problem.chain
     local = np.array(quaternions_to_matrices(exact.rotations))
     local[:, list(chain.joints)] = planar.local[:, list(chain.joints)]
     quats = matrices_to_quaternions(local)
@@ -1016,7 +615,7 @@ def _twist_targets(
         skeleton, quats, translations, [sl.line for sl in lines], twists, claimed
     )
     twisted_local = quaternions_to_matrices(twisted)
-    posed = pose_local(chain, twisted_local, np.zeros((len(problem.times), 2)))
+    posed = pose_local(chain, twisted_local, np.zeros((len(exact.rotations), 2)))
     targets: dict[int, FloatArray] = {}
     for sl in lines:
         if sl.twist is None or not np.any(sl.twist):
