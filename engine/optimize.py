@@ -161,6 +161,9 @@ class OptimizeReport:
 
 @dataclass(frozen=True)
 class OptimizeResult:
+    """The optimised pose (in the matcher's form, for :func:`~sketchanim.engine.clip.
+    pose_to_clip`), what the solve did, and what the user should hear about it."""
+
     pose: MatchedPose
     report: OptimizeReport
     warnings: tuple[str, ...] = ()
@@ -430,6 +433,20 @@ def optimize_pose(
     contacts : the file's contacts (eq 4.6)
     ground : float or None
         The ground row (pixels) in each line's view; None: no ground.
+    options : OptimizeOptions or None
+        Weights and stopping rules (None: the defaults).
+
+    Returns
+    -------
+    OptimizeResult
+        Warnings name a step that stopped before it converged and a pin that lets its
+        joint stray more than :data:`PIN_SLIDE_WARNING` of the character's height.
+
+    Raises
+    ------
+    InputError
+        For a contact the exact path would refuse (an unknown joint, one without two bones
+        above it, an interval outside the clip), naming it.
     """
     options = options or OptimizeOptions()
     times = np.asarray(times, dtype=np.float64)
@@ -580,14 +597,21 @@ def optimize_pose(
 def _remapped(
     lines: Sequence[SolverLine], mappings: Sequence[FloatArray], posed: Posed, remap: Remap
 ) -> list[FloatArray]:
-    """Each line's mapping re-solved per frame by ``remap`` (the ICP seam, eq 3.3)."""
+    """Each line's mapping re-solved per frame by ``remap`` (the ICP seam, eq 3.3). A
+    secondary line's line of action is handed over moved so that it passes through its root
+    joint, as the exact matcher moves it (it dictates shape, not position)."""
     out = []
-    for sl, mapping in zip(lines, mappings, strict=True):
+    for index, (sl, mapping) in enumerate(zip(lines, mappings, strict=True)):
         groups = [g[0] for g in sl.line.groups]
         bones = sl.view.project(posed.positions[:, groups])
+        root = sl.line.root_group
         new = np.empty_like(mapping)
         for t in range(len(mapping)):
-            new[t] = remap(sl.points[t], bones[t], mapping[t])
+            points = np.asarray(sl.points[t])
+            if index > 0:
+                on_line = [np.interp(mapping[t, root], sl.s, points[:, k]) for k in (0, 1)]
+                points = points + (bones[t, root] - np.array(on_line))
+            new[t] = remap(points, bones[t], mapping[t])
         out.append(new)
     return out
 

@@ -349,7 +349,10 @@ def test_the_mapping_seam_re_solves_each_line_between_planar_rounds(humanoid) ->
 
     def keep(loa, bones, s0):
         seen.append((loa.shape, bones.shape, s0.shape))
+        calls.append((loa, bones, s0))
         return s0
+
+    calls = []
 
     base = OptimizeOptions()
     plain = convert_sketch(sketch, humanoid, ConvertOptions(solver="optimize", fps=10))
@@ -366,6 +369,11 @@ def test_the_mapping_seam_re_solves_each_line_between_planar_rounds(humanoid) ->
     assert len(seen) == 3 * n_frames  # three lines, every frame
     assert {shape[1][0] for shape in seen} == {len(t.line.groups) for t in plain.targets}
     assert all(loa[1] == 2 and bones[1] == 2 and loa[0] > bones[0] for loa, bones, _ in seen)
+    # the secondary leg line (Hips:RightFoot, its root at s = 0) is handed over through its
+    # root joint, as the exact matcher moves it
+    for loa, bones, s0 in calls[n_frames : 2 * n_frames]:
+        assert s0[0] == 0.0
+        np.testing.assert_allclose(loa[0], bones[0], atol=1e-9)
     np.testing.assert_allclose(kept.clip.rotations, plain.clip.rotations, atol=1e-9)
     assert kept.optimized is not None and kept.optimized.rounds == 2
 
