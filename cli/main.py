@@ -36,6 +36,7 @@ STRETCH_CHOICES = ("translate", "scale", "off")
 FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "usdz", "bvh")
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
+SOLVER_CHOICES = ("exact", "optimize")  # engine.options.SOLVERS
 
 
 class Terminated(BaseException):
@@ -275,6 +276,16 @@ def cli() -> None:
     "rest proportions, the default) or icp (where the rigid bones fit the drawing, found "
     "by iterative closest point, thesis 3.5.1); a line with a reference stroke keeps its own.",
 )
+@click.option(
+    "--solver",
+    type=click.Choice(SOLVER_CHOICES),
+    default="exact",
+    show_default=True,
+    help="exact: the closed-form matcher (fast, exact on every segment). optimize: "
+    "space-time least squares over all frames (thesis ch. 3-4), started from the exact "
+    "solution: smoother motion, twist cans and contacts (the file's 'contacts', and joints "
+    "on its 'ground' line) as soft terms; prints its cost per term and fit error.",
+)
 @body_line_option
 @drawing_option
 @click.option(
@@ -304,7 +315,12 @@ def cli() -> None:
     "an .mp4 or a folder of frames (as sketchanim render --strokes draws them).",
 )
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but warnings and errors.")
-@click.option("-v", "--verbose", is_flag=True, help="Also say what the stroke reader skipped.")
+@click.option(
+    "-v",
+    "--verbose",
+    is_flag=True,
+    help="Also say what the stroke reader skipped (and, with --solver optimize, each step).",
+)
 @limit_options
 @reports_errors
 def convert(
@@ -318,6 +334,7 @@ def convert(
     view: str | None,
     interpolation: str | None,
     mapping: str | None,
+    solver: str,
     body_line: str | None,
     drawing: int | None,
     output_format: str | None,
@@ -357,6 +374,7 @@ def convert(
         limits=limits,
         interpolation=interpolation,
         mapping=mapping,
+        solver=solver,
     )
     if verbose:
         for line in summary.notes:
@@ -366,6 +384,9 @@ def convert(
     if not quiet:
         for line in summary.lines:
             click.echo(line, err=True)
+        if verbose:
+            for line in summary.details:
+                click.echo(line, err=True)
 
 
 @cli.command()

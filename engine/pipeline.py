@@ -9,6 +9,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +37,7 @@ from .keyframes import interpolate_key_lines
 from .limits import DEFAULT_LIMITS, Limits, check_limit
 from .looping import interpolate_looped_key_lines, loop_period
 from .matcher import LineTargets, MatchedPose, match_skeleton
-from .options import DEFAULT_FPS, ConvertOptions
+from .options import DEFAULT_FPS, SOLVER_OPTIMIZE, ConvertOptions
 from .overdrawn_keys import OverdrawnKey, blend_overdrawn_keys, plan_overdrawn_keys
 from .reference_mapping import reference_mapping
 from .skeleton import Skeleton, forward_kinematics
@@ -81,6 +82,9 @@ from .transforms import quaternions_to_matrices
 from .twist import check_cans, curve_twist_field, key_twist_field
 from .view import BUILTIN_VIEWS, View, framing_view
 from .wave import WaveLayer, apply_waves, plan_wave, rest_motion, sub_line_span
+
+if TYPE_CHECKING:  # imported when the optimiser runs (scipy.optimize is slow to import)
+    from .optimize import OptimizeReport
 
 FloatArray = NDArray[np.float64]
 
@@ -175,7 +179,8 @@ class ConvertResult:
 
     ``turned`` says the character was yawed 180° to face its path's travel
     (:func:`face_travel`): ``lines`` were planned and ``pose`` matched on that turned rest
-    pose, ``rest``.
+    pose, ``rest``. With ``--solver optimize``, ``optimized`` says what the optimiser did
+    and ``targets`` are the lines it matched (the dynamic lines at their joints).
     """
 
     clip: Clip
@@ -185,6 +190,8 @@ class ConvertResult:
     warnings: tuple[str, ...]
     turned: bool = False
     rest: Skeleton | None = None
+    optimized: OptimizeReport | None = None
+    targets: tuple[LineTargets, ...] = ()
 
 
 def resolve_views(
@@ -1116,13 +1123,29 @@ def convert_sketch(
     held = options.stretch_limits if options.stretch != STRETCH_OFF else None
     hop_plans: dict[int, HopMotion] = {}  # planned once, sampled at each pass's times
     if any(p.track is not None for p in lines):
+        if options.solver == SOLVER_OPTIMIZE:
+            track = next(p.track for p in lines if p.track is not None)
+            raise InputError(
+                f"track {track.name!r}: --solver optimize solves body lines whose bones stay "
+                "the same over the clip, and a track's change (§4.3); convert it with "
+                "--solver exact",
+                where=track.keys[0].stroke.where,
+            )
         pose, times = _match_with_tracks(
             rest, lines, times, options, held, warnings, hop_plans, limits
         )
+        targets: list[LineTargets] = []
     else:
-        times, targets = _line_targets(lines, times, options, held, warnings, hop_plans, limits)
+        times, targets, dynamic = _line_targets(
+            lines, times, options, held, warnings, hop_plans, limits
+        )
         pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
-    if not (np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations))):
+    optimized = None
+    if options.solver == SOLVER_OPTIMIZE and _finite(pose):
+        pose, optimized = _optimized(
+            sketch, rest, pose, lines, dynamic, targets, times, options, warnings
+        )
+    if not _finite(pose):
         perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
         raise InputError(
             "the strokes put joints at or behind the eye of perspective view "
@@ -1146,8 +1169,13 @@ def convert_sketch(
         stretch=options.stretch,
         preserve_volume=options.preserve_volume,
     )
-    if sketch.contacts:  # beyond the thesis: feet pinned on the exact path (engine/contacts)
+    if sketch.contacts and optimized is None:  # beyond the thesis: the exact path's contacts
         clip = pin_contacts(skeleton, clip, sketch.contacts, warnings)
+    if sketch.ground is not None and optimized is None:
+        warnings.append(
+            "'ground' is used by --solver optimize only; the exact path does not pin joints "
+            "on the ground line (give 'contacts' for that)"
+        )
     warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,
@@ -1157,6 +1185,8 @@ def convert_sketch(
         warnings=tuple(warnings),
         turned=turned,
         rest=rest,
+        optimized=optimized,
+        targets=tuple(targets),
     )
 
 
@@ -1168,9 +1198,10 @@ def _line_targets(
     warnings: list[str] | None,
     hop_plans: dict[int, HopMotion],
     limits: Limits,
-) -> tuple[FloatArray, list[LineTargets]]:
-    """The lines' dynamic lines at their group parameters (the matcher's targets), and the
-    output times with the samples added where a line turns fast between two of them."""
+) -> tuple[FloatArray, list[LineTargets], list[DynamicLine]]:
+    """The output times, with the samples added where a line turns fast between two of
+    them, the lines' dynamic lines at their group parameters (the matcher's targets), and
+    the dynamic lines themselves (what ``--solver optimize`` fits)."""
     dynamic = build_dynamic_lines(
         lines,
         times,
@@ -1203,7 +1234,7 @@ def _line_targets(
         )
         for p, d in zip(lines, dynamic, strict=True)
     ]
-    return times, targets
+    return times, targets, list(dynamic)
 
 
 def _with_samples(times: FloatArray, extra: FloatArray, limits: Limits) -> FloatArray:
@@ -1232,7 +1263,7 @@ def _match_with_tracks(
     where a joint a track turns would turn more than :data:`REFINE_TURN_DEG` between two
     (the lines of their own add theirs as :func:`refinement_times` finds them)."""
     free = [p for p in lines if p.track is None]
-    times, targets = _line_targets(free, times, options, held, warnings, hop_plans, limits)
+    times, targets, _ = _line_targets(free, times, options, held, warnings, hop_plans, limits)
     motions = {
         id(p): track_motion(p, rest, options.line_samples, held, warnings)
         for p in lines
@@ -1251,7 +1282,7 @@ def _match_with_tracks(
         if not len(extra):
             break
         times = _with_samples(times, extra, limits)
-        times, targets = _line_targets(free, times, options, held, None, hop_plans, limits)
+        times, targets, _ = _line_targets(free, times, options, held, None, hop_plans, limits)
         pose = match_tracks(rest, entries(), times, stretch=stretch)
     return pose, times
 
@@ -1289,6 +1320,44 @@ def track_motion(
                 )
         points.append(samples[0, joints])
     return plan_track_motion(track, planned.view, points, skeleton.names)
+
+
+def _finite(pose: MatchedPose) -> bool:
+    return bool(np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations)))
+
+
+def _optimized(
+    sketch: Sketch,
+    rest: Skeleton,
+    pose: MatchedPose,
+    lines: Sequence[PlannedLine],
+    dynamic: Sequence[DynamicLine],
+    targets: Sequence[LineTargets],
+    times: FloatArray,
+    options: ConvertOptions,
+    warnings: list[str],
+) -> tuple[MatchedPose, OptimizeReport]:
+    """``--solver optimize`` (:mod:`~sketchanim.engine.optimize`), started from the exact
+    solve without its twist (the optimiser's 3D step honours the cans instead)."""
+    from .optimize import optimize_pose
+    from .optimize_inputs import solver_lines
+
+    stretch = options.stretch != STRETCH_OFF
+    start = pose
+    if any(t.twist is not None for t in targets):
+        untwisted = [dataclasses.replace(t, twist=None) for t in targets]
+        start = match_skeleton(rest, untwisted, stretch=stretch)
+    result = optimize_pose(
+        rest,
+        solver_lines(lines, dynamic, times),
+        start,
+        times,
+        contacts=sketch.contacts,
+        ground=sketch.ground,
+        options=options.optimize,
+    )
+    warnings.extend(result.warnings)
+    return result.pose, result.report
 
 
 def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:
