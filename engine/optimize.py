@@ -118,6 +118,9 @@ class SolverLine:
     nodes : (K,) the Hermite nodes of its joints' trajectories, seconds
     twist : (T, G) or None
         The twist field at its groups (radians), None without cans.
+    remap : bool
+        Whether :attr:`OptimizeOptions.remap` re-solves its mapping (the lines whose keys
+        ask for the ICP mapping); the others keep theirs.
     """
 
     line: BodyLine
@@ -126,6 +129,7 @@ class SolverLine:
     points: FloatArray
     nodes: FloatArray
     twist: FloatArray | None = None
+    remap: bool = True
 
 
 @dataclass(frozen=True)
@@ -167,6 +171,9 @@ class OptimizeResult:
     pose: MatchedPose
     report: OptimizeReport
     warnings: tuple[str, ...] = ()
+    #: Each line's mapping ``(T, G)`` at the end of the solve (the rest-pose one, or as
+    #: the ICP rounds left it): where its joints' targets on the line are.
+    mappings: tuple[FloatArray, ...] = ()
 
 
 # --- the two steps ---------------------------------------------------------------------
@@ -591,17 +598,26 @@ def optimize_pose(
         pins=tuple(p.plan.where for p in pins),
         rounds=1 + (options.remap_rounds if options.remap is not None else 0),
     )
-    return OptimizeResult(pose=pose, report=report_out, warnings=tuple(warnings))
+    return OptimizeResult(
+        pose=pose, report=report_out, warnings=tuple(warnings), mappings=tuple(mappings)
+    )
 
 
 def _remapped(
     lines: Sequence[SolverLine], mappings: Sequence[FloatArray], posed: Posed, remap: Remap
 ) -> list[FloatArray]:
-    """Each line's mapping re-solved per frame by ``remap`` (the ICP seam, eq 3.3). A
-    secondary line's line of action is handed over moved so that it passes through its root
-    joint, as the exact matcher moves it (it dictates shape, not position)."""
+    """Each line's mapping re-solved per frame by ``remap`` (the ICP seam, eq 3.3), for
+    the lines that ask for it. A secondary line's line of action is handed over moved so
+    that it passes through its root joint, as the exact matcher moves it (it dictates shape,
+    not position). ``remap`` reads parameters as normalised arc length along the polyline it
+    is given; the dynamic line's own parameters ``sl.s`` need not be (a line between two
+    keys is not drawn at an even pace), so they are carried there and back through each
+    frame's arc length."""
     out = []
     for index, (sl, mapping) in enumerate(zip(lines, mappings, strict=True)):
+        if not sl.remap:
+            out.append(mapping)
+            continue
         groups = [g[0] for g in sl.line.groups]
         bones = sl.view.project(posed.positions[:, groups])
         root = sl.line.root_group
@@ -611,7 +627,14 @@ def _remapped(
             if index > 0:
                 on_line = [np.interp(mapping[t, root], sl.s, points[:, k]) for k in (0, 1)]
                 points = points + (bones[t, root] - np.array(on_line))
-            new[t] = remap(points, bones[t], mapping[t])
+            steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+            arc = np.concatenate([[0.0], np.cumsum(steps)])
+            if not arc[-1] > 0:  # a line drawn as a point: nothing to map onto
+                new[t] = mapping[t]
+                continue
+            arc /= arc[-1]
+            found = remap(points, bones[t], np.interp(mapping[t], sl.s, arc))
+            new[t] = np.interp(found, arc, sl.s)
         out.append(new)
     return out
 

@@ -818,6 +818,12 @@ def key_line_points(
     return sample_polyline(points, arc_length_parameter(points), s)
 
 
+def icp_keys(planned: PlannedLine, default: str | None) -> list[bool]:
+    """Which of ``planned``'s keys ask for the ICP mapping (§3.5.1): their ``mapping``,
+    else ``default`` (``convert --mapping``)."""
+    return [(k.mapping or default) == MAPPING_ICP for k in planned.keys]
+
+
 def fit_key_mappings(
     skeleton: Skeleton, planned: PlannedLine, default: str | None, warnings: list[str]
 ) -> PlannedLine:
@@ -837,7 +843,7 @@ def fit_key_mappings(
                 "mapping (the ICP loop re-maps one body line; a track's body lines change)"
             )
         return planned
-    wanted = [(k.mapping or default) == MAPPING_ICP for k in planned.keys]
+    wanted = icp_keys(planned, default)
     if planned.curve is not None:
         if any(k.mapping == MAPPING_ICP for k in planned.keys):
             warnings.append(
@@ -1142,7 +1148,7 @@ def convert_sketch(
         pose = match_skeleton(rest, targets, stretch=options.stretch != STRETCH_OFF)
     optimized = None
     if options.solver == SOLVER_OPTIMIZE and _finite(pose):
-        pose, optimized = _optimized(
+        pose, optimized, targets = _optimized(
             sketch, rest, pose, lines, dynamic, targets, times, options, warnings
         )
     if not _finite(pose):
@@ -1326,6 +1332,11 @@ def _finite(pose: MatchedPose) -> bool:
     return bool(np.all(np.isfinite(pose.rotations)) and np.all(np.isfinite(pose.translations)))
 
 
+#: Planar rounds after the first in which ``--solver optimize`` re-solves the ICP mapping
+#: (problem 3.3) of the key lines that ask for it.
+ICP_ROUNDS = 3
+
+
 def _optimized(
     sketch: Sketch,
     rest: Skeleton,
@@ -1336,9 +1347,16 @@ def _optimized(
     times: FloatArray,
     options: ConvertOptions,
     warnings: list[str],
-) -> tuple[MatchedPose, OptimizeReport]:
+) -> tuple[MatchedPose, OptimizeReport, list[LineTargets]]:
     """``--solver optimize`` (:mod:`~sketchanim.engine.optimize`), started from the exact
-    solve without its twist (the optimiser's 3D step honours the cans instead)."""
+    solve without its twist (the optimiser's 3D step honours the cans instead).
+
+    Key lines all of whose keys ask for the ICP mapping (§3.5.1) start from the exact path's
+    ICP mapping and have it re-solved between rounds of the planar step, per frame, by eq 3.3
+    (:func:`~sketchanim.engine.icp_mapping.solve_mapping`, :data:`ICP_ROUNDS` rounds), as
+    the thesis alternates problems 3.2 and 3.3; a line with a reference stroke, or keys that
+    keep the arc-length mapping, keeps its mapping. The targets returned are the lines at
+    the mappings the solve ended with (what its fit error is measured against)."""
     from .optimize import optimize_pose
     from .optimize_inputs import solver_lines
 
@@ -1347,17 +1365,45 @@ def _optimized(
     if any(t.twist is not None for t in targets):
         untwisted = [dataclasses.replace(t, twist=None) for t in targets]
         start = match_skeleton(rest, untwisted, stretch=stretch)
+    solving = solver_lines(lines, dynamic, times)
+    settings = options.optimize
+    remapped = [
+        p.curve is None and p.reference is None and all(icp_keys(p, options.mapping)) for p in lines
+    ]
+    if any(remapped) and settings.remap is None:
+        from .icp_mapping import solve_mapping
+
+        solving = [
+            dataclasses.replace(sl, remap=r) for sl, r in zip(solving, remapped, strict=True)
+        ]
+        settings = dataclasses.replace(settings, remap=solve_mapping, remap_rounds=ICP_ROUNDS)
     result = optimize_pose(
         rest,
-        solver_lines(lines, dynamic, times),
+        solving,
         start,
         times,
         contacts=sketch.contacts,
         ground=sketch.ground,
-        options=options.optimize,
+        options=settings,
     )
     warnings.extend(result.warnings)
-    return result.pose, result.report
+    if any(remapped):  # the joints' targets moved along their lines: report against those
+        targets = [
+            dataclasses.replace(t, points=_at_mappings(d, m)) if r else t
+            for t, d, m, r in zip(targets, dynamic, result.mappings, remapped, strict=True)
+        ]
+    return result.pose, result.report, list(targets)
+
+
+def _at_mappings(line: DynamicLine, mappings: FloatArray) -> FloatArray:
+    """``line``'s points ``(T, G, 2)`` at a mapping per frame ``(T, G)`` (linear along the
+    line, as :meth:`~sketchanim.engine.dynamic_line.DynamicLine.at`)."""
+    s = np.asarray(line.s)
+    idx = np.clip(np.searchsorted(s, mappings, side="right") - 1, 0, len(s) - 2)
+    span = s[idx + 1] - s[idx]
+    w = np.clip((mappings - s[idx]) / np.where(span > 0, span, 1.0), 0.0, 1.0)[..., None]
+    frames = np.arange(len(mappings))[:, None]
+    return line.points[frames, idx] * (1.0 - w) + line.points[frames, idx + 1] * w
 
 
 def _travels_tail_first(skeleton: Skeleton, planned: PlannedLine) -> bool:

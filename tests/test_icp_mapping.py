@@ -422,3 +422,45 @@ def test_a_loop_stopped_at_the_cap_is_told(worm, monkeypatch):
     assert result.warnings == (
         "stroke 'k': the ICP mapping was still moving after 2 passes; its last mapping is used",
     )
+
+
+def test_the_optimiser_re_solves_the_icp_mapping_and_keeps_its_fit(worm, monkeypatch):
+    """``--solver optimize`` with ``--mapping icp`` starts from the exact path's ICP mapping
+    and re-solves eq 3.3 per frame between its planar rounds (the thesis alternates problems
+    3.2 and 3.3): the rigid bones stay on the S drawn with a large upper bowl, far closer
+    than the optimiser gets with the arc-length mapping."""
+    import sketchanim.engine.icp_mapping as icp_module
+    from sketchanim.engine.pipeline import ICP_ROUNDS
+
+    skeleton, view, line, px = worm
+    loa = s_line(px[0], line.projected_length / 2, 0.75 * line.projected_length)
+    calls = []
+    solve = icp_module.solve_mapping
+
+    def counted(*args, **kwargs):
+        calls.append(args[2].copy())
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(icp_module, "solve_mapping", counted)
+    arc = fit_errors(loa, matched_joints(skeleton, view, loa, stretch="off", solver="optimize"))
+    exact_calls = len(calls)
+    key = key_stroke("k", loa, 0.0, start="Worm0", end="Worm9")
+    result = convert_sketch(
+        sketch_of(key),
+        skeleton,
+        ConvertOptions(stretch="off", solver="optimize", mapping="icp"),
+    )
+    icp = fit_errors(loa, view.project(joint_positions(skeleton, result.clip)[0]))
+    assert exact_calls == 0  # without icp nothing re-maps
+    assert result.optimized is not None and result.optimized.rounds == 1 + ICP_ROUNDS
+    n_frames = result.clip.n_frames
+    assert len(calls) > ICP_ROUNDS * n_frames  # the exact path's loop, then every frame
+    assert all(np.all(np.diff(s0) > 0) and 0 <= s0[0] and s0[-1] <= 1 for s0 in calls)
+    assert arc[0] > 20.0
+    assert icp[0] < arc[0] / 8 and icp[1] < arc[1] / 4
+    # the report measures the fit where the joints now map, not at the first mapping
+    from sketchanim.engine.fit_error import fit_error
+
+    error = fit_error(skeleton, result.clip, result.targets)
+    assert error.angle_deg_max < 1.0 and error.length_max < 0.05, error
+    assert error.root_px_max < 0.01 * line.projected_length, error
