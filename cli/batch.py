@@ -153,6 +153,15 @@ def _parsed_by(parser: str) -> Any:
     "--bvh-order", type=click.Choice(ROTATION_ORDERS), default=None, help="As for convert."
 )
 @click.option("--keep-animations", is_flag=True, default=None, help="As for convert.")
+@click.option(
+    "--interpolation", type=click.Choice(("polar", "elastic")), default=None, help="As for convert."
+)
+@click.option(
+    "--mapping", type=click.Choice(("arc-length", "icp")), default=None, help="As for convert."
+)
+@click.option(
+    "--solver", type=click.Choice(("exact", "optimize")), default=None, help="As for convert."
+)
 @click.option("-q", "--quiet", is_flag=True, help="Print the summary line and nothing else.")
 @limit_options
 @reports_errors

@@ -180,6 +180,9 @@ def run_job(job: Job, skip_up_to_date: bool = False) -> JobResult:
             bvh_order=options.bvh_order,
             output_format=options.output_format,
             keep_animations=options.keep_animations,
+            interpolation=options.interpolation,
+            mapping=options.mapping,
+            solver=options.solver,
             limits=job.limits,
             load_character=load_character,
         )

@@ -59,6 +59,10 @@ class JobOptions:
         BVH rotation channel order.
     keep_animations : bool
         Keep the character's own animations after the new one.
+    interpolation, mapping : str or None
+        Of key strokes whose file says none (``convert --interpolation``, ``--mapping``).
+    solver : str
+        ``exact`` or ``optimize`` (``convert --solver``).
     """
 
     fps: float | None = None
@@ -71,6 +75,9 @@ class JobOptions:
     output_format: str | None = None
     bvh_order: str = "ZXY"
     keep_animations: bool = False
+    interpolation: str | None = None
+    mapping: str | None = None
+    solver: str = "exact"
 
 
 OPTION_NAMES = tuple(f.name for f in dataclasses.fields(JobOptions))

@@ -263,11 +263,16 @@ def _option(name: str, value: Any) -> Any:
     if text is None:
         raise InputError(f"{name} must be a string, not {value!r}")
     from sketchanim.engine.clip import STRETCH_MODES
+    from sketchanim.engine.options import SOLVERS
+    from sketchanim.engine.sketch import INTERPOLATIONS, MAPPINGS
 
     choices = {
         "stretch": STRETCH_MODES,
         "format": tuple(dict.fromkeys(OUTPUT_FORMATS.values())),
         "bvh_order": ROTATION_ORDERS,
+        "interpolation": INTERPOLATIONS,
+        "mapping": MAPPINGS,
+        "solver": SOLVERS,
     }.get(name)
     if choices is not None and text not in choices:
         raise InputError(f"{name} must be one of {', '.join(choices)}, not {value!r}")

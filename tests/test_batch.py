@@ -421,6 +421,43 @@ def test_a_manifest_that_is_wrong_is_refused_before_any_job(tmp_path, name, text
     assert sorted(p.name for p in tmp_path.iterdir()) == [name]
 
 
+def test_solver_interpolation_and_mapping_per_row_or_for_the_batch_give_convert_bytes(tmp_path):
+    """``solver``, ``interpolation`` and ``mapping`` are job options like the others: a
+    manifest row's, or the batch's ``--solver``/``--interpolation``/``--mapping``, give the
+    bytes ``convert`` gives with the same options, and go into the report."""
+    worm = CHARACTERS / "worm.glb"
+    rows = [
+        (STROKES / "worm_stretch.json", worm, "out/elastic.glb", "", "elastic", ""),
+        (STROKES / "worm_zigzag.json", worm, "out/icp.glb", "", "", "icp"),
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/opt.glb", "optimize", "", ""),
+    ]
+    columns = ("strokes", "character", "output", "solver", "interpolation", "mapping")
+    manifest = write_manifest(tmp_path / "jobs.csv", rows, columns)
+    report = tmp_path / "report.json"
+    done = batch("--manifest", manifest, "--jobs", 1, "--report", report)
+    assert done.returncode == 0, done.stderr
+    jobs = read_report(report)["jobs"]
+    assert [(j["options"]["solver"], j["options"]["interpolation"], j["options"]["mapping"])
+            for j in jobs] == [("exact", "elastic", None), ("exact", None, "icp"),
+                               ("optimize", None, None)]  # fmt: skip
+    for strokes, character, output, solver, interpolation, mapping in rows:
+        extra = [("--solver", solver), ("--interpolation", interpolation), ("--mapping", mapping)]
+        options = [word for pair in extra if pair[1] for word in pair]
+        reference = convert_reference(tmp_path, strokes, character, Path(output).name, *options)
+        assert (tmp_path / output).read_bytes() == reference, output
+    assert (tmp_path / "out/elastic.glb").read_bytes() != convert_reference(
+        tmp_path, STROKES / "worm_stretch.json", worm, "plain.glb"
+    )  # the row's elastic moves the line
+    glob = batch(STROKES / "worm_zigzag.json", "-c", worm, "--out-dir", tmp_path / "g",
+                 "--mapping", "icp", "--solver", "optimize")  # fmt: skip
+    assert glob.returncode == 0, glob.stderr
+    assert (tmp_path / "g" / "worm_zigzag.glb").read_bytes() == convert_reference(
+        tmp_path, STROKES / "worm_zigzag.json", worm, "zz.glb", "--mapping", "icp",
+        "--solver", "optimize",
+    )  # fmt: skip
+    assert leftovers(tmp_path) == []
+
+
 def test_the_manifest_schema_accepts_what_the_reader_accepts(tmp_path):
     import jsonschema
 
@@ -432,20 +469,22 @@ def test_the_manifest_schema_accepts_what_the_reader_accepts(tmp_path):
         [row, {**row, "fps": 24, "stretch": "scale", "preserve_volume": True,
                "stretch_limits": [0.6, 1.8], "drawing": 2, "format": "usdc",
                "view": "side", "body_line": "Hips:Head", "bvh_order": "XYZ",
-               "keep_animations": False}],
+               "keep_animations": False, "interpolation": "elastic", "mapping": "icp",
+               "solver": "optimize"}],
         [{**row, "stretch_limits": "none"}],
     ]  # fmt: skip
     for document in good:
         jsonschema.validate(document, schema)
     bad = [[{**row, "fsp": 24}], [{"strokes": "a.json"}], [{**row, "fps": 0}],
-           [{**row, "format": "fbx"}], {"jobs": [row], "extra": 1}]  # fmt: skip
+           [{**row, "format": "fbx"}], {"jobs": [row], "extra": 1},
+           [{**row, "solver": "gradient"}], [{**row, "mapping": "closest"}]]  # fmt: skip
     for document in bad:
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate(document, schema)
     assert sorted(schema["$defs"]["row"]["properties"]) == sorted(
         ["strokes", "character", "output", "fps", "stretch", "stretch_limits",
          "preserve_volume", "view", "body_line", "drawing", "format", "bvh_order",
-         "keep_animations"]
+         "keep_animations", "interpolation", "mapping", "solver"]
     )  # fmt: skip
 
 
