@@ -34,9 +34,11 @@ CHARACTERS = FIXTURES / "characters"
 #: The address space of an isolated run: room for Python, numpy and usd-core, not for the
 #: tens of gigabytes a hostile USD crate file asks for.
 CHILD_ADDRESS_SPACE = 6 << 30
-#: How long one of these small files may take to answer (the issue's hang is 20 s; these
-#: are a few kilobytes, and a refusal takes well under a second).
-ANSWER_SECONDS = 10.0
+#: How long one of these files may take to answer: the issue's hang, as for the fuzz
+#: (test_fuzz.HANG_SECONDS). Most are refused well under a second, but a few kilobytes can
+#: ask for real work: the SVG runaway's cubic ends 10^6 px out and is sampled in linear
+#: time, about 5 s here, twice that while the suite shares the machine's two cores.
+ANSWER_SECONDS = 20.0
 #: The most memory an isolated run may take (issue 10: under 1 GiB for inputs far larger).
 PEAK_BYTES = 1 << 30
 
