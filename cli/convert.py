@@ -203,14 +203,19 @@ def optimize_summary(result: ConvertResult, skeleton: Skeleton) -> tuple[list[st
     )
     seconds = sum(step.seconds for step in report.steps)
     costs = ", ".join(f"{term} {value:.3g}" for term, value in report.costs.items())
-    error = fit_error(skeleton, result.clip, result.targets)
     lines = [
         f"  solver optimize: {steps} ({seconds:.2f} s)",
         f"  cost: {costs} (total {report.total:.4g})",
-        f"  fit error: angle {error.angle_deg_max:.3f} deg max ({error.angle_deg_mean:.3f} "
-        f"mean), length {100 * error.length_max:.2f} % max, root {error.root_px_max:.2f} px "
-        f"max ({error.root_px_mean:.2f} mean)",
     ]
+    if result.targets:
+        error = fit_error(skeleton, result.clip, result.targets)
+        lines.append(
+            f"  fit error: angle {error.angle_deg_max:.3f} deg max ({error.angle_deg_mean:.3f} "
+            f"mean), length {100 * error.length_max:.2f} % max, root {error.root_px_max:.2f} px "
+            f"max ({error.root_px_mean:.2f} mean)"
+        )
+    else:  # a track's lines change over the clip: its cost terms say how well it fits
+        lines.append("  fit error: not measured on tracks (their body lines change)")
     details = []
     for step in report.steps:
         details.append(

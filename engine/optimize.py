@@ -58,7 +58,7 @@ from .clip import Clip
 from .contact_pins import Pin, PinPlan, pin_targets, plan_contact_pins, plan_ground_pins
 from .contacts import pin_contacts
 from .hermite_reduction import HermiteBasis, hermite_weights, refined_nodes
-from .matcher import MatchedPose, assign_segments
+from .matcher import MatchedPose
 from .objective_terms import (
     SegmentIntegrals,
     StrokeMoments,
@@ -76,6 +76,7 @@ from .residual_blocks import (
     line_terms,
     local_motions,
     local_smoothness,
+    loose_pull,
     orientation_term,
     planar_motions,
     planar_prior,
@@ -121,6 +122,15 @@ class SolverLine:
     remap : bool
         Whether :attr:`OptimizeOptions.remap` re-solves its mapping (the lines whose keys
         ask for the ICP mapping); the others keep theirs.
+    frames : (T,) float or None
+        How much each frame's shape term weighs (a factor on its share of ``∫ dt``); None:
+        1 in every frame. A track's lines (§4.3) each hold in the frames where they are
+        ``Ω(t)``, 0 elsewhere.
+    owner : int or None
+        The planned line it is part of; None: its own. The solver lines of one owner (a
+        track's key and shared lines) each match their own segments, and together claim
+        their joints from the lines after them (:func:`_matched`); the primary line's are
+        all primary.
     """
 
     line: BodyLine
@@ -130,6 +140,8 @@ class SolverLine:
     nodes: FloatArray
     twist: FloatArray | None = None
     remap: bool = True
+    frames: FloatArray | None = None
+    owner: int | None = None
 
 
 @dataclass(frozen=True)
@@ -255,6 +267,7 @@ def _planar_step(
         motions = planar_motions(objective, unknowns, root)
         line_terms(objective, assembly, posed, motions)
         planar_smoothness(objective, assembly, unknowns, root, x)
+        loose_pull(objective, assembly, unknowns, x)
         return assembly
 
     return _Step("planar", root.offset + root.n_columns, evaluate), unknowns, root
@@ -333,16 +346,51 @@ def _turned(planar_local: FloatArray, unknowns: Sequence[Unknown], x: FloatArray
 # --- set-up ----------------------------------------------------------------------------
 
 
-def _matched(lines: Sequence[BodyLine]) -> list[list[Segment]]:
-    """Each line's matched segments: the ones it rotates (DESIGN.md "Several lines")."""
-    claims = assign_segments(lines)
+def _matched(
+    lines: Sequence[SolverLine],
+) -> tuple[list[list[Segment]], dict[int, tuple[int, Segment]]]:
+    """Each line's matched segments: the ones it rotates (DESIGN.md "Several lines"), and
+    which line and segment claims each joint.
+
+    Owners (:attr:`SolverLine.owner`) are taken in order, as
+    :func:`~sketchanim.engine.matcher.assign_segments` takes lines: a joint an earlier owner
+    claims is not rotated again, an offset segment claims nothing, and within one line a
+    joint is rotated by its first segment. The lines of one owner (a track's, each of which
+    holds in its own frames) each rotate their own segments: a joint on two keys' lines is
+    matched by both, each in its frames, and claimed by the first."""
+    owners = [index if sl.owner is None else sl.owner for index, sl in enumerate(lines)]
+    claims: dict[int, tuple[int, Segment]] = {}
     out: list[list[Segment]] = [[] for _ in lines]
-    for index, seg in claims.values():
-        if not seg.degenerate:
-            out[index].append(seg)
-    for line, segs in zip(lines, out, strict=True):
-        segs.sort(key=line.segments.index)
-    return out
+    for owner in dict.fromkeys(owners):
+        took: dict[int, tuple[int, Segment]] = {}
+        for index in (i for i, o in enumerate(owners) if o == owner):
+            own: set[int] = set()
+            for seg in lines[index].line.segments:
+                if seg.offset or seg.joint in claims or seg.joint in own:
+                    continue
+                own.add(seg.joint)
+                took.setdefault(seg.joint, (index, seg))
+                if not seg.degenerate:
+                    out[index].append(seg)
+        claims.update(took)
+    return out, claims
+
+
+def _loose_frames(
+    lines: Sequence[SolverLine], matched: Sequence[Sequence[Segment]]
+) -> dict[int, FloatArray]:
+    """The joints some frames leave outside ``Ω(t)``: each matched joint's ``(T,)`` mask of
+    the frames where no line holding there matches it (only a track's lines, which hold in
+    some frames, leave any)."""
+    if all(sl.frames is None for sl in lines):
+        return {}
+    n_frames = lines[0].points.shape[0]
+    held: dict[int, FloatArray] = {}  # the frames where a line holding there matches it
+    for sl, segs in zip(lines, matched, strict=True):
+        on = np.ones(n_frames) if sl.frames is None else (sl.frames > 0).astype(np.float64)
+        for seg in segs:
+            held[seg.joint] = np.maximum(held.get(seg.joint, np.zeros(n_frames)), on)
+    return {j: 1.0 - on for j, on in sorted(held.items()) if on.min() < 1.0}
 
 
 def _anchor_group(line: BodyLine, seg: Segment, matched: Sequence[Segment]) -> int:
@@ -368,15 +416,17 @@ def _segment_terms(
     ``(T, G)``), and the primary root's point term when no run starts at it."""
     terms: list[tuple[SegmentIntegrals, View]] = []
     points: list[tuple[PointTerm, View]] = []
+    owners = [index if sl.owner is None else sl.owner for index, sl in enumerate(lines)]
     for index, (sl, mapping, segs, mom) in enumerate(
         zip(lines, mappings, matched, moments, strict=True)
     ):
         line = sl.line
         scale = 1.0 / max(line.projected_length, TINY)
+        primary = owners[index] == owners[0]
         starts_at_root = False
         for seg in segs:
             group = _anchor_group(line, seg, segs)
-            absolute = index == 0 and group == line.root_group
+            absolute = primary and group == line.root_group
             starts_at_root |= absolute
             anchor = None if absolute else line.groups[group][0]
             integrals = segment_integrals(
@@ -390,10 +440,12 @@ def _segment_terms(
                 s_anchor=None if anchor is None else mapping[:, group],
                 scale=scale,
             )
+            if sl.frames is not None:  # Ω(t): the line holds in its frames only
+                integrals = replace(integrals, length=integrals.length * sl.frames)
             terms.append((integrals, sl.view))
-        if index == 0 and not starts_at_root:
+        if primary and not starts_at_root:
             target = mom.point(mapping[:, line.root_group])
-            points.append((PointTerm(line.root, target, scale), sl.view))
+            points.append((PointTerm(line.root, target, scale, sl.frames), sl.view))
     return terms, points
 
 
@@ -458,9 +510,7 @@ def optimize_pose(
     options = options or OptimizeOptions()
     times = np.asarray(times, dtype=np.float64)
     n_frames = len(times)
-    body_lines = [sl.line for sl in lines]
-    matched = _matched(body_lines)
-    claims = assign_segments(body_lines)
+    matched, claims = _matched(lines)
     axes = {
         seg.joint: lines[index].view.forward for index, segs in enumerate(matched) for seg in segs
     }
@@ -493,6 +543,7 @@ def optimize_pose(
     mappings = [np.broadcast_to(sl.line.s, (n_frames, len(sl.line.s))).copy() for sl in lines]
     moments = [stroke_moments(sl.s, sl.points) for sl in lines]
     segments, points = _segment_terms(lines, mappings, matched, moments)
+    initial = _initial_turns(chain, exact, axes)
     objective = Objective(
         chain=chain,
         segments=segments,
@@ -503,11 +554,11 @@ def optimize_pose(
         options=options,
         height=height,
         axes=axes,
+        loose={j: (initial[j], mask) for j, mask in _loose_frames(lines, matched).items()},
     )
 
     # Step 1: the planar motion, from the exact solve's angles and root offsets.
     step, unknowns, root = _planar_step(objective, free, bases, root_basis)
-    initial = _initial_turns(chain, exact, axes)
     x = np.zeros(step.n_columns)
     for u in unknowns:
         x[u.offset : u.offset + u.n_columns] = u.basis.fit(initial[u.joint][:, None]).ravel()

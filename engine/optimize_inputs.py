@@ -10,16 +10,25 @@ nodes (:mod:`~sketchanim.engine.hermite_reduction`), chosen from what drives the
   :data:`~sketchanim.engine.hermite_reduction.WAVE_NODES_PER_PERIOD` nodes per wave period.
 
 Every line's nodes span the whole clip (a line holds its first and last key beyond them).
+
+A track (§4.3, :mod:`~sketchanim.engine.tracks`) is handed over as one solver line per
+state, all owned by the track's planned line and on its keys' ``2N − 1`` nodes: each key's
+own body line, holding (:attr:`~sketchanim.engine.optimize.SolverLine.frames`) in the
+frames at that key (and before the first key, after the last), and each shared line
+``C_k = Ω(t_k) ∩ Ω(t_{k+1})``, its constrained bones on the interpolated line of
+:func:`~sketchanim.engine.tracks.span_points`, holding strictly between the two keys. A
+joint that joins or leaves the line has no shape term between keys: the smoothness term
+(eq 4.4) carries it from one key's pose to the next.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .body_line import joint_samples
+from .body_line import BodyLine, joint_samples
 from .dynamic_line import DynamicLine
 from .hermite_reduction import (
     CURVE_NODE_SPACING,
@@ -28,8 +37,10 @@ from .hermite_reduction import (
     key_line_nodes,
 )
 from .looping import loop_period
+from .objective_terms import trapezoid_weights
 from .optimize import SolverLine
 from .pipeline import PlannedLine, line_curve
+from .tracks import TrackMotion, span_points, track_states
 
 FloatArray = NDArray[np.float64]
 
@@ -70,10 +81,20 @@ def solver_lines(
     times: FloatArray,
     *,
     curve_spacing: float = CURVE_NODE_SPACING,
+    tracks: Mapping[int, TrackMotion] | None = None,
 ) -> list[SolverLine]:
-    """The optimiser's view of the pipeline's planned lines and their dynamic lines."""
+    """The optimiser's view of the pipeline's planned lines: ``dynamic`` holds the dynamic
+    lines of those that are not tracks, in order; ``tracks`` each track's motion by its
+    place among ``lines`` (its solver lines: :func:`track_solver_lines`). Each solver line
+    is owned by its planned line's place."""
+    tracks = tracks or {}
+    own = iter(dynamic)
     out = []
-    for planned, line in zip(lines, dynamic, strict=True):
+    for index, planned in enumerate(lines):
+        if index in tracks:
+            out.extend(track_solver_lines(planned, tracks[index], times, index))
+            continue
+        line = next(own)
         twist = line.twist[:, joint_samples(planned.line, line.s)] if np.any(line.twist) else None
         out.append(
             SolverLine(
@@ -83,6 +104,55 @@ def solver_lines(
                 points=np.asarray(line.points),
                 nodes=line_nodes(planned, times, curve_spacing=curve_spacing),
                 twist=twist,
+                owner=index,
             )
         )
     return out
+
+
+def track_solver_lines(
+    planned: PlannedLine, motion: TrackMotion, times: FloatArray, owner: int
+) -> list[SolverLine]:
+    """A track's solver lines (module notes): its keys' lines, then its shared lines, each
+    sampled at its groups (``s`` its group parameters) and weighted by the frames where it
+    is the track's ``Ω(t)``; ``owner`` is the track's place among the planned lines."""
+    t = np.asarray(times, dtype=np.float64)
+    nodes = line_nodes(planned, t)
+    states = track_states(motion.track.times, t)
+    weights = trapezoid_weights(t)
+    key_times = motion.track.times
+    out = []
+    for k, key in enumerate(motion.track.keys):
+        points = np.broadcast_to(motion.points[k], (len(t), *motion.points[k].shape))
+        at_key = states == 2 * k
+        # the key's line weighs as if held over the time nearer to it than to its
+        # neighbours: its bones no neighbour shares are held by it alone
+        near = 0.5 * (key_times[min(k + 1, len(key_times) - 1)] - key_times[max(k - 1, 0)])
+        own = float(weights[at_key].sum())
+        factor = max(1.0, (own + near) / own) if own > 0 else 1.0
+        out.append(_state_line(key.line, motion, points, nodes, at_key * factor, owner))
+    for k, span in enumerate(motion.spans):
+        held = np.clip(t, motion.track.keys[k].time, motion.track.keys[k + 1].time)
+        points = span_points(motion, k, held)
+        out.append(_state_line(span.line, motion, points, nodes, states == 2 * k + 1, owner))
+    return out
+
+
+def _state_line(
+    line: BodyLine,
+    motion: TrackMotion,
+    points: FloatArray,
+    nodes: FloatArray,
+    frames: FloatArray,
+    owner: int,
+) -> SolverLine:
+    return SolverLine(
+        line=line,
+        view=motion.view,
+        s=np.asarray(line.s, dtype=np.float64),
+        points=np.array(points, dtype=np.float64),
+        nodes=nodes,
+        remap=False,
+        frames=np.asarray(frames, dtype=np.float64),
+        owner=owner,
+    )

@@ -58,6 +58,12 @@ class OptimizeOptions:
         The 3D step's pull towards the planar solve (``∫ |φ|² dt``, radians), which decides
         what no other term does: a bone's spin about itself, a knee's swing about the line
         from hip to foot.
+    loose_weight : float
+        The planar step's pull of a track's joints outside ``Ω(t)`` (§4.3; those joining or
+        leaving the line) towards the exact track solution (``∫ |θ − θ_exact|² dt``,
+        radians, reported with the planar term): against the smoothness weight, its square
+        root over the smoothness weight's is about the time (seconds, 0.32 s) over which
+        such a joint's ease is smoothed.
     pin_node_spacing : float
         Seconds: inside a pin's frames, the joints freed to hold it (a foot and the two bones
         above it) have nodes at most this far apart, so the limb can hold the foot still
@@ -81,6 +87,7 @@ class OptimizeOptions:
     contact_weight: float = 1e4
     contact_orientation_weight: float = 1e2
     planar_weight: float = 1e-4
+    loose_weight: float = 1e-3
     pin_node_spacing: float = 1.0 / 16.0
     max_evaluations: int = 100
     tolerance: float = 1e-6

@@ -1128,19 +1128,11 @@ def convert_sketch(
     lines = [fit_key_mappings(rest, p, options.mapping, warnings) for p in lines]
     held = options.stretch_limits if options.stretch != STRETCH_OFF else None
     hop_plans: dict[int, HopMotion] = {}  # planned once, sampled at each pass's times
+    motions: dict[int, TrackMotion] = {}
     if any(p.track is not None for p in lines):
-        if options.solver == SOLVER_OPTIMIZE:
-            track = next(p.track for p in lines if p.track is not None)
-            raise InputError(
-                f"track {track.name!r}: --solver optimize solves body lines whose bones stay "
-                "the same over the clip, and a track's change (§4.3); convert it with "
-                "--solver exact",
-                where=track.keys[0].stroke.where,
-            )
-        pose, times = _match_with_tracks(
+        pose, times, dynamic, targets, motions = _match_with_tracks(
             rest, lines, times, options, held, warnings, hop_plans, limits
         )
-        targets: list[LineTargets] = []
     else:
         times, targets, dynamic = _line_targets(
             lines, times, options, held, warnings, hop_plans, limits
@@ -1149,8 +1141,10 @@ def convert_sketch(
     optimized = None
     if options.solver == SOLVER_OPTIMIZE and _finite(pose):
         pose, optimized, targets = _optimized(
-            sketch, rest, pose, lines, dynamic, targets, times, options, warnings
+            sketch, rest, pose, lines, dynamic, targets, times, options, warnings, motions
         )
+    if motions:  # the lines of their own only: the fit error reads lines over every frame
+        targets = []
     if not _finite(pose):
         perspective = [p.view.name for p in lines if p.view.projection != "orthographic"]
         raise InputError(
@@ -1263,34 +1257,41 @@ def _match_with_tracks(
     warnings: list[str],
     hop_plans: dict[int, HopMotion],
     limits: Limits,
-) -> tuple[MatchedPose, FloatArray]:
+) -> tuple[MatchedPose, FloatArray, list[DynamicLine], list[LineTargets], dict[int, TrackMotion]]:
     """The match of lines some of which are tracks (§4.3,
     :func:`~sketchanim.engine.tracks.match_tracks`), and its output times: samples are added
     where a joint a track turns would turn more than :data:`REFINE_TURN_DEG` between two
-    (the lines of their own add theirs as :func:`refinement_times` finds them)."""
+    (the lines of their own add theirs as :func:`refinement_times` finds them). Also the
+    dynamic lines and targets of the lines of their own, in order, and each track's motion
+    by its place among ``lines`` (what ``--solver optimize`` fits)."""
     free = [p for p in lines if p.track is None]
-    times, targets, _ = _line_targets(free, times, options, held, warnings, hop_plans, limits)
+    times, targets, dynamic = _line_targets(free, times, options, held, warnings, hop_plans, limits)
     motions = {
-        id(p): track_motion(p, rest, options.line_samples, held, warnings)
-        for p in lines
+        index: track_motion(p, rest, options.line_samples, held, warnings)
+        for index, p in enumerate(lines)
         if p.track is not None
     }
     on_tracks = sorted({j for p in lines if p.track for b in p.body_lines for j in b.joints})
     stretch = options.stretch != STRETCH_OFF
 
-    def entries() -> list[LineTargets | TrackMotion]:
-        own = iter(targets)
-        return [motions[id(p)] if p.track is not None else next(own) for p in lines]
-
-    pose = match_tracks(rest, entries(), times, stretch=stretch)
+    pose = match_tracks(rest, _entries(targets, motions, len(lines)), times, stretch=stretch)
     for _ in range(REFINE_PASSES):
         extra = split_steps(times, fast_turns(pose.rotations, on_tracks))
         if not len(extra):
             break
         times = _with_samples(times, extra, limits)
-        times, targets, _ = _line_targets(free, times, options, held, None, hop_plans, limits)
-        pose = match_tracks(rest, entries(), times, stretch=stretch)
-    return pose, times
+        times, targets, dynamic = _line_targets(free, times, options, held, None, hop_plans, limits)
+        pose = match_tracks(rest, _entries(targets, motions, len(lines)), times, stretch=stretch)
+    return pose, times, dynamic, targets, motions
+
+
+def _entries(
+    targets: Sequence[LineTargets], motions: dict[int, TrackMotion], n_lines: int
+) -> list[LineTargets | TrackMotion]:
+    """:func:`~sketchanim.engine.tracks.match_tracks`' entries: each track's motion in its
+    place, the lines of their own (``targets``, in order) in theirs."""
+    own = iter(targets)
+    return [motions[index] if index in motions else next(own) for index in range(n_lines)]
 
 
 def track_motion(
@@ -1347,6 +1348,7 @@ def _optimized(
     times: FloatArray,
     options: ConvertOptions,
     warnings: list[str],
+    motions: dict[int, TrackMotion],
 ) -> tuple[MatchedPose, OptimizeReport, list[LineTargets]]:
     """``--solver optimize`` (:mod:`~sketchanim.engine.optimize`), started from the exact
     solve without its twist (the optimiser's 3D step honours the cans instead).
@@ -1356,7 +1358,12 @@ def _optimized(
     (:func:`~sketchanim.engine.icp_mapping.solve_mapping`, :data:`ICP_ROUNDS` rounds), as
     the thesis alternates problems 3.2 and 3.3; a line with a reference stroke, or keys that
     keep the arc-length mapping, keeps its mapping. The targets returned are the lines at
-    the mappings the solve ended with (what its fit error is measured against)."""
+    the mappings the solve ended with (what its fit error is measured against).
+
+    A track (``motions``, by its place among ``lines``; ``dynamic`` and ``targets`` are then
+    the other lines', in order) is started from the exact track solution and solved on its
+    keys' lines and shared lines, each in the frames where it is ``Ω(t)``
+    (:func:`~sketchanim.engine.optimize_inputs.track_solver_lines`)."""
     from .optimize import optimize_pose
     from .optimize_inputs import solver_lines
 
@@ -1364,17 +1371,28 @@ def _optimized(
     start = pose
     if any(t.twist is not None for t in targets):
         untwisted = [dataclasses.replace(t, twist=None) for t in targets]
-        start = match_skeleton(rest, untwisted, stretch=stretch)
-    solving = solver_lines(lines, dynamic, times)
+        if motions:
+            entries = _entries(untwisted, motions, len(lines))
+            start = match_tracks(rest, entries, times, stretch=stretch)
+        else:
+            start = match_skeleton(rest, untwisted, stretch=stretch)
+    solving = solver_lines(lines, dynamic, times, tracks=motions)
     settings = options.optimize
     remapped = [
-        p.curve is None and p.reference is None and all(icp_keys(p, options.mapping)) for p in lines
+        p.track is None
+        and p.curve is None
+        and p.reference is None
+        and all(icp_keys(p, options.mapping))
+        for p in lines
     ]
     if any(remapped) and settings.remap is None:
         from .icp_mapping import solve_mapping
 
         solving = [
-            dataclasses.replace(sl, remap=r) for sl, r in zip(solving, remapped, strict=True)
+            dataclasses.replace(sl, remap=sl.remap and remapped[sl.owner])
+            if sl.owner is not None
+            else sl
+            for sl in solving
         ]
         settings = dataclasses.replace(settings, remap=solve_mapping, remap_rounds=ICP_ROUNDS)
     result = optimize_pose(
@@ -1387,7 +1405,7 @@ def _optimized(
         options=settings,
     )
     warnings.extend(result.warnings)
-    if any(remapped):  # the joints' targets moved along their lines: report against those
+    if any(remapped) and not motions:  # the joints' targets moved along their lines
         targets = [
             dataclasses.replace(t, points=_at_mappings(d, m)) if r else t
             for t, d, m, r in zip(targets, dynamic, result.mappings, remapped, strict=True)

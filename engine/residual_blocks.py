@@ -14,7 +14,7 @@ output times.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,6 +132,7 @@ class PointTerm:
     joint: int
     target: FloatArray  # (T, 2) pixels
     scale: float
+    frames: FloatArray | None = None  # (T,) a factor on each frame's weight; None: 1
 
 
 @dataclass
@@ -153,6 +154,10 @@ class Objective:
         The character's height, metres (root and contact positions are in heights).
     axes : dict joint -> (3,)
         Each planar unknown's axis: its line's action-plane normal.
+    loose : dict joint -> ((T,), (T,))
+        A track's joints outside ``Ω(t)`` (§4.3): each one's turn in the exact track
+        solution, and 1 in the frames where no line's shape term holds its bone (0 where
+        one does); the planar step pulls them there (:func:`loose_pull`).
     """
 
     chain: Chain
@@ -164,6 +169,7 @@ class Objective:
     options: OptimizeOptions
     height: float
     axes: dict[int, FloatArray]
+    loose: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
 
 
 def planar_motions(
@@ -293,7 +299,8 @@ def line_terms(
                 assembly.derivative(off_tan, 2, frames, frames, d_dir, unknown, component)
 
     for point, view in objective.points:
-        c = np.sqrt(options.position_weight * objective.weights)
+        weights = objective.weights if point.frames is None else objective.weights * point.frames
+        c = np.sqrt(options.position_weight * weights)
         got = pixels(point.joint, view)
         r = (got - point.target) * point.scale * c[:, None]
         off = assembly.block("position", r)
@@ -394,6 +401,25 @@ def planar_prior(
                 unit = np.zeros((len(frames), 3))
                 unit[:, i] = c
                 assembly.derivative(off, 3, frames, frames, unit, u, i)
+
+
+def loose_pull(
+    objective: Objective, assembly: Assembly, unknowns: Sequence[Unknown], x: FloatArray
+) -> None:
+    """The planar step's pull of a track's joints outside ``Ω(t)`` towards the exact track
+    solution, ``w ∫ m_j(t) (θ_j − θ_j^exact)² dt`` (``w`` the loose weight, ``m_j`` the
+    frames where no shape term holds the joint's bone): with the smoothness term it decides
+    a joint that joins or leaves the line, which smoothness alone would hold at its pose at
+    the nearest key it is on, however far away."""
+    frames = np.arange(len(objective.times))
+    for u in unknowns:
+        if u.joint not in objective.loose:
+            continue
+        target, mask = objective.loose[u.joint]
+        c = np.sqrt(objective.options.loose_weight * objective.weights * mask)
+        off = assembly.block("planar", ((u.values(x)[:, 0] - target) * c)[:, None])
+        if assembly.jacobian:
+            assembly.derivative(off, 1, frames, frames, c[:, None], u, 0)
 
 
 def orientation_term(
