@@ -37,6 +37,14 @@ the bones keep the lengths the exact solve gave them under the same ``--stretch`
 per frame; rest lengths with ``--stretch off``, which is then the thesis' rigid solve), and
 the optimiser solves the angles and the root for those lengths.
 
+Tracks (§4.3, dynamic bone sets ``Ω(t)``): a line may hold in some frames only
+(:attr:`SolverLine.frames`, a weight on its shape terms per frame), and several lines may
+be one owner's (:attr:`SolverLine.owner`): a track's keys' lines and shared lines
+(:func:`~sketchanim.engine.optimize_inputs.track_solver_lines`), each matching its own
+segments in its frames. A joint some frames leave outside every holding line is pulled
+there towards the exact solution (:func:`~sketchanim.engine.residual_blocks.loose_pull`),
+smoothness carrying it between.
+
 ICP (eq 3.3) is not here: the mapping of each line's joints to its line parameter is an
 input of the solve (per frame), and :attr:`OptimizeOptions.remap`, when given, re-solves it
 between rounds of the planar step (``remap(loa, bones, s0) -> s`` per line and frame).
