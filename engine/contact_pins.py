@@ -144,6 +144,36 @@ def plan_ground_pins(
     return plans
 
 
+def ground_contacts(
+    skeleton: Skeleton,
+    lines: Sequence[tuple[BodyLine, View, FloatArray]],
+    ground: float,
+    times: FloatArray,
+    taken: Sequence[Contact] = (),
+) -> list[Contact]:
+    """The exact path's contacts (:func:`~sketchanim.engine.contacts.pin_contacts`) where
+    lines of action touch the ground row, as :func:`plan_ground_pins` finds them (``lines``
+    at ``times``): a joint held from the first frame of each run on the ground to its last.
+    Joints the file's contacts (``taken``) pin are left to them, and so are joints without
+    two bones above them, which two-bone IK cannot hold (a line's root on the ground)."""
+    names = list(skeleton.names)
+    pinned = {names.index(c.joint) for c in taken if c.joint in names}
+    found = []
+    for plan in plan_ground_pins(skeleton, lines, ground, pinned):
+        if len(plan.limb) < 3:
+            continue
+        frames = np.flatnonzero(plan.frames)
+        found.append(
+            Contact(
+                joint=names[plan.joint],
+                start=float(times[frames[0]]),
+                end=float(times[frames[-1]]),
+                where="ground",  # (the warnings name the joint after it)
+            )
+        )
+    return found
+
+
 def _limb(skeleton: Skeleton, joint: int) -> tuple[int, ...]:
     """A pinned joint and up to two bones above it: what turns to hold it."""
     limb = [joint]

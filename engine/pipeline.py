@@ -1172,10 +1172,22 @@ def convert_sketch(
     if sketch.contacts and optimized is None:  # beyond the thesis: the exact path's contacts
         clip = pin_contacts(skeleton, clip, sketch.contacts, warnings)
     if sketch.ground is not None and optimized is None:
-        warnings.append(
-            "'ground' is used by --solver optimize only; the exact path does not pin joints "
-            "on the ground line (give 'contacts' for that)"
-        )
+        if targets:  # beyond the thesis too: the ground's contacts, as the optimiser finds them
+            from .contact_pins import ground_contacts
+
+            on_ground = ground_contacts(
+                rest,
+                [(t.line, t.view, t.points) for t in targets],
+                sketch.ground,
+                times,
+                sketch.contacts,
+            )
+            clip = pin_contacts(skeleton, clip, on_ground, warnings)
+        else:
+            warnings.append(
+                "'ground' on a track is used by --solver optimize only; the exact path does "
+                "not pin joints on the ground line there (give 'contacts' for that)"
+            )
     warnings.extend(overstretch_warnings(skeleton, clip, lines))
     return ConvertResult(
         clip=clip,

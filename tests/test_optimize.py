@@ -189,11 +189,27 @@ def test_the_ground_pins_a_joint_while_its_line_is_on_it(humanoid) -> None:
         assert np.abs(held - held[0]).max() < 1e-4 * height(humanoid)
         np.testing.assert_allclose(pixels[start:stop, 1], 808.2, atol=0.05)
     assert pixels[~on, 1].min() < 808.2 - 80  # the jump lifts it
-    # the exact path lets it slide where the line puts it, and says it reads no ground
+    # the exact path holds it too, by its contacts' two-bone IK over the same runs (where
+    # the line first touches, not moved onto the row), and lets it go in the jump; without
+    # the ground it slides where the line puts it
+    # — but for the frames at the take-off where the line already lifts the hips past the
+    # leg's reach, which the warning counts
     exact = convert_sketch(sketch, humanoid)
-    slide = positions(humanoid, exact)[runs[0] : runs[1], foot]
+    at = positions(humanoid, exact)[:, foot]
+    strays = 0
+    for start, stop in zip(runs[::2], runs[1::2], strict=True):
+        held = at[start:stop]
+        strays += int(np.sum(np.abs(held - held[0]).max(axis=1) > 1e-4 * height(humanoid)))
+    assert view.project(at)[~on, 1].min() < 808.2 - 80
+    (said,) = [w for w in exact.warnings if "ground" in w]
+    assert said.startswith(
+        f"ground (mixamorig:LeftFoot) is out of its limb's reach on {strays} frames of its "
+        "interval, by up to "
+    )
+    assert 0 < strays <= 4
+    free = convert_sketch(dataclasses.replace(sketch, ground=None), humanoid)
+    slide = positions(humanoid, free)[runs[0] : runs[1], foot]
     assert np.abs(slide - slide[0]).max() > 1e-2 * height(humanoid)
-    assert any("'ground' is used by --solver optimize only" in w for w in exact.warnings)
 
 
 def test_a_contact_on_an_unknown_joint_is_refused_as_on_the_exact_path(humanoid, tmp_path) -> None:
