@@ -80,7 +80,7 @@ from .tracks import (
 )
 from .transforms import quaternions_to_matrices
 from .twist import check_cans, curve_twist_field, key_twist_field
-from .view import BUILTIN_VIEWS, View, framing_view
+from .view import BUILTIN_VIEWS, View, check_canvas, framing_view
 from .wave import WaveLayer, apply_waves, plan_wave, rest_motion, sub_line_span
 
 if TYPE_CHECKING:  # imported when the optimiser runs (scipy.optimize is slow to import)
@@ -201,6 +201,7 @@ def resolve_views(
     (``front``, ``back``, ``left``, ``right``, ``top``), replaced by the file's own views
     of the same name, plus the file's other views; and the name of the default view."""
     width, height = sketch.canvas
+    check_canvas(width, height)  # (the readers check where they can name the element)
     rest = skeleton.rest_positions()
     views = {name: framing_view(name, rest, width, height) for name in BUILTIN_VIEWS}
     views.update(sketch.views)

@@ -183,6 +183,29 @@ class View:
         )
 
 
+#: The smallest canvas side (pixels) and the most one side may be times the other: a
+#: character framed on a canvas of 1e-320 by 6 px is infinitely tall.
+MIN_CANVAS_PX = 1e-6
+MAX_CANVAS_ASPECT = 1e6
+
+
+def check_canvas(width: float, height: float, where: str = "canvas") -> None:
+    """Refuse a canvas no view can frame a character on (:data:`MIN_CANVAS_PX`,
+    :data:`MAX_CANVAS_ASPECT`), naming ``where``."""
+    if not (width >= MIN_CANVAS_PX and height >= MIN_CANVAS_PX):
+        raise InputError(
+            f"the canvas is {width:g} by {height:g} px; each side must be at least "
+            f"{MIN_CANVAS_PX:g} px",
+            where=where,
+        )
+    if max(width / height, height / width) > MAX_CANVAS_ASPECT:
+        raise InputError(
+            f"the canvas is {width:g} by {height:g} px; neither side may be more than "
+            f"{MAX_CANVAS_ASPECT:g} times the other",
+            where=where,
+        )
+
+
 def framing_view(
     name: str,
     rest_positions: FloatArray,

@@ -46,6 +46,7 @@ import svgelements as se
 from sketchanim.engine.errors import InputError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import FloatArray, Sketch, Stroke
+from sketchanim.engine.view import check_canvas
 
 from .files import read_input
 from .stroke_fields import (
@@ -386,7 +387,9 @@ def _canvas(document: se.SVG) -> tuple[tuple[float, float], se.Matrix]:
     if not (document.width <= bound and document.height <= bound):
         raise InputError(f"the <svg> width and height must be at most {bound:g} px", where="<svg>")
     if viewbox is None:
+        check_canvas(float(document.width), float(document.height), where="<svg>")
         return (float(document.width), float(document.height)), se.Matrix()
+    check_canvas(float(viewbox.width), float(viewbox.height), where="<svg> viewBox")
     # svgelements maps the viewBox onto the viewport; undo that, keeping user units.
     viewport = se.Matrix(document.viewbox_transform)
     if not abs(viewport.a * viewport.d - viewport.b * viewport.c) > 0:

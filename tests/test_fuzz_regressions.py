@@ -322,6 +322,13 @@ CASES: dict[str, Case] = {
         ".gltf",
         "",  # was RuntimeWarning at formats/strokes_svg.py:323 -> numpy/linalg/_linalg.py:2804
     ),
+    "fuzz_svg_RuntimeWarning_view_244.svg": Case(
+        "sketch",
+        "fixtures/humanoid.glb",
+        ".gltf",
+        "",  # was RuntimeWarning at engine/view.py:244 (a viewBox 1e-320 wide framed the
+        # character infinitely tall; found by the 10-minute fuzz of session 18)
+    ),
     "fuzz_svg_ValueError_strokes_svg_321.svg": Case(
         "sketch",
         "fixtures/lamp.glb",

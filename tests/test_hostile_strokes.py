@@ -246,11 +246,20 @@ def test_json_numbers_beyond_floats_are_refused_where_they_are(stroke, located, 
             "canvas.width: must be at most 1e+09 (got 1e+12)",
         ),
         (
+            {"canvas": {"width": 1e-320, "height": 6}},
+            "canvas: the canvas is 9.99989e-321 by 6 px; each side must be at least 1e-06 px",
+        ),
+        (
+            {"canvas": {"width": 1e-3, "height": 1e4}},
+            "canvas: the canvas is 0.001 by 10000 px; neither side may be more than 1e+06 "
+            "times the other",
+        ),
+        (
             {"views": {"far": {"eye": [0, 1e300, 5], "target": [0, 1, 0], "ortho_height": 2}}},
             "views.far.eye: must be within 1e+09 m of the origin (got [0, 1e+300, 5])",
         ),
     ],
-    ids=["fps", "canvas", "eye"],
+    ids=["fps", "canvas", "subnormal canvas", "canvas aspect", "eye"],
 )
 def test_json_document_fields_beyond_reason_are_refused(top, located, tmp_path):
     path = write(tmp_path, "s.json", {**key_doc(), **top})
