@@ -20,7 +20,10 @@ import click
 
 from .main import (
     FORMAT_CHOICES,
+    INTERPOLATION_CHOICES,
+    MAPPING_CHOICES,
     ROTATION_ORDERS,
+    SOLVER_CHOICES,
     STRETCH_CHOICES,
     Terminated,
     _limits,
@@ -154,14 +157,13 @@ def _parsed_by(parser: str) -> Any:
 )
 @click.option("--keep-animations", is_flag=True, default=None, help="As for convert.")
 @click.option(
-    "--interpolation", type=click.Choice(("polar", "elastic")), default=None, help="As for convert."
+    "--interpolation",
+    type=click.Choice(INTERPOLATION_CHOICES),
+    default=None,
+    help="As for convert.",
 )
-@click.option(
-    "--mapping", type=click.Choice(("arc-length", "icp")), default=None, help="As for convert."
-)
-@click.option(
-    "--solver", type=click.Choice(("exact", "optimize")), default=None, help="As for convert."
-)
+@click.option("--mapping", type=click.Choice(MAPPING_CHOICES), default=None, help="As for convert.")
+@click.option("--solver", type=click.Choice(SOLVER_CHOICES), default=None, help="As for convert.")
 @click.option("-q", "--quiet", is_flag=True, help="Print the summary line and nothing else.")
 @limit_options
 @reports_errors

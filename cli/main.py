@@ -37,6 +37,8 @@ FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "usdz", "bvh")
 ROTATION_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_VIEWS
 SOLVER_CHOICES = ("exact", "optimize")  # engine.options.SOLVERS
+INTERPOLATION_CHOICES = ("polar", "elastic")  # engine.sketch.INTERPOLATIONS
+MAPPING_CHOICES = ("arc-length", "icp")  # engine.sketch.MAPPINGS
 
 
 class Terminated(BaseException):
@@ -262,7 +264,7 @@ def cli() -> None:
 @click.option("--view", default=None, help="View of strokes that name none (default front).")
 @click.option(
     "--interpolation",
-    type=click.Choice(("polar", "elastic")),
+    type=click.Choice(INTERPOLATION_CHOICES),
     default=None,
     help="How body lines move between key strokes whose file says none: polar (eq 5.3, "
     "the default) or elastic (a sprung chain that overshoots and follows through, still "
@@ -270,7 +272,7 @@ def cli() -> None:
 )
 @click.option(
     "--mapping",
-    type=click.Choice(("arc-length", "icp")),
+    type=click.Choice(MAPPING_CHOICES),
     default=None,
     help="Where the joints lie along key strokes whose file says none: arc-length (their "
     "rest proportions, the default) or icp (where the rigid bones fit the drawing, found "

@@ -982,3 +982,17 @@ def test_classify_options_need_what_they_act_on(tmp_path):
     )
     result = run("classify", STROKES / "humanoid_keys.json", "--drawing", "1")
     assert_error(result, 3, "--drawing picks a drawing of a Quick, Draw! file")
+
+
+def test_the_cli_offers_the_engines_solvers_interpolations_and_mappings():
+    """The choices convert and batch offer (kept in cli/main.py so --help imports no numpy)
+    are the engine's, in its order."""
+    from sketchanim.cli.main import INTERPOLATION_CHOICES, MAPPING_CHOICES, SOLVER_CHOICES
+    from sketchanim.engine.options import SOLVERS
+    from sketchanim.engine.sketch import INTERPOLATIONS, MAPPINGS
+
+    assert (SOLVER_CHOICES, INTERPOLATION_CHOICES, MAPPING_CHOICES) == (
+        SOLVERS,
+        INTERPOLATIONS,
+        MAPPINGS,
+    )
