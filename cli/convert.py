@@ -21,7 +21,7 @@ from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import ConvertResult, convert_sketch
 from sketchanim.engine.skeleton import Skeleton
 from sketchanim.engine.sketch import BodyLineRef, Sketch
-from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
+from sketchanim.engine.tolerances import DEFAULT_STRETCH_LIMITS
 from sketchanim.formats.files import STDOUT_NAME, same_file, stdout_target
 from sketchanim.formats.registry import output_format as pick_output_format
 from sketchanim.formats.registry import read_character, read_sketch, write_clip

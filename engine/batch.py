@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from .limits import DEFAULT_LIMITS, Limits
-from .stretch_limits import DEFAULT_STRETCH_LIMITS
+from .tolerances import DEFAULT_STRETCH_LIMITS
 
 T = TypeVar("T")
 

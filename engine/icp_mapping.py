@@ -86,8 +86,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter1d
-from scipy.optimize import least_squares
 
 from .body_line import BodyLine
 from .matcher import LineTargets, match_skeleton
@@ -180,6 +178,8 @@ def curvature_profile(loa: FloatArray, kernel: float) -> tuple[FloatArray, Float
     heading = np.arctan2(step[:, 1], step[:, 0])
     turn = np.zeros(len(grid))
     turn[1:-1] = (np.diff(heading) + np.pi) % (2.0 * np.pi) - np.pi
+    from scipy.ndimage import gaussian_filter1d  # (here: only an ICP conversion needs it)
+
     spacing = 1.0 / CURVATURE_SAMPLES
     smoothed = gaussian_filter1d(turn / spacing, kernel / spacing, mode="constant")
     return grid, np.abs(smoothed)
@@ -252,6 +252,8 @@ def solve_mapping(
                 sqrt["tips"] * np.array([s[0], 1.0 - s[-1]]),  # E_tip
             ]
         )
+
+    from scipy.optimize import least_squares  # (here: only an ICP conversion needs it)
 
     start = np.clip(np.asarray(s0, dtype=np.float64), 0.0, 1.0)
     solution = least_squares(

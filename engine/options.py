@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from .clip import STRETCH_MODES, STRETCH_TRANSLATE
 from .sketch import MAPPINGS, BodyLineRef
-from .stretch_limits import DEFAULT_STRETCH_LIMITS
+from .tolerances import DEFAULT_STRETCH_LIMITS
 
 DEFAULT_FPS = 30.0
 #: The solvers ``convert`` offers: the exact matcher (§5.4.1, the default) and the space-time

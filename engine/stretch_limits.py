@@ -20,8 +20,6 @@ from .tolerances import ZERO_LENGTH_PX
 
 FloatArray = NDArray[np.float64]
 
-#: Body length within [0.5, 2.0] times its rest length unless ``--stretch-limits`` says.
-DEFAULT_STRETCH_LIMITS = (0.5, 2.0)
 #: The knees sit this fraction of the half-range (in log ratio) inside each limit.
 KNEE_FRACTION = 0.2
 

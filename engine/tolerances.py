@@ -239,6 +239,11 @@ SHALLOW_TAKEOFF_DEG = 30.0
 lower tip along the trajectory; steeper ones move a point up to the middle of the line
 (§5.2.2, bounce)."""
 
+DEFAULT_STRETCH_LIMITS = (0.5, 2.0)
+"""A body's length stays within these times its projected rest length unless
+``--stretch-limits`` says (softly: :mod:`~sketchanim.engine.stretch_limits`). Here rather
+than there so that ``batch``'s parent, which only plans jobs, needs no numpy."""
+
 MIN_SCALE = 1e-3
 """The smallest scale factor ``--stretch scale`` writes (a bone squashed to nothing would
 make its frame singular)."""

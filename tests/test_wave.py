@@ -27,7 +27,7 @@ from sketchanim.engine.options import ConvertOptions
 from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
 from sketchanim.engine.polar import decompose_polar
 from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
-from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
+from sketchanim.engine.tolerances import DEFAULT_STRETCH_LIMITS
 from sketchanim.engine.view import View, framing_view
 from sketchanim.engine.wave import wave_offsets
 from sketchanim.formats.gltf import read_character_gltf

@@ -26,7 +26,7 @@ from sketchanim.engine.optimize import optimize_pose
 from sketchanim.engine.optimize_inputs import solver_lines
 from sketchanim.engine.options import DEFAULT_LINE_SAMPLES, ConvertOptions
 from sketchanim.engine.pipeline import build_dynamic_lines, convert_sketch
-from sketchanim.engine.stretch_limits import DEFAULT_STRETCH_LIMITS
+from sketchanim.engine.tolerances import DEFAULT_STRETCH_LIMITS
 from sketchanim.formats.gltf import read_character_gltf
 from sketchanim.formats.strokes_json import read_sketch_json
 
