@@ -11,6 +11,7 @@ usd-core) are imported inside the commands so ``sketchanim --help`` stays instan
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import re
 import signal
@@ -724,6 +725,12 @@ def main() -> None:
         cli(prog_name="sketchanim")
     except Terminated:  # outside a command (while click parses the arguments)
         sys.exit(EXIT_TERMINATED)
+    finally:
+        # The interpreter's last collections at exit walk every object numpy, scipy,
+        # usd-core or Dask made: 0.1 s of a 0.5 s convert, for nothing, as the process is
+        # ending. Frozen, they are still freed and the atexit handlers still run; only
+        # reference cycles are left to the operating system.
+        gc.freeze()
 
 
 if __name__ == "__main__":
