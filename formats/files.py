@@ -334,25 +334,48 @@ def remove_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     temporary siblings ``.<name>.<random>.part`` and ``.<name>.<random><suffix>``; returns
     the files removed. Only for when no writer of ``path`` is running (``batch`` calls it
     after its workers stopped)."""
-    target = Path(os.path.realpath(path))
-    suffixes = "|".join(dict.fromkeys(re.escape(s) for s in (".part", Path(path).suffix) if s))
-    pattern = re.compile(rf"\.{re.escape(target.name)}\.{_RANDOM}(?:{suffixes})")
-    return _remove_matching(target.parent, pattern)
+    return remove_temporaries_of([path])
+
+
+def remove_temporaries_of(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """:func:`remove_temporaries` for each of ``paths``, each folder listed once (a batch's
+    outputs share a few folders: listing one per output is quadratic)."""
+    wanted: dict[Path, set[tuple[str, str]]] = {}
+    for path in paths:
+        target = Path(os.path.realpath(path))
+        names = wanted.setdefault(target.parent, set())
+        names.update((target.name, suffix) for suffix in (".part", Path(path).suffix) if suffix)
+    removed = []
+    for folder, names in wanted.items():
+        removed += _remove_where(folder, names.__contains__)
+    return removed
+
+
+#: A temporary file's name: ``.<name>.<random><suffix>``, the suffix one dot and no other.
+_TEMPORARY = re.compile(rf"\.(?P<name>.+)\.{_RANDOM}(?P<suffix>\.[^.]+)")
+
+
+def _temporary_of(name: str) -> tuple[str, str] | None:
+    """The (output name, suffix) ``name`` is a temporary of, or None."""
+    match = _TEMPORARY.fullmatch(name)
+    return None if match is None else (match["name"], match["suffix"])
 
 
 def remove_temporaries_in(folder: str | os.PathLike[str]) -> list[Path]:
     """:func:`remove_temporaries` for every file of ``folder`` (a USD output's textures)."""
-    return _remove_matching(Path(folder), re.compile(rf"\..+\.{_RANDOM}(?:\.[^.]+)"))
+    return _remove_where(Path(folder), lambda of: True)
 
 
-def _remove_matching(folder: Path, pattern: re.Pattern[str]) -> list[Path]:
+def _remove_where(folder: Path, is_ours: Callable[[tuple[str, str]], bool]) -> list[Path]:
+    """Remove the temporary files of ``folder`` whose (output name, suffix) ``is_ours``."""
     removed = []
     try:
         entries = list(os.scandir(folder))
     except OSError:
         return []
     for entry in entries:
-        if pattern.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+        of = _temporary_of(entry.name)
+        if of is not None and is_ours(of) and entry.is_file(follow_symlinks=False):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(entry.path)
                 removed.append(Path(entry.path))

@@ -305,3 +305,29 @@ def test_a_signal_during_a_write_leaves_no_temporary_file(tmp_path, signum, stat
     assert proc.returncode == status
     assert stderr.strip() == message
     assert listing(tmp_path) == ["out.usda"] and out.read_bytes() == b"old"
+
+
+def test_the_temporaries_a_killed_writer_left_are_removed_and_nothing_else(tmp_path):
+    from sketchanim.formats.files import remove_temporaries_in, remove_temporaries_of
+
+    outputs = [tmp_path / "out" / f"{k:03d}.glb" for k in range(300)] + [tmp_path / "b.usda"]
+    (tmp_path / "out").mkdir()
+    left = [p.parent / f".{p.name}.k1ll3d_{k % 10}{s}" for k, p in enumerate(outputs)
+            for s in (".part", p.suffix)]  # fmt: skip
+    others = [
+        tmp_path / "out" / ".999.glb.k1ll3d_x.part",  # not one of the outputs
+        tmp_path / "out" / ".000.glb.k1ll3d_x.usda",  # not the output's suffix
+        tmp_path / "out" / ".000.glb.k1ll3d.part",  # not 8 random characters
+        tmp_path / "out" / "000.glb",  # the output itself
+        tmp_path / ".b.usda.k1ll3d_x.part.bak",
+    ]
+    for path in left + others:
+        path.write_bytes(b"half a file")
+    assert sorted(remove_temporaries_of(outputs)) == sorted(left)
+    assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == sorted(others)
+    textures = tmp_path / "out" / "b_textures"
+    textures.mkdir()
+    (textures / ".skin.png.abcd_123.png").write_bytes(b"")
+    (textures / "skin.png").write_bytes(b"")
+    assert remove_temporaries_in(textures) == [textures / ".skin.png.abcd_123.png"]
+    assert remove_temporaries_in(tmp_path / "none") == []
