@@ -52,7 +52,7 @@ from sketchanim.formats.batch_files import (
     regular_file_key,
     write_sidecar,
 )
-from sketchanim.formats.files import remove_temporaries, remove_temporaries_in
+from sketchanim.formats.files import remove_temporaries_in, remove_temporaries_of
 
 from .main import Terminated, _raise_terminated
 
@@ -65,10 +65,20 @@ CHARACTER_CACHE_SIZE = 16
 MAX_ATTEMPTS = 3
 #: How far down the job list a free worker looks for a job on a character it has read.
 LOOK_AHEAD = 64
-#: Dask tasks per worker (the scheduler balances the workers with them) and the most jobs
-#: one task runs.
-CHUNKS_PER_WORKER = 4
+#: The most jobs one Dask task runs (see :func:`dask_chunks`).
 MAX_CHUNK = 32
+#: What the workers of a ``--dask`` cluster are forked from has these imported already.
+DASK_PRELOAD = ("distributed", "sketchanim.cli.batch_runner", "sketchanim.cli.convert")
+#: The thread pools of native libraries a worker limits to its share of the cores: BLAS
+#: and OpenMP (numpy, scipy) and usd-core's. A user's own setting is kept.
+THREAD_LIMITS = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "PXR_WORK_THREAD_LIMIT",
+)
 #: How long stopped workers get to remove their temporary files before they are killed.
 STOP_TIMEOUT = 10.0
 
@@ -219,16 +229,33 @@ def run_jobs(
 
 
 def dask_chunks(jobs: Sequence[Job], n_workers: int) -> list[list[int]]:
-    """The jobs' indices cut into Dask tasks: about :data:`CHUNKS_PER_WORKER` a worker,
-    each at most :data:`MAX_CHUNK` jobs, each of one character where the list allows (its
-    jobs in list order, the characters in the order they first appear): a worker so reads
-    few characters, and the scheduler still has tasks to balance the workers with."""
-    size = max(1, min(MAX_CHUNK, -(-len(jobs) // (n_workers * CHUNKS_PER_WORKER))))
+    """The jobs' indices cut into Dask tasks by guided self-scheduling: each task takes
+    1 / (2 ``n_workers``) of the jobs still left (at most :data:`MAX_CHUNK`, at least
+    one). The first tasks are long (a task's round trip through the scheduler costs about
+    2 ms, as much as a small conversion) and the last are single jobs (no worker waits on
+    another's long last task). Jobs are taken by character (each character's jobs in list
+    order, the characters in the order they first appear): a worker so reads few."""
     by_character: dict[str, list[int]] = {}
     for index, job in enumerate(jobs):
         by_character.setdefault(job.character, []).append(index)
     ordered = [index for indices in by_character.values() for index in indices]
-    return [ordered[k : k + size] for k in range(0, len(ordered), size)]
+    chunks, start = [], 0
+    while start < len(ordered):
+        size = max(1, min(MAX_CHUNK, -(-(len(ordered) - start) // (2 * n_workers))))
+        chunks.append(ordered[start : start + size])
+        start += size
+    return chunks
+
+
+def limit_native_threads(threads: int) -> None:
+    """Have the native libraries this process loads from now on use ``threads`` threads
+    (:data:`THREAD_LIMITS`, those not set already): two workers on two cores each running
+    a BLAS pool of two threads took 6% longer over the batch benchmark's fixtures, as
+    sketchanim's arrays are too small for a pool to gain anything. As joblib and Dask
+    limit the workers they start. To be called before numpy is imported (later, it does
+    nothing)."""
+    for name in THREAD_LIMITS:
+        os.environ.setdefault(name, str(threads))
 
 
 def _absolute(job: Job) -> Job:
@@ -250,15 +277,17 @@ def _one_line(error: object) -> str:
 
 
 def _worker_main(
-    conn: multiprocessing.connection.Connection, skip_up_to_date: bool, task: Task
+    conn: multiprocessing.connection.Connection, skip_up_to_date: bool, task: Task, threads: int
 ) -> None:
-    """A worker process: run the jobs the parent sends until it sends None or goes away.
+    """A worker process: run the jobs the parent sends until it sends None or goes away,
+    its native libraries on ``threads`` threads (:func:`limit_native_threads`).
 
     Ctrl-C reaches every process of the terminal's group; the parent decides, and stops
     the workers with SIGTERM, which (as in ``convert``) unwinds the job under way so that
     its temporary file is removed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _raise_terminated)
+    limit_native_threads(threads)
     try:
         _terminate_with_parent()
         while True:
@@ -267,7 +296,7 @@ def _worker_main(
             except (EOFError, OSError):
                 return
             if message is None:
-                return
+                _exit_now()
             index, job = message
             try:
                 result = task(job, skip_up_to_date)
@@ -278,6 +307,17 @@ def _worker_main(
             conn.send((index, result))
     except (Terminated, KeyboardInterrupt):
         sys.exit(128 + signal.SIGTERM)
+
+
+def _exit_now() -> None:
+    """End a worker that has finished its jobs, skipping the interpreter's teardown (the
+    modules of numpy, scipy and usd-core freed one by one: 0.1 s, paid after the last job
+    whatever the number of jobs). Nothing is left to tidy: its jobs' files are written and
+    closed, and its results sent."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 def _terminate_with_parent() -> None:
@@ -298,10 +338,10 @@ def _terminate_with_parent() -> None:
 class _Worker:
     """A worker process, its end of the pipe and the job it is running."""
 
-    def __init__(self, context: Any, skip_up_to_date: bool, task: Task):
+    def __init__(self, context: Any, skip_up_to_date: bool, task: Task, threads: int):
         parent, child = context.Pipe()
         self.process = context.Process(
-            target=_worker_main, args=(child, skip_up_to_date, task), daemon=True
+            target=_worker_main, args=(child, skip_up_to_date, task, threads), daemon=True
         )
         self.process.start()
         child.close()
@@ -325,6 +365,36 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
+def worker_start_method() -> str:
+    """How :func:`run_local` starts its workers: ``fork`` where that is safe (Linux, this
+    process running one thread, as ``batch``'s is: it has imported neither numpy nor
+    usd-core), else ``spawn``, a fresh interpreter.
+
+    A forked worker starts at once with what this process has imported; a spawned one
+    pays an interpreter's start and those imports again, and a resource-tracker process
+    besides (0.1 s and more, before the first job, on each worker). A process that runs
+    threads is never forked: one of them could hold a lock the child then waits on
+    forever."""
+    if sys.platform.startswith("linux") and _thread_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _thread_count() -> int:
+    """The threads of this process, native ones included (a library's pool does not show
+    in :mod:`threading`); 0 when it cannot be told."""
+    if threading.active_count() != 1:
+        return threading.active_count()
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Threads:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
 def run_local(
     jobs: Sequence[Job],
     *,
@@ -344,13 +414,14 @@ def run_local(
     :data:`MAX_ATTEMPTS`). On KeyboardInterrupt or :class:`Terminated` the workers are
     stopped (their temporary files removed) before the exception goes on.
     """
-    # spawn: a fresh interpreter that imports what it needs (no fork of a process whose
-    # threads, usd-core's among them, could hold locks).
-    context = multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context(worker_start_method())
+    threads = max(1, default_jobs() // n_workers)
     pending = collections.deque(range(len(jobs)))
     attempts = [0] * len(jobs)
     results: dict[int, JobResult] = {}
-    workers = [_Worker(context, skip_up_to_date, task) for _ in range(min(n_workers, len(jobs)))]
+    workers = [
+        _Worker(context, skip_up_to_date, task, threads) for _ in range(min(n_workers, len(jobs)))
+    ]
     stopping = False
 
     def finish(index: int, result: JobResult) -> None:
@@ -364,7 +435,7 @@ def run_local(
             for slot, worker in enumerate(workers):
                 if worker.job is None and pending and not stopping:
                     if not worker.process.is_alive():
-                        workers[slot] = worker = _Worker(context, skip_up_to_date, task)
+                        workers[slot] = worker = _Worker(context, skip_up_to_date, task, threads)
                     index = _next_job(pending, jobs, worker, workers)
                     attempts[index] += 1
                     worker.send(index, jobs[index])
@@ -391,7 +462,7 @@ def run_local(
                             finish(index, _lost(attempts[index], worker.process.exitcode))
                         worker.conn.close()
                         if pending and not stopping:
-                            workers[slot] = _Worker(context, skip_up_to_date, task)
+                            workers[slot] = _Worker(context, skip_up_to_date, task, threads)
     except BaseException:
         _stop(workers, terminate=True)
         sweep_temporaries(jobs)
@@ -467,18 +538,18 @@ def _stop(workers: Sequence[_Worker], *, terminate: bool) -> None:
 
 
 def _sweep_job(job: Job) -> None:
-    remove_temporaries(job.output)
-    from sketchanim.formats.usd_material import textures_folder
-
-    output = Path(job.output)
-    remove_temporaries_in(output.parent / textures_folder(output))
+    sweep_temporaries([job])
 
 
 def sweep_temporaries(jobs: Sequence[Job]) -> None:
     """Remove the temporary files that workers killed outright left beside the jobs'
-    outputs (only once none of these workers runs)."""
+    outputs and in their texture folders (only once none of these workers runs)."""
+    from sketchanim.formats.usd_material import textures_folder
+
+    remove_temporaries_of(job.output for job in jobs)
     for job in jobs:
-        _sweep_job(job)
+        output = Path(job.output)
+        remove_temporaries_in(output.parent / textures_folder(output))
 
 
 # Dask -----------------------------------------------------------------------------------------
@@ -503,18 +574,28 @@ def run_dask(
     failures``; the jobs are idempotent). With a remote scheduler the jobs' paths are made
     absolute: the workers must see the files where this machine does.
     """
+    import importlib.util
+
+    missing = UsageError("--dask and --scheduler need Dask: pip install 'sketchanim[dask]'")
+    if importlib.util.find_spec("distributed") is None:
+        raise missing
+    # (before Dask's import: the server imports while this process does)
+    method = _start_fork_server(n_workers) if scheduler is None else None
     try:
+        import dask
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise UsageError(
-            "--dask and --scheduler need Dask: pip install 'sketchanim[dask]'"
-        ) from None
+        raise missing from None
     import logging
 
     tasks = list(jobs) if scheduler is None else [_absolute(job) for job in jobs]
     results: dict[int, JobResult] = {}
     with contextlib.ExitStack() as stack:
         if scheduler is None:
+            settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
+            if method is not None:
+                settings["distributed.worker.multiprocessing-method"] = method
+            stack.enter_context(dask.config.set(settings))
             cluster = stack.enter_context(
                 LocalCluster(
                     n_workers=n_workers,
@@ -577,3 +658,25 @@ def run_dask(
                 # (a cancelled task may still run on a remote worker: leave its files be)
                 sweep_temporaries(tasks)
     return results
+
+
+def _start_fork_server(n_workers: int) -> str | None:
+    """Start the process the workers of a ``--dask`` cluster are forked from, importing
+    :data:`DASK_PRELOAD` while this process imports Dask and starts the scheduler, and
+    return the start method that uses it (``forkserver``), or None where there is none
+    (Windows: Dask's own ``spawn``).
+
+    Dask's default, ``spawn``, has each worker import distributed and then sketchanim
+    after the cluster is up (0.7 s, before the first job), and tear down its interpreter
+    when the cluster closes (0.2 s). A fork server imports them once, alongside, and a
+    forked worker exits at once. Its native libraries get each worker's share of the
+    cores (:func:`limit_native_threads`): what it loads, its workers share."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    from multiprocessing import forkserver
+
+    limit_native_threads(max(1, default_jobs() // n_workers))
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(DASK_PRELOAD))
+    forkserver.ensure_running()
+    return "forkserver"

@@ -506,6 +506,32 @@ def test_options_that_do_not_go_together_are_usage_errors(args, message):
     assert message in result.output
 
 
+def _one_job_manifest(tmp_path: Path) -> Path:
+    return write_manifest(
+        tmp_path / "jobs.csv", [(STROKES / "humanoid_keys.json", HUMANOID, "a.glb")]
+    )
+
+
+@pytest.mark.parametrize("option", [["--dask"], ["--scheduler", "tcp://127.0.0.1:1"]])
+def test_dask_options_without_dask_installed_say_how_to_install_it(tmp_path, option):
+    jobs = _one_job_manifest(tmp_path)
+    code = (
+        "import sys\n"
+        "sys.modules['dask'] = sys.modules['distributed'] = None  # not installed\n"
+        "from sketchanim.cli.main import main\n"
+        "main()\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, "batch", "--manifest", str(jobs), *option],
+        capture_output=True, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == (
+        "sketchanim: error: --dask and --scheduler need Dask: pip install 'sketchanim[dask]'"
+    )
+    assert not (tmp_path / "a.glb").exists()
+
+
 def test_globs_that_find_nothing_and_unwritable_reports(tmp_path):
     result = invoke("batch", tmp_path / "*.json", "-c", HUMANOID, "--out-dir", tmp_path)
     assert (result.exit_code, result.output) == (
@@ -697,6 +723,45 @@ def test_batch_help_imports_nothing_heavy():
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.skipif(not ON_LINUX, reason="forks only on Linux")
+def test_the_batch_process_plans_without_numpy_and_forks_while_it_runs_one_thread(tmp_path):
+    jobs = _one_job_manifest(tmp_path)
+    code = (
+        "import sys, threading\n"
+        "from sketchanim.cli.batch_runner import worker_start_method\n"
+        "from sketchanim.formats.manifest import read_manifest\n"
+        "from sketchanim.engine.batch import JobOptions\n"
+        f"assert len(read_manifest({str(jobs)!r}, JobOptions())) == 1\n"
+        "print('numpy' in sys.modules, worker_start_method())\n"
+        "done = threading.Event()\n"
+        "threading.Thread(target=done.wait).start()\n"
+        "print(worker_start_method())\n"
+        "done.set()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "fork", "spawn"]
+
+
+@pytest.mark.parametrize("n_workers", [1, 2])
+def test_workers_run_native_thread_pools_of_their_share_of_the_cores(monkeypatch, n_workers):
+    from sketchanim.cli import batch_runner
+
+    for name in batch_runner.THREAD_LIMITS:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # the user's own setting is kept
+    jobs = [Job(strokes="s", character="c", output=f"o{k}") for k in range(2)]
+    results = batch_runner.run_local(jobs, n_workers=n_workers, task=_thread_limits)
+    share = str(max(1, batch_runner.default_jobs() // n_workers))
+    expected = {name: share for name in batch_runner.THREAD_LIMITS} | {"OMP_NUM_THREADS": "3"}
+    assert [json.loads(r.message) for r in results.values()] == [expected] * 2
+
+
+def _thread_limits(job: Job, skip_up_to_date: bool) -> JobResult:
+    from sketchanim.cli.batch_runner import THREAD_LIMITS
+
+    return JobResult(OK, message=json.dumps({name: os.environ[name] for name in THREAD_LIMITS}))
+
+
 def test_a_free_worker_takes_a_job_on_a_character_it_has_read():
     import collections
 
@@ -724,17 +789,21 @@ def test_a_free_worker_takes_a_job_on_a_character_it_has_read():
     assert [_next_job(pending, jobs, first, [first]) for _ in jobs] == list(range(len(jobs)))
 
 
-def test_dask_tasks_are_chunks_of_one_character_in_list_order():
+def test_dask_tasks_are_shrinking_chunks_taken_by_character_in_list_order():
     from sketchanim.cli.batch_runner import MAX_CHUNK, dask_chunks, run_jobs
 
     jobs = [Job(f"s{k}.json", rig, f"o{k}.glb") for k, rig in enumerate("ABABABCA")]
-    # 8 jobs, 1 worker: chunks of 2, each of one character where the list allows.
-    assert dask_chunks(jobs, 1) == [[0, 2], [4, 7], [1, 3], [5, 6]]
+    # 8 jobs, 1 worker: half of what is left each time, A's jobs, then B's, then C's.
+    assert dask_chunks(jobs, 1) == [[0, 2, 4, 7], [1, 3], [5], [6]]
     assert dask_chunks(jobs, 4) == [[k] for k in (0, 2, 4, 7, 1, 3, 5, 6)]
-    many = [Job(f"s{k}.json", "A", f"o{k}.glb") for k in range(1000)]
+    many = [Job(f"s{k}.json", "AB"[k % 2], f"o{k}.glb") for k in range(1000)]
     chunks = dask_chunks(many, 2)
-    assert {len(c) for c in chunks[:-1]} == {MAX_CHUNK}
-    assert sorted(i for c in chunks for i in c) == list(range(1000))
+    sizes = [len(c) for c in chunks]
+    # Long tasks first (a task's round trip costs a small job), single jobs last (no
+    # worker waits long on the other's last task).
+    assert sizes[:12] == [MAX_CHUNK] * 12 and sizes[-3:] == [1, 1, 1]
+    assert sizes == sorted(sizes, reverse=True)
+    assert [i for c in chunks for i in c] == list(range(0, 1000, 2)) + list(range(1, 1000, 2))
     # A chunk with --fail-fast runs no job after its first failure.
     missing = [Job(str(FIXTURES / "none.json"), str(HUMANOID), "o.glb")] * 3
     assert [r.status for r in run_jobs(missing, fail_fast=True)] == [INPUT_ERROR]
