@@ -388,7 +388,7 @@ def _expand(patterns: Sequence[str]) -> Iterator[str]:
 def _drawings_of(path: str, drawings: tuple[int, int | None], limits: Limits) -> list[int | None]:
     """The drawing numbers of a Quick, Draw! file in ``drawings``; a file that cannot be
     read gives one job (for its first drawing asked for) whose error the report shows."""
-    from .strokes_quickdraw import count_drawings_quickdraw
+    from .quickdraw_drawings import count_drawings_quickdraw
 
     try:
         count = count_drawings_quickdraw(path, limits=limits)

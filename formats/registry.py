@@ -141,7 +141,7 @@ def _is_quickdraw_json(data: bytes) -> bool:
     if head.startswith(b"["):
         return True
     if head.startswith(b"{") and b'"drawing"' in head and b"sketchanim.strokes" not in head:
-        from .stroke_fields import parse_json
+        from .json_text import parse_json
 
         try:
             document: Any = parse_json(data.decode("utf-8-sig"))

@@ -22,6 +22,7 @@ from sketchanim.engine.sketch import BodyLineRef, Sketch, Stroke
 from sketchanim.engine.view import ORTHOGRAPHIC, PERSPECTIVE, View
 
 from .files import read_input
+from .json_text import parse_json
 from .stroke_fields import (
     MAX_COORDINATE_PX,
     MAX_FPS,
@@ -34,7 +35,6 @@ from .stroke_fields import (
     ground_field,
     is_number,
     joint_path,
-    parse_json,
     positive,
     stroke_fields,
 )

@@ -18,7 +18,6 @@ Conventions (``STROKE_FORMATS.md`` has the details):
 from __future__ import annotations
 
 import functools
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,7 +30,8 @@ from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.sketch import AUTO, FloatArray, Sketch, Stroke
 
 from .files import read_input
-from .stroke_fields import SampleCount, check_samples, check_stroke_count, parse_json
+from .quickdraw_drawings import decode_text, pick_drawing
+from .stroke_fields import SampleCount, check_samples, check_stroke_count
 
 #: The margin around the drawing's bounding box, as a fraction of the box's size.
 PAD_FRACTION = 0.1
@@ -70,8 +70,8 @@ def decode_sketch_quickdraw(
     Sketch
         One stroke per pen stroke of the drawing, on a canvas fitted to it.
     """
-    text = _text(data)
-    raw, count = _pick(text, drawing)
+    text = decode_text(data)
+    raw, count = pick_drawing(text, drawing)
     if not isinstance(raw, dict) or not isinstance(raw.get("drawing"), list):
         raise InputError(
             "a drawing is an object whose 'drawing' is a list of [xs, ys, ts] strokes",
@@ -110,22 +110,6 @@ def decode_sketch_quickdraw(
     )
 
 
-def count_drawings_quickdraw(path: str | Path, *, limits: Limits = DEFAULT_LIMITS) -> int:
-    """How many drawings a Quick, Draw! file holds (InputError naming the file when it
-    cannot be read or parsed, or is larger than ``limits`` allow)."""
-    return read_input(Path(path), count_drawings, limits=limits)
-
-
-def count_drawings(data: bytes | str) -> int:
-    """How many drawings a Quick, Draw! raw file holds: the length of its JSON array (one
-    object: 1), or its non-blank lines (ndjson, which is not parsed line by line)."""
-    text = _text(data)
-    document = _drawings(text)
-    if document is None:
-        return sum(1 for line in text.splitlines() if line.strip())
-    return len(document)
-
-
 def padded_canvas(points: Sequence[FloatArray]) -> tuple[tuple[float, float], FloatArray]:
     """The canvas around points in arbitrary device units, and the shift onto it.
 
@@ -155,63 +139,6 @@ def padded_canvas(points: Sequence[FloatArray]) -> tuple[tuple[float, float], Fl
     pad[pad == 0] = 0.5
     size = extent + 2 * pad
     return (float(size[0]), float(size[1])), pad - low
-
-
-def _text(data: bytes | str) -> str:
-    try:
-        return data.decode("utf-8-sig") if isinstance(data, bytes) else data
-    except UnicodeDecodeError as err:
-        raise InputError(f"is not UTF-8 text ({err.reason} at byte {err.start})") from None
-
-
-def _drawings(text: str) -> list[Any] | None:
-    """The drawings of a JSON file (one drawing: a list of one), or None for ndjson."""
-    try:
-        document = parse_json(text)
-    except json.JSONDecodeError as err:
-        if text.lstrip().startswith("["):
-            raise InputError(
-                f"is not valid JSON: {err.msg} at line {err.lineno} column {err.colno}"
-            ) from None
-        return None
-    if isinstance(document, dict):
-        document = [document]
-    if not isinstance(document, list):
-        raise InputError("the top level must be a JSON array of drawings or one drawing")
-    return document
-
-
-def _pick(text: str, drawing: int) -> tuple[Any, int]:
-    """Drawing ``drawing`` of the file and how many drawings it holds."""
-    document = _drawings(text)
-    if document is None:
-        return _pick_line(text, drawing)
-    _check_range(drawing, len(document))
-    return document[drawing], len(document)
-
-
-def _pick_line(text: str, drawing: int) -> tuple[Any, int]:
-    """Drawing ``drawing`` of an ndjson file: only that line is parsed, so a large file
-    reads quickly."""
-    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
-    _check_range(drawing, len(lines))
-    number, line = lines[drawing]
-    try:
-        return parse_json(line), len(lines)
-    except InputError as err:
-        raise InputError(f"line {number} {err.message}") from None
-    except json.JSONDecodeError as err:
-        raise InputError(
-            f"line {number} is not valid JSON: {err.msg} at column {err.colno}"
-        ) from None
-
-
-def _check_range(drawing: int, count: int) -> None:
-    if count == 0:
-        raise InputError("the file has no drawings")
-    if not 0 <= drawing < count:
-        held = "1 drawing (0)" if count == 1 else f"{count} drawings (0 to {count - 1})"
-        raise InputError(f"there is no drawing {drawing}: the file has {held}")
 
 
 def _stroke_id(drawing: int, k: int) -> str:

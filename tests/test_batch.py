@@ -726,12 +726,18 @@ def test_batch_help_imports_nothing_heavy():
 @pytest.mark.skipif(not ON_LINUX, reason="forks only on Linux")
 def test_the_batch_process_plans_without_numpy_and_forks_while_it_runs_one_thread(tmp_path):
     jobs = _one_job_manifest(tmp_path)
+    drawing = {"word": "cat", "drawing": [[[0, 10], [0, 5], [0, 40]]]}
+    dataset = tmp_path / "cats.ndjson"  # its drawings are counted to plan one job each
+    dataset.write_text(json.dumps(drawing) + "\n" + json.dumps(drawing) + "\n")
     code = (
         "import sys, threading\n"
         "from sketchanim.cli.batch_runner import worker_start_method\n"
-        "from sketchanim.formats.manifest import read_manifest\n"
+        "from sketchanim.formats.manifest import jobs_from_globs, read_manifest\n"
         "from sketchanim.engine.batch import JobOptions\n"
         f"assert len(read_manifest({str(jobs)!r}, JobOptions())) == 1\n"
+        f"globbed = jobs_from_globs(({str(dataset)!r},), ({str(HUMANOID)!r},),\n"
+        f"                          {str(tmp_path)!r}, 'glb', JobOptions(), (0, None))\n"
+        "assert len(globbed) == 2, globbed\n"
         "print('numpy' in sys.modules, worker_start_method())\n"
         "done = threading.Event()\n"
         "threading.Thread(target=done.wait).start()\n"
