@@ -42,6 +42,12 @@ class OutputError(SketchanimError):
     exit_status = 4
 
 
+class UnrepresentableValue(OutputError):
+    """The output's format cannot hold a value the conversion made: a USD scale beyond
+    half floats, a glTF value beyond float32. The inputs are valid (another format may hold
+    it). Exit status 4, as for any output that cannot be written."""
+
+
 class UsageError(SketchanimError):
     """The command cannot run as asked: an option a file does not allow, or an optional
     package that is not installed. Exit status 2, like click's own usage errors."""

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
-from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.errors import InputError, OutputError, UnrepresentableValue
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 from sketchanim.engine.mesh import MeshSet
 from sketchanim.engine.skeleton import Skeleton
@@ -418,7 +418,7 @@ def encode_clip_gltf(
         raise ValueError("the clip is not for this character's skeleton")
     times = float32_values(clip.times, "the clip's times")
     if len(times) > 1 and np.any(np.diff(times) <= 0):
-        raise OutputError("clip times are too close together to be told apart in float32")
+        raise UnrepresentableValue("clip times are too close together to be told apart in float32")
     source = character.source
     warnings: list[str] = []
     if character.source_format == "gltf" and isinstance(source, GltfSource):
@@ -697,7 +697,7 @@ def check_float32(values: NDArray[Any], what: str) -> None:
         return
     if not np.all(np.isfinite(array)):
         raise RuntimeError(f"{what} holds a non-finite value; nothing was written")
-    raise OutputError(
+    raise UnrepresentableValue(
         f"cannot write glTF: {what} reaches {np.max(np.abs(array)):.3g}, beyond the float32 "
         "numbers glTF stores; nothing was written"
     )

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from sketchanim.engine.character import Character
 from sketchanim.engine.clip import Clip
-from sketchanim.engine.errors import InputError, OutputError
+from sketchanim.engine.errors import InputError, OutputError, UnrepresentableValue
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits, check_limit
 from sketchanim.engine.mesh import MeshSet
 from sketchanim.engine.skeleton import Skeleton
@@ -817,7 +817,7 @@ def _check_half_scales(scales: FloatArray, names: tuple[str, ...], first_frame: 
     bad = (size > HALF_MAX) | ((size > 0) & (size < HALF_SUBNORMAL / 2))
     if np.any(bad):
         frame, joint, axis = (int(i) for i in np.argwhere(bad)[0])
-        raise OutputError(
+        raise UnrepresentableValue(
             f"cannot write USD: joint {names[joint]!r} scales by {scales[frame, joint, axis]:g} "
             f"in frame {first_frame + frame}; SkelAnimation scales are half floats, "
             f"{HALF_SUBNORMAL:.3g} to {HALF_MAX:g}"

@@ -63,7 +63,7 @@ from conftest import FIXTURES, ROOT, SHARED, shared_or_skip
 from hypothesis import HealthCheck, Phase, given, note, seed, settings
 from hypothesis import strategies as st
 
-from sketchanim.engine.errors import InputError
+from sketchanim.engine.errors import InputError, UnrepresentableValue
 
 #: The environment variable that turns on the long run: its total seconds.
 FUZZ_SECONDS_ENV = "SKETCHANIM_FUZZ_SECONDS"
@@ -467,8 +467,10 @@ def alarm(seconds: float) -> Iterator[None]:
 
 def run_case(target: Target, seed_file: Seed, data: bytes, out_suffix: str, work: Path) -> str:
     """Feed ``data`` to the reader and, when it reads, through a conversion; return what
-    happened (``refused``, ``read`` or ``converted``). A crash raises its exception, a
-    finding :class:`Finding`."""
+    happened (``refused``, ``read``, ``unrepresentable`` or ``converted``). A crash raises
+    its exception, a finding :class:`Finding`. ``unrepresentable`` is a valid input making
+    a value the output's format cannot hold (a USD scale beyond half floats): exit 4, one
+    line, nothing written, as the README documents."""
     from sketchanim.cli.convert import run_convert
     from sketchanim.cli.diff import comparison_report, run_diff
     from sketchanim.formats.registry import read_animation, read_character, read_sketch
@@ -513,11 +515,11 @@ def run_case(target: Target, seed_file: Seed, data: bytes, out_suffix: str, work
         output = out_dir / f"result{out_suffix}"
         try:
             run_convert(strokes, character, output)
-        except InputError:
+        except (InputError, UnrepresentableValue) as err:
             left = sorted(p.name for p in out_dir.iterdir())
             if left:
                 raise Finding("file left by a refused conversion", ", ".join(left)) from None
-            return "read"
+            return "read" if isinstance(err, InputError) else "unrepresentable"
         check_output(output)
         return "converted"
 
@@ -766,6 +768,20 @@ def test_every_shared_seed_reads_and_converts(seeds_of, tmp_path):
     refused = {k for k, v in outcomes.items() if v != "converted"}
     assert refused == {"shared/openusd_skinnedArm.usda->usda"}, outcomes
     assert outcomes["shared/openusd_skinnedArm.usda->usda"] == "read"
+
+
+def test_a_value_the_output_cannot_hold_is_an_outcome_not_a_crash(tmp_path):
+    """A rig whose joint the fuzz scaled by 890684 is valid: glTF holds it, and a USD
+    output is refused as the README says (exit 4, UnrepresentableValue, nothing written).
+    Any other OutputError is still a crash."""
+    data = (Path(__file__).parent / "data/bad/fuzz_usda_OutputError_usd_820.usda").read_bytes()
+    seed_file = Seed("bad/fuzz_usda_OutputError_usd_820.usda", ".usda", data)
+    outcomes = {}
+    for suffix in (".usda", ".gltf"):
+        work = tmp_path / suffix[1:]
+        work.mkdir()
+        outcomes[suffix] = run_case(TARGETS["usda"], seed_file, data, suffix, work)
+    assert outcomes == {".usda": "unrepresentable", ".gltf": "converted"}
 
 
 def test_mutations_do_what_they_say():

@@ -61,6 +61,11 @@ class Case:
     crash : str
         Where it crashes today (exception type and the raising frame, with sketchanim's own
         innermost frame first); "" once fixed.
+    status : int
+        The exit status that refuses it: 3 (an input error), or 4 when the input is valid
+        but the output's format cannot hold a value the conversion makes
+        (:class:`~sketchanim.engine.errors.UnrepresentableValue`; the one line names the
+        output).
     may_convert : bool
         The finding is about the output or the memory a run takes (a NaN written, a
         runaway): a fix may make the input convert rather than refuse it, so exit 0 with
@@ -75,6 +80,7 @@ class Case:
     partner: str
     output: str
     crash: str
+    status: int = 3
     may_convert: bool = False
     isolate: bool = False
 
@@ -359,6 +365,13 @@ CASES: dict[str, Case] = {
         "",  # was NaN or infinity in a .usda output
         may_convert=True,
     ),
+    "fuzz_usda_OutputError_usd_820.usda": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was OutputError at formats/usd.py:820 (a rest scale of 890684)
+        status=4,  # a valid rig (glTF and BVH hold it); a SkelAnimation's scales cannot
+    ),
     "fuzz_usda_RuntimeWarning_transforms_82.usda": Case(
         "character",
         "",
@@ -527,11 +540,12 @@ def test_a_fuzzed_input_is_refused_with_one_line(name, case, partners, tmp_path)
     status, stdout, err, peak = run_cli(args, isolate=case.isolate, folder=tmp_path)
     assert "Traceback" not in err and "internal error" not in err, err
     assert peak < PEAK_BYTES, f"peak resident memory {peak >> 20} MiB (exit {status})"
-    if status == 3:
-        assert err.count("\n") == 1 and err.startswith(f"sketchanim: error: {bad}"), err
+    if status == case.status:
+        named = bad if status == 3 else output
+        assert err.count("\n") == 1 and err.startswith(f"sketchanim: error: {named}"), err
         assert not list(out_dir.iterdir()), "a refused input left a file behind"
         return
-    assert case.may_convert, f"exit {status}, not 3: {err}"
+    assert case.may_convert, f"exit {status}, not {case.status}: {err}"
     if case.role == "animation":  # 0 equal, 1 different: a finite report either way
         assert status in (0, 1), err
         json.loads(stdout, parse_constant=pytest.fail)
