@@ -353,14 +353,17 @@ def _check_numbers(text: bytes, raw: NDArray[np.uint8], outside: NDArray[np.bool
         digit = raw[np.minimum(first + i, len(raw) - 1)].astype(np.int64) - 0x30
         value = np.where(size > i, value * 10 + digit, value)
     value = np.where(size > 3, 10_000, value)
-    # The mantissa: its integer run (the run before a '.', or the run before the mark).
+    # The mantissa: its integer run (the run just before a '.', or the run before the
+    # mark). A '.' with no digits right before it (not JSON, which the parser refuses)
+    # begins the number itself.
     last = exponents - 1
-    fraction = (starts[last] >= 1) & (raw[np.maximum(starts[last] - 1, 0)] == 0x2E) & (last >= 1)
-    whole = np.where(fraction, last - 1, last)
+    dot = (starts[last] >= 1) & (raw[np.maximum(starts[last] - 1, 0)] == 0x2E)
+    joined = dot & (last >= 1) & (ends[np.maximum(last - 1, 0)] == starts[last] - 1)
+    whole = np.where(joined, last - 1, last)
     zero = (lengths[whole] == 1) & (raw[starts[whole]] == 0x30)
     magnitude = np.where(zero, value - 1, value + lengths[whole] - 1)
     edge = magnitude >= 308
-    begins = starts[whole[edge]]
+    begins = starts[whole[edge]] - (dot & ~joined)[edge]
     begins = begins - ((begins >= 1) & (raw[np.maximum(begins - 1, 0)] == 0x2D))
     for begin, stop in zip(begins.tolist(), ends[exponents[edge]].tolist(), strict=True):
         if not np.isfinite(float(text[begin:stop])):

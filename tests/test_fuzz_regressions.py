@@ -245,6 +245,12 @@ CASES: dict[str, Case] = {
         ".gltf",
         "",  # was UnicodeEncodeError at formats/gltf.py:380
     ),
+    "fuzz_gltf_ValueError_gltf_document_366.gltf": Case(
+        "character",
+        "",
+        ".usda",
+        "",  # was ValueError at formats/gltf_document.py:366 (the number 4AA\xf6.5e383)
+    ),
     "fuzz_inkml_LookupError_strokes_inkml_110.inkml": Case(
         "sketch",
         "fixtures/lamp.glb",

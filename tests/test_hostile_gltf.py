@@ -435,6 +435,10 @@ CONTAINER_CASES = {
         glb_of(b'{"asset": {"version": "2.0"}, "extras": [1, 123456789012e299]}', b""),
         "is not a valid glTF file: its JSON number 123456789012e299 is beyond a double",
     ),
+    "a fraction whose integer part is not next to its point": (  # found by a fuzz
+        glb_of(b'{"asset": {"version": "2.0"}, "extras": [4AA\xf6.5e383]}', b""),
+        "is not a valid glTF file: its JSON number .5e383 is beyond a double",
+    ),
     "an unterminated string of escaped quotes": (  # quadratic for a regex over strings
         glb_of(b'{"asset": {"version": "2.0"}, "extras": "' + b'\\"' * 200_000, b""),
         "is not a valid glTF file: Unterminated string starting at: line 1 column 41 (char 40)",
