@@ -67,8 +67,11 @@ MAX_ATTEMPTS = 3
 LOOK_AHEAD = 64
 #: The most jobs one Dask task runs (see :func:`dask_chunks`).
 MAX_CHUNK = 32
-#: What the workers of a ``--dask`` cluster are forked from has these imported already.
-DASK_PRELOAD = ("distributed", "sketchanim.cli.batch_runner", "sketchanim.cli.convert")
+#: What the workers of a ``--dask`` cluster are forked from has these imported already;
+#: the conversion code is imported by each worker as it starts (:data:`WORKER_PRELOAD`).
+DASK_PRELOAD = ("distributed", "sketchanim.cli.batch_runner", "sketchanim.cli.dask_worker")
+#: The Dask worker preload of a ``--dask`` cluster's workers (its warm-up).
+WORKER_PRELOAD = "sketchanim.cli.dask_worker"
 #: The thread pools of native libraries a worker limits to its share of the cores: BLAS
 #: and OpenMP (numpy, scipy) and usd-core's. A user's own setting is kept.
 THREAD_LIMITS = (
@@ -220,6 +223,9 @@ def run_jobs(
 ) -> list[JobResult]:
     """:func:`run_job` on each of ``jobs`` in turn (a Dask task); with ``fail_fast``, none
     after the first that fails (its results end there)."""
+    from .dask_worker import wait_until_warm
+
+    wait_until_warm()
     results = []
     for job in jobs:
         results.append(run_job(job, skip_up_to_date))
@@ -592,10 +598,7 @@ def run_dask(
     results: dict[int, JobResult] = {}
     with contextlib.ExitStack() as stack:
         if scheduler is None:
-            settings: dict[str, Any] = {"distributed.worker.profile.enabled": False}
-            if method is not None:
-                settings["distributed.worker.multiprocessing-method"] = method
-            stack.enter_context(dask.config.set(settings))
+            stack.enter_context(dask.config.set(local_cluster_config(method)))
             cluster = stack.enter_context(
                 LocalCluster(
                     n_workers=n_workers,
@@ -660,6 +663,30 @@ def run_dask(
     return results
 
 
+def local_cluster_config(method: str | None) -> dict[str, Any]:
+    """The Dask settings a ``--dask`` cluster's workers start with: forked by ``method``
+    (see :func:`_start_fork_server`; None: Dask's own), warmed up by
+    :data:`WORKER_PRELOAD` after the user's own preloads, and without the statistical
+    profiler (a sample of every thread each 10 ms, for a dashboard no one sees)."""
+    import dask
+
+    settings: dict[str, Any] = {
+        "distributed.worker.profile.enabled": False,
+        "distributed.worker.preload": _with_preload(
+            dask.config.get("distributed.worker.preload", None), WORKER_PRELOAD
+        ),
+    }
+    if method is not None:
+        settings["distributed.worker.multiprocessing-method"] = method
+    return settings
+
+
+def _with_preload(preloads: str | Sequence[str] | None, module: str) -> list[str]:
+    """A Dask ``preload`` setting (a name, names or none) with ``module`` added last."""
+    names = [preloads] if isinstance(preloads, str) else list(preloads or ())
+    return names if module in names else [*names, module]
+
+
 def _start_fork_server(n_workers: int) -> str | None:
     """Start the process the workers of a ``--dask`` cluster are forked from, importing
     :data:`DASK_PRELOAD` while this process imports Dask and starts the scheduler, and
@@ -668,9 +695,11 @@ def _start_fork_server(n_workers: int) -> str | None:
 
     Dask's default, ``spawn``, has each worker import distributed and then sketchanim
     after the cluster is up (0.7 s, before the first job), and tear down its interpreter
-    when the cluster closes (0.2 s). A fork server imports them once, alongside, and a
-    forked worker exits at once. Its native libraries get each worker's share of the
-    cores (:func:`limit_native_threads`): what it loads, its workers share."""
+    when the cluster closes (0.2 s). A fork server imports distributed once, alongside,
+    and a forked worker exits at once; each worker imports the conversion code while it
+    registers (:mod:`.dask_worker`, its preload), which a server importing it too would
+    have done before any worker could start. Its native libraries get each worker's share
+    of the cores (:func:`limit_native_threads`): what it loads, its workers share."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return None
     from multiprocessing import forkserver

@@ -27,6 +27,9 @@ from batch_support import (
 from click.testing import CliRunner
 from conftest import FIXTURES
 
+from sketchanim.cli import dask_worker
+from sketchanim.cli.batch_runner import WORKER_PRELOAD, local_cluster_config
+from sketchanim.cli.dask_worker import WARM_UP, wait_until_warm
 from sketchanim.cli.main import cli
 
 try:
@@ -125,3 +128,43 @@ def test_a_scheduler_reruns_the_job_of_a_worker_killed_mid_job(tmp_path, gltf_va
     assert (tmp_path / "out" / "walk.glb").read_bytes() == reference.read_bytes()
     hidden = sorted(p.name for p in (tmp_path / "out").iterdir() if p.name.startswith("."))
     assert hidden == [".a.glb.sketchanim.json", ".b.glb.sketchanim.json"]  # no temporary file
+
+
+def test_a_local_cluster_s_workers_import_the_conversion_code_as_they_start():
+    import dask
+    from distributed import Client, LocalCluster
+
+    with (
+        dask.config.set(local_cluster_config(None)),
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        warm = client.run(wait_until_warm)  # no task has run: only the preload imported
+    assert list(warm.values()) == [WARM_UP]
+
+
+def test_a_local_cluster_keeps_the_user_s_worker_preloads():
+    import dask
+
+    for preloads, expected in [
+        (None, [WORKER_PRELOAD]),
+        ("mine", ["mine", WORKER_PRELOAD]),
+        (["mine", "theirs"], ["mine", "theirs", WORKER_PRELOAD]),
+        ([WORKER_PRELOAD, "mine"], [WORKER_PRELOAD, "mine"]),
+    ]:
+        with dask.config.set({"distributed.worker.preload": preloads}):
+            config = local_cluster_config("forkserver")
+        assert config["distributed.worker.preload"] == expected
+        assert config["distributed.worker.multiprocessing-method"] == "forkserver"
+    assert "distributed.worker.multiprocessing-method" not in local_cluster_config(None)
+
+
+def test_a_warm_up_that_cannot_import_ends_and_leaves_it_to_the_job(monkeypatch):
+    monkeypatch.setattr(dask_worker, "WARM_UP", ("sketchanim.no_such_module",))
+    monkeypatch.setattr(dask_worker, "_warm_up", None)
+    dask_worker.dask_setup(None)
+    assert dask_worker._warm_up is not None
+    assert dask_worker.wait_until_warm() == ()
+    assert not dask_worker._warm_up.is_alive()
