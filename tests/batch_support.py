@@ -180,11 +180,11 @@ def feed_fifo(fifo: Path, data: bytes) -> None:
 
 
 @contextlib.contextmanager
-def loopback_cluster(folder, n_workers=1):
+def loopback_cluster(folder, n_workers=1, worker_options=()):
     """A Dask scheduler on 127.0.0.1 and ``n_workers`` single-threaded workers (with their
-    nannies, which restart them when they die), each process in its own session, the
-    workers started (not waited for); ends them afterwards. Yields the scheduler's address
-    and the workers' process."""
+    nannies, which restart them when they die; ``worker_options`` added to their command),
+    each process in its own session, the workers started (not waited for); ends them
+    afterwards. Yields the scheduler's address and the workers' process."""
     scheduler_file = folder / "scheduler.json"
     common = ["--no-dashboard"]
     processes = []
@@ -209,7 +209,8 @@ def loopback_cluster(folder, n_workers=1):
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         worker = start("worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
-                       "--nworkers", str(n_workers), "--host", "127.0.0.1")  # fmt: skip
+                       "--nworkers", str(n_workers), "--host", "127.0.0.1",
+                       *worker_options)  # fmt: skip
         yield address, worker
     finally:
         for process in processes:

@@ -145,6 +145,19 @@ def test_a_local_cluster_s_workers_import_the_conversion_code_as_they_start():
     assert list(warm.values()) == [WARM_UP]
 
 
+def test_workers_started_with_the_preload_docs_batch_gives_are_warm(tmp_path):
+    from distributed import Client
+
+    preload = ("--preload", WORKER_PRELOAD)
+    with (
+        loopback_cluster(tmp_path, worker_options=preload) as (address, _),
+        Client(address, timeout="60s") as client,
+    ):
+        client.wait_for_workers(1, timeout=60)
+        warm = client.run(wait_until_warm)
+    assert list(warm.values()) == [WARM_UP]
+
+
 def test_a_local_cluster_keeps_the_user_s_worker_preloads():
     import dask
 

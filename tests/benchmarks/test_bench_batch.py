@@ -22,6 +22,8 @@ import pytest
 from batch_support import SKETCHANIM, key_line_document, loopback_cluster, write_manifest
 from conftest import FIXTURES, shared_or_skip
 
+from sketchanim.cli.batch_runner import WORKER_PRELOAD
+
 #: The fixture conversions cycled through for the 200 small jobs (strokes, character).
 SMALL = [
     ("humanoid_keys.json", "humanoid.glb"),
@@ -127,7 +129,9 @@ def running_cluster(tmp_path_factory):
         pytest.skip("Dask is not installed (the dask extra)")
     from distributed import Client
 
-    with loopback_cluster(tmp_path_factory.mktemp("cluster"), n_workers=2) as (address, _):
+    folder = tmp_path_factory.mktemp("cluster")
+    preload = ("--preload", WORKER_PRELOAD)  # as docs/batch.md says to start them
+    with loopback_cluster(folder, n_workers=2, worker_options=preload) as (address, _):
         with Client(address, timeout="60s") as client:
             client.wait_for_workers(2, timeout=60)
         yield address
