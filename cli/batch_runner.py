@@ -219,10 +219,22 @@ def run_job(job: Job, skip_up_to_date: bool = False) -> JobResult:
 
 
 def run_jobs(
-    jobs: Sequence[Job], skip_up_to_date: bool = False, fail_fast: bool = False
+    jobs: Sequence[Job],
+    skip_up_to_date: bool = False,
+    fail_fast: bool = False,
+    version: str | None = None,
 ) -> list[JobResult]:
     """:func:`run_job` on each of ``jobs`` in turn (a Dask task); with ``fail_fast``, none
-    after the first that fails (its results end there)."""
+    after the first that fails (its results end there). Given the ``version`` of
+    sketchanim the batch runs, a worker that has another runs none: each is an internal
+    error (it would not write what ``convert`` writes, nor a sidecar the batch takes as
+    up to date)."""
+    if version is not None and sketchanim_version() != version:
+        message = (
+            f"the Dask worker running it has sketchanim {sketchanim_version()}, "
+            f"this batch {version}"
+        )
+        return [JobResult(INTERNAL_ERROR, message=message)] * len(jobs)
     from .dask_worker import wait_until_warm
 
     wait_until_warm()
@@ -610,12 +622,16 @@ def run_dask(
             )
             client = stack.enter_context(Client(cluster))
         else:
-            try:
-                client = stack.enter_context(Client(scheduler, timeout="20s"))
+            try:  # (as long as distributed.comm.timeouts.connect says: 30 s by default)
+                client = stack.enter_context(Client(scheduler))
             except (OSError, TimeoutError, ValueError) as err:
                 raise UsageError(
                     f"cannot reach the Dask scheduler {scheduler}: {_one_line(err)}"
                 ) from None
+            try:
+                check_workers(client, scheduler)
+            except (OSError, TimeoutError) as err:
+                raise UsageError(f"lost the Dask scheduler {scheduler}: {_one_line(err)}") from None
         token = uuid.uuid4().hex
         workers = n_workers if scheduler is None else len(client.scheduler_info()["workers"])
         chunks = dask_chunks(tasks, max(workers, 1))
@@ -625,6 +641,7 @@ def run_dask(
             [[tasks[i] for i in chunk] for chunk in chunks],
             skip_up_to_date=skip_up_to_date,
             fail_fast=fail_fast,
+            version=None if scheduler is None else sketchanim_version(),
             key=keys,
         )
         chunk_of = {future.key: chunk for future, chunk in zip(futures, chunks, strict=True)}
@@ -634,12 +651,8 @@ def run_dask(
                 chunk = chunk_of[future.key]
                 try:
                     done = [dataclasses.replace(r, attempts=None) for r in future.result()]
-                except Exception as err:  # KilledWorker: its workers died every time
-                    lost = JobResult(
-                        status=INTERNAL_ERROR,
-                        message=_one_line(f"the Dask workers running it died: {err}"),
-                        attempts=None,
-                    )
+                except Exception as err:
+                    lost = JobResult(INTERNAL_ERROR, message=_task_failure(err), attempts=None)
                     done = [lost] * len(chunk)
                 for index, result in zip(chunk, done, strict=False):
                     results[index] = result
@@ -661,6 +674,39 @@ def run_dask(
                 # (a cancelled task may still run on a remote worker: leave its files be)
                 sweep_temporaries(tasks)
     return results
+
+
+def check_workers(client: Any, scheduler: str) -> None:
+    """Refuse (:class:`UsageError`) a cluster with a worker that cannot run sketchanim's
+    jobs or has another version of it than this process (see :func:`run_jobs` for the
+    workers that join later)."""
+    mine = sketchanim_version()
+    found = client.run(sketchanim_version, on_error="return")
+    for address, theirs in sorted(found.items()):
+        if isinstance(theirs, BaseException):
+            # (an error before the function ran comes back as Exception("<its repr>"))
+            said = theirs if type(theirs) is Exception else f"{type(theirs).__name__}: {theirs}"
+            raise UsageError(
+                f"the Dask worker {address} of {scheduler} cannot run sketchanim's jobs: "
+                f"{_one_line(said)} (it needs sketchanim {mine} installed)"
+            )
+        if theirs != mine:
+            raise UsageError(
+                f"the Dask worker {address} of {scheduler} has sketchanim {theirs}, this "
+                f"batch {mine}: every worker needs the batch's version"
+            )
+
+
+def _task_failure(error: Exception) -> str:
+    """What a job's report says of a Dask task that ended in ``error``, not in results."""
+    from distributed.scheduler import KilledWorker
+
+    if isinstance(error, KilledWorker):  # the scheduler gave up rerunning it
+        return (
+            f"the Dask workers running it died, {error.allowed_failures + 1} times (the "
+            f"last: {error.last_worker.address}; its log may say why)"
+        )
+    return _one_line(f"a Dask worker could not run it: {type(error).__name__}: {error}")
 
 
 def local_cluster_config(method: str | None) -> dict[str, Any]:

@@ -9,8 +9,10 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
+import types
 
 import pytest
 from batch_support import (
@@ -28,9 +30,16 @@ from click.testing import CliRunner
 from conftest import FIXTURES
 
 from sketchanim.cli import dask_worker
-from sketchanim.cli.batch_runner import WORKER_PRELOAD, local_cluster_config
+from sketchanim.cli.batch_runner import (
+    WORKER_PRELOAD,
+    _task_failure,
+    local_cluster_config,
+    run_jobs,
+    sketchanim_version,
+)
 from sketchanim.cli.dask_worker import WARM_UP, wait_until_warm
 from sketchanim.cli.main import cli
+from sketchanim.engine.batch import Job
 
 try:
     import distributed  # noqa: F401
@@ -181,3 +190,90 @@ def test_a_warm_up_that_cannot_import_ends_and_leaves_it_to_the_job(monkeypatch)
     assert dask_worker._warm_up is not None
     assert dask_worker.wait_until_warm() == ()
     assert not dask_worker._warm_up.is_alive()
+
+
+def closed_port() -> int:
+    """A loopback port nothing listens on (bound, then let go)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_a_scheduler_that_cannot_be_reached_is_a_usage_error(tmp_path):
+    address = f"tcp://127.0.0.1:{closed_port()}"
+    jobs = write_manifest(tmp_path / "jobs.csv", [(STROKES / "humanoid_keys.json", HUMANOID,
+                                                   "out/keys.glb")])  # fmt: skip
+    done = run_batch(
+        "--manifest", jobs, "--scheduler", address, "--report", tmp_path / "report.json",
+        cwd=tmp_path, env={**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"},
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith(f"sketchanim: error: cannot reach the Dask scheduler {address}: ")
+    assert len(done.stderr.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["jobs.csv"]  # no output, no report
+
+
+WORKER_DEFECTS = {
+    # a preload of the workers -> what the batch says of them
+    "other_version": (
+        "import sketchanim.cli.batch_runner as runner\n"
+        "runner.sketchanim_version = lambda: '0.0.1+elsewhere'\n",
+        "has sketchanim 0.0.1+elsewhere, this batch {mine}: every worker needs the batch's version",
+    ),
+    "no_sketchanim": (
+        "import sys\nsys.modules['sketchanim.cli.batch_runner'] = None\n",
+        "cannot run sketchanim's jobs: ModuleNotFoundError('import of "
+        "sketchanim.cli.batch_runner halted; None in sys.modules') (it needs sketchanim "
+        "{mine} installed)",
+    ),
+}
+
+
+@pytest.mark.parametrize("defect", list(WORKER_DEFECTS))
+def test_a_cluster_whose_workers_cannot_run_the_batch_is_refused_before_any_job(tmp_path, defect):
+    preload, says = WORKER_DEFECTS[defect]
+    (tmp_path / f"{defect}.py").write_text(preload)
+    jobs = write_manifest(tmp_path / "jobs.csv", [(STROKES / "humanoid_keys.json", HUMANOID,
+                                                   "out/keys.glb")])  # fmt: skip
+    options = ("--preload", str(tmp_path / f"{defect}.py"))
+    with (
+        loopback_cluster(tmp_path, worker_options=options) as (address, _),
+        distributed.Client(address, timeout="60s") as client,
+    ):
+        client.wait_for_workers(1, timeout=60)
+        (worker,) = client.scheduler_info()["workers"]
+        done = run_batch("--manifest", jobs, "--scheduler", address, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    mine = sketchanim_version()
+    assert done.stderr == (
+        f"sketchanim: error: the Dask worker {worker} of {address} {says.format(mine=mine)}\n"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_worker_with_another_version_runs_none_of_its_task_s_jobs(tmp_path):
+    jobs = [
+        Job(strokes=str(STROKES / "humanoid_keys.json"), character=str(HUMANOID),
+            output=str(tmp_path / name))
+        for name in ("a.glb", "b.glb")
+    ]  # fmt: skip
+    results = run_jobs(jobs, version="0.0.1+elsewhere")
+    message = f"the Dask worker running it has sketchanim {sketchanim_version()}, this batch "
+    assert [(r.status, r.message) for r in results] == [
+        ("internal-error", message + "0.0.1+elsewhere")
+    ] * 2
+    assert list(tmp_path.iterdir()) == []
+    assert [r.status for r in run_jobs(jobs, version=sketchanim_version())] == ["ok"] * 2
+
+
+def test_a_task_the_workers_died_running_or_could_not_run_says_which():
+    from distributed.scheduler import KilledWorker
+
+    last = types.SimpleNamespace(address="tcp://10.0.0.7:40123")
+    assert _task_failure(KilledWorker("sketchanim-jobs-0-x", last, 3)) == (
+        "the Dask workers running it died, 4 times (the last: tcp://10.0.0.7:40123; its log "
+        "may say why)"
+    )
+    assert _task_failure(ModuleNotFoundError("No module named 'sketchanim'\n")) == (
+        "a Dask worker could not run it: ModuleNotFoundError: No module named 'sketchanim'"
+    )
