@@ -710,14 +710,27 @@ def _task_failure(error: Exception) -> str:
 
 
 def local_cluster_config(method: str | None) -> dict[str, Any]:
-    """The Dask settings a ``--dask`` cluster's workers start with: forked by ``method``
-    (see :func:`_start_fork_server`; None: Dask's own), warmed up by
-    :data:`WORKER_PRELOAD` after the user's own preloads, and without the statistical
-    profiler (a sample of every thread each 10 ms, for a dashboard no one sees)."""
+    """The Dask settings a ``--dask`` cluster starts with: its workers forked by ``method``
+    (see :func:`_start_fork_server`; None: Dask's own) and warmed up by
+    :data:`WORKER_PRELOAD` after the user's own preloads, and the periodic work that is
+    for a dashboard no one sees, or for tasks these are not, done less or not at all:
+
+    - the workers' statistical profiler (a sample of every thread each 10 ms);
+    - each server's event-loop tick (each 20 ms: it measures how late the loop runs, to
+      warn of a loop blocked for 3 s) and system monitor (CPU and network figures, each
+      0.5 s), now each 0.5 s and 5 s;
+    - work stealing (moving queued tasks between workers each 0.1 s): the jobs' tasks are
+      independent, so the scheduler queues them and hands each to the first free worker.
+
+    On the benchmark's 200 small conversions they took 4-7% off the fastest ``--dask``
+    batch of two runs of interleaved rounds (1% and 7% off the medians)."""
     import dask
 
     settings: dict[str, Any] = {
         "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "500ms",
+        "distributed.admin.system-monitor.interval": "5s",
+        "distributed.scheduler.work-stealing": False,
         "distributed.worker.preload": _with_preload(
             dask.config.get("distributed.worker.preload", None), WORKER_PRELOAD
         ),

@@ -151,7 +151,11 @@ def test_a_local_cluster_s_workers_import_the_conversion_code_as_they_start():
         Client(cluster) as client,
     ):
         warm = client.run(wait_until_warm)  # no task has run: only the preload imported
+        extensions = set(cluster.scheduler.extensions)
+        ticks = client.run(lambda: dask.config.get("distributed.admin.tick.interval"))
     assert list(warm.values()) == [WARM_UP]
+    assert "stealing" not in extensions  # (and the workers have the cluster's settings:)
+    assert list(ticks.values()) == ["500ms"]
 
 
 def test_workers_started_with_the_preload_docs_batch_gives_are_warm(tmp_path):
