@@ -25,11 +25,11 @@ from .main import (
     ROTATION_ORDERS,
     SOLVER_CHOICES,
     STRETCH_CHOICES,
-    Terminated,
     _limits,
     limit_options,
     reports_errors,
 )
+from .termination import Terminated
 
 if TYPE_CHECKING:
     from sketchanim.engine.batch import BatchSummary, Job, JobOptions, JobResult

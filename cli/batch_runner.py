@@ -54,7 +54,7 @@ from sketchanim.formats.batch_files import (
 )
 from sketchanim.formats.files import remove_temporaries_in, remove_temporaries_of
 
-from .main import Terminated, _raise_terminated
+from .termination import Terminated, raise_terminated
 
 if TYPE_CHECKING:
     from sketchanim.engine.character import Character
@@ -271,9 +271,16 @@ def limit_native_threads(threads: int) -> None:
     a BLAS pool of two threads took 6% longer over the batch benchmark's fixtures, as
     sketchanim's arrays are too small for a pool to gain anything. As joblib and Dask
     limit the workers they start. To be called before numpy is imported (later, it does
-    nothing)."""
+    nothing).
+
+    usd-core announces each of its settings the environment overrides with a banner on
+    stderr, once per process: for the limit set here (not the user's) the announcement is
+    turned off too (``TF_ENV_SETTING_ALERTS_ENABLED=0``), as it is nothing the user did."""
     for name in THREAD_LIMITS:
-        os.environ.setdefault(name, str(threads))
+        if name not in os.environ:
+            os.environ[name] = str(threads)
+            if name == "PXR_WORK_THREAD_LIMIT":
+                os.environ.setdefault("TF_ENV_SETTING_ALERTS_ENABLED", "0")
 
 
 def _absolute(job: Job) -> Job:
@@ -304,7 +311,7 @@ def _worker_main(
     the workers with SIGTERM, which (as in ``convert``) unwinds the job under way so that
     its temporary file is removed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGTERM, raise_terminated)
     limit_native_threads(threads)
     try:
         _terminate_with_parent()

@@ -25,13 +25,14 @@ import click
 from sketchanim.engine.errors import SketchanimError
 from sketchanim.engine.limits import DEFAULT_LIMITS, Limits
 
+from .termination import EXIT_TERMINATED, Terminated, raise_terminated
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 # Input and output errors carry their own statuses (InputError 3, OutputError 4) and click
 # exits 2 on usage errors; these are the statuses decided here.
 EXIT_INTERNAL = 1
 EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130
-EXIT_TERMINATED = 128 + signal.SIGTERM  # 143
 
 STRETCH_CHOICES = ("translate", "scale", "off")
 FORMAT_CHOICES = ("glb", "gltf", "usda", "usdc", "usd", "usdz", "bvh")
@@ -40,17 +41,6 @@ VIEW_CHOICES = ("front", "back", "left", "right", "top")  # engine.view.BUILTIN_
 SOLVER_CHOICES = ("exact", "optimize")  # engine.options.SOLVERS
 INTERPOLATION_CHOICES = ("polar", "elastic")  # engine.sketch.INTERPOLATIONS
 MAPPING_CHOICES = ("arc-length", "icp")  # engine.sketch.MAPPINGS
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised where the process is (a BaseException, like KeyboardInterrupt, so
-    that no ``except Exception`` swallows it) so that ``finally`` blocks remove temporary
-    files before the process exits with status 143."""
-
-
-def _raise_terminated(signum: int, frame: object) -> None:
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM kills at once
-    raise Terminated
 
 
 #: Options ``convert`` and ``classify`` share, with one meaning.
@@ -720,7 +710,7 @@ def main() -> None:
     """The console script: SIGTERM becomes :class:`Terminated` (exit 143) so that an output
     being written leaves no temporary file; the handler is installed here, not on import,
     so that importing the CLI (the tests' CliRunner) leaves the process's signals alone."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGTERM, raise_terminated)
     try:
         cli(prog_name="sketchanim")
     except Terminated:  # outside a command (while click parses the arguments)
@@ -734,8 +724,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    # ``python -m``: run the module as imported under its own name, whose Terminated and
-    # options the commands in other modules (batch) share, not this second copy.
+    # ``python -m``: run the module as imported under its own name, whose options the
+    # commands in other modules (batch) share, not this second copy.
     from sketchanim.cli.main import main as run
 
     run()

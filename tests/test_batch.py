@@ -762,6 +762,27 @@ def test_workers_run_native_thread_pools_of_their_share_of_the_cores(monkeypatch
     assert [json.loads(r.message) for r in results.values()] == [expected] * 2
 
 
+@pytest.mark.parametrize("users_limit", [None, "1"])
+def test_a_batch_writing_usd_prints_no_banner_for_its_own_thread_limit(tmp_path, users_limit):
+    rows = [
+        (STROKES / "humanoid_keys.json", HUMANOID, "out/keys.usda"),
+        (STROKES / "lamp_hops.json", FIXTURES / "characters" / "lamp.glb", "out/hops.usdc"),
+    ]
+    manifest = write_manifest(tmp_path / "jobs.csv", rows)
+    environment = {k: v for k, v in os.environ.items() if k != "PXR_WORK_THREAD_LIMIT"}
+    if users_limit is not None:
+        environment["PXR_WORK_THREAD_LIMIT"] = users_limit
+    done = run_batch("--manifest", manifest, "-j", "2", env=environment)
+    assert done.returncode == 0, done.stderr
+    *before, summary = done.stderr.splitlines()
+    assert summary.startswith("2 converted, 0 failed, 0 skipped in "), done.stderr
+    # usd-core announces each setting the environment overrides: the user's, not the batch's
+    if users_limit is None:
+        assert before == [], done.stderr
+    else:
+        assert any("PXR_WORK_THREAD_LIMIT is overridden to '1'" in line for line in before)
+
+
 def _thread_limits(job: Job, skip_up_to_date: bool) -> JobResult:
     from sketchanim.cli.batch_runner import THREAD_LIMITS
 

@@ -85,6 +85,11 @@ def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path,
             status, stderr = done.returncode, done.stderr
         assert status == 3, stderr
         assert stderr.splitlines()[-1].startswith("4 converted, 1 failed (input), 0 skipped in ")
+        # nothing but the failed job's line and the summary (python -m sketchanim.cli.main,
+        # which a Dask worker re-runs as __mp_main__, warned twice when the fork server
+        # had it imported)
+        assert len(stderr.splitlines()) == 2, stderr
+        assert stderr.startswith("sketchanim: error: "), stderr
         reports[mode] = json.loads(report.read_text())
     local, dask = (comparable(reports[m]) for m in ("local", "dask"))
     assert [{**j, "output": j["output"].replace("/local/", "/dask/")} for j in local[0]] == dask[0]
