@@ -604,14 +604,25 @@ def run_dask(
     missing = UsageError("--dask and --scheduler need Dask: pip install 'sketchanim[dask]'")
     if importlib.util.find_spec("distributed") is None:
         raise missing
-    # (before Dask's import: the server imports while this process does)
-    method = _start_fork_server(n_workers) if scheduler is None else None
+    method = None
+    if scheduler is None:
+        limit_native_threads(max(1, default_jobs() // n_workers))
+        if _start_method_in_environment() in (None, "forkserver"):
+            # (before Dask's import: the server imports while this process does)
+            method = _start_fork_server()
     try:
         import dask
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise missing from None
     import logging
+
+    if scheduler is None:
+        named = configured_start_method()
+        if named in (None, "forkserver"):
+            method = method or _start_fork_server()
+        else:
+            method = named
 
     tasks = list(jobs) if scheduler is None else [_absolute(job) for job in jobs]
     results: dict[int, JobResult] = {}
@@ -717,7 +728,7 @@ def _task_failure(error: Exception) -> str:
 
 
 def local_cluster_config(method: str | None) -> dict[str, Any]:
-    """The Dask settings a ``--dask`` cluster starts with: its workers forked by ``method``
+    """The Dask settings a ``--dask`` cluster starts with: its workers started by ``method``
     (see :func:`_start_fork_server`; None: Dask's own) and warmed up by
     :data:`WORKER_PRELOAD` after the user's own preloads, and the periodic work that is
     for a dashboard no one sees, or for tasks these are not, done less or not at all:
@@ -753,7 +764,43 @@ def _with_preload(preloads: str | Sequence[str] | None, module: str) -> list[str
     return names if module in names else [*names, module]
 
 
-def _start_fork_server(n_workers: int) -> str | None:
+#: Dask's setting of how a nanny starts its worker process.
+START_METHOD = "distributed.worker.multiprocessing-method"
+
+
+def configured_start_method() -> str | None:
+    """The start method of Dask's worker processes that the user's own Dask configuration
+    names (a YAML file of Dask's search path, or ``DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_
+    METHOD``), or None; one this platform lacks is a :class:`UsageError`. A ``--dask``
+    cluster uses it instead of its fork server: ``spawn`` (Dask's default) for workers that
+    each start a fresh interpreter, or ``fork``, the soonest started, which forks a process
+    running threads (the scheduler's and the nannies'; Python and Dask warn that a lock
+    held by one of them can hang the child), so sketchanim never picks it itself."""
+    import dask.config
+
+    named = dask.config.get(START_METHOD, None, config=dask.config.collect())
+    if named is None:
+        return None
+    methods = multiprocessing.get_all_start_methods()
+    if named not in methods:
+        raise UsageError(
+            f"Dask's configuration names {named!r} as {START_METHOD}: it must be one of "
+            f"{', '.join(sorted(methods))}"
+        )
+    return str(named)
+
+
+def _start_method_in_environment() -> str | None:
+    """The start method a ``DASK_…`` environment variable names, or None (told before
+    Dask is imported; Dask reads ``__`` as a nesting, and ``_`` and ``-`` as one)."""
+    wanted = "dask_" + START_METHOD.replace(".", "__").replace("-", "_")
+    for name, value in os.environ.items():
+        if name.lower().replace("-", "_") == wanted:
+            return value
+    return None
+
+
+def _start_fork_server() -> str | None:
     """Start the process the workers of a ``--dask`` cluster are forked from, importing
     :data:`DASK_PRELOAD` while this process imports Dask and starts the scheduler, and
     return the start method that uses it (``forkserver``), or None where there is none
@@ -765,12 +812,12 @@ def _start_fork_server(n_workers: int) -> str | None:
     and a forked worker exits at once; each worker imports the conversion code while it
     registers (:mod:`.dask_worker`, its preload), which a server importing it too would
     have done before any worker could start. Its native libraries get each worker's share
-    of the cores (:func:`limit_native_threads`): what it loads, its workers share."""
+    of the cores (:func:`limit_native_threads`, called first): what it loads, its workers
+    share."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return None
     from multiprocessing import forkserver
 
-    limit_native_threads(max(1, default_jobs() // n_workers))
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(DASK_PRELOAD))
     forkserver.ensure_running()

@@ -11,17 +11,21 @@ docs/batch.md). A task waits for the imports under way (:func:`wait_until_warm`)
 threads importing the same modules could each hold a lock the other wants. Without the
 preload nothing is started and nothing waits.
 
-This module imports only the standard library: the fork server a ``--dask`` cluster's
-workers come from imports it before Dask starts them.
+This module imports only the standard library (and :mod:`.termination`, which does too):
+the fork server a ``--dask`` cluster's workers come from imports it before Dask starts
+them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib
+import signal
 import sys
 import threading
 from typing import Any
+
+from .termination import raise_terminated
 
 #: What every conversion imports before its first step (the JSON and glTF readers and
 #: writers are the common case; others are imported by the job that needs them, as a
@@ -37,8 +41,22 @@ _warm_up: threading.Thread | None = None
 
 
 def dask_setup(worker: Any) -> None:
-    """Dask's preload hook, called as the worker starts: :func:`start_warm_up`."""
+    """Dask's preload hook, called as the worker starts: :func:`start_warm_up`, after
+    :func:`drop_the_batch_s_handlers`."""
+    drop_the_batch_s_handlers()
     start_warm_up()
+
+
+def drop_the_batch_s_handlers() -> None:
+    """Give SIGTERM back its default in a worker forked from the batch process itself (the
+    ``fork`` start method, which a user's Dask configuration may name): the batch's handler
+    (:func:`.termination.raise_terminated`, its own clean-up on the way out) would have the
+    worker's event loop fail with a traceback where a nanny stopping it only wants it
+    gone, as a worker started any other way is. Another handler, a ``dask worker``'s own,
+    is left as it is."""
+    is_main = threading.current_thread() is threading.main_thread()
+    if is_main and signal.getsignal(signal.SIGTERM) is raise_terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def start_warm_up() -> None:

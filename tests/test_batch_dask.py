@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import multiprocessing
 import os
 import signal
 import socket
@@ -32,14 +33,18 @@ from conftest import FIXTURES
 from sketchanim.cli import dask_worker
 from sketchanim.cli.batch_runner import (
     WORKER_PRELOAD,
+    _start_method_in_environment,
     _task_failure,
+    configured_start_method,
     local_cluster_config,
     run_jobs,
     sketchanim_version,
 )
 from sketchanim.cli.dask_worker import WARM_UP, wait_until_warm
 from sketchanim.cli.main import cli
+from sketchanim.cli.termination import raise_terminated
 from sketchanim.engine.batch import Job
+from sketchanim.engine.errors import UsageError
 
 try:
     import distributed  # noqa: F401
@@ -286,3 +291,102 @@ def test_a_task_the_workers_died_running_or_could_not_run_says_which():
     assert _task_failure(ModuleNotFoundError("No module named 'sketchanim'\n")) == (
         "a Dask worker could not run it: ModuleNotFoundError: No module named 'sketchanim'"
     )
+
+
+START_METHOD_VARIABLE = "DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD"
+#: A worker preload that notes, as the worker starts, what started it: the process it is a
+#: child of, and whether it came with the batch's modules (a fork) or without (a spawn).
+START_PROBE = """
+import os, sys
+
+def dask_setup(worker):  # (Dask runs a preload file's body twice, its setup once)
+    parent = open(f"/proc/{os.getppid()}/cmdline", "rb").read().split(b"\\0")
+    forkserver = any(b"multiprocessing.forkserver" in part for part in parent)
+    inherited = "sketchanim.cli.batch_runner" in sys.modules
+    with open(NOTES, "a") as notes:
+        notes.write(f"{'fork server' if forkserver else 'batch'} {inherited}\\n")
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; forks")
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")
+@pytest.mark.parametrize(
+    ("named", "started_by"),
+    [
+        (None, "fork server True"),  # sketchanim's own choice
+        ("forkserver", "fork server True"),
+        ("spawn", "batch False"),  # a fresh interpreter, a child of the batch
+        ("fork", "batch True"),  # a copy of the batch process
+    ],
+)
+def test_a_local_cluster_starts_its_workers_as_the_user_s_dask_configuration_says(
+    tmp_path, named, started_by
+):
+    notes = tmp_path / "started.txt"
+    probe = tmp_path / "probe.py"
+    probe.write_text(f"NOTES = {str(notes)!r}\n" + START_PROBE)
+    rows = [(STROKES / "humanoid_keys.json", HUMANOID, "out/keys.glb"),
+            (STROKES / "lamp_hops.json", CHARACTERS / "lamp.glb", "out/hops.glb")]  # fmt: skip
+    jobs = write_manifest(tmp_path / "jobs.csv", rows)
+    env = {k: v for k, v in os.environ.items() if k != START_METHOD_VARIABLE}
+    env["DASK_DISTRIBUTED__WORKER__PRELOAD"] = repr([str(probe)])
+    if named is not None:
+        env[START_METHOD_VARIABLE] = named
+    done = run_batch("--manifest", jobs, "--dask", "-j", "2", cwd=tmp_path, env=env)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.startswith("2 converted, 0 failed, 0 skipped in ")
+    assert len(done.stderr.splitlines()) == 1, done.stderr
+    assert notes.read_text().splitlines() == [started_by] * 2
+    for strokes, character, output in rows:
+        reference = tmp_path / "reference.glb"
+        made = CliRunner().invoke(cli, ["convert", str(strokes), "-c", str(character),
+                                        "-o", str(reference)])  # fmt: skip
+        assert made.exit_code == 0, made.output
+        assert (tmp_path / output).read_bytes() == reference.read_bytes()
+
+
+def test_the_start_method_is_read_from_the_user_s_dask_configuration(monkeypatch):
+    monkeypatch.delenv(START_METHOD_VARIABLE, raising=False)
+    assert configured_start_method() is None
+    assert _start_method_in_environment() is None
+    monkeypatch.setenv(START_METHOD_VARIABLE, "spawn")
+    assert configured_start_method() == "spawn"
+    assert _start_method_in_environment() == "spawn"
+    monkeypatch.delenv(START_METHOD_VARIABLE)
+    monkeypatch.setenv(START_METHOD_VARIABLE.lower(), "fork")  # (Dask reads either case)
+    assert _start_method_in_environment() == "fork"
+
+
+def test_a_start_method_this_platform_lacks_is_a_usage_error(tmp_path, monkeypatch):
+    monkeypatch.setenv(START_METHOD_VARIABLE, "vfork")
+    with pytest.raises(UsageError) as error:
+        configured_start_method()
+    methods = ", ".join(sorted(multiprocessing.get_all_start_methods()))
+    assert str(error.value) == (
+        "Dask's configuration names 'vfork' as distributed.worker.multiprocessing-method: "
+        f"it must be one of {methods}"
+    )
+    jobs = write_manifest(tmp_path / "jobs.csv", [(STROKES / "humanoid_keys.json", HUMANOID,
+                                                   "out/keys.glb")])  # fmt: skip
+    done = run_batch("--manifest", jobs, "--dask", cwd=tmp_path,
+                     env={**os.environ, START_METHOD_VARIABLE: "vfork"})  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr == f"sketchanim: error: {error.value}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["jobs.csv"]
+
+
+def test_a_worker_forked_from_the_batch_drops_its_sigterm_handler():
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGTERM, raise_terminated)  # the batch's, as a fork has it
+        dask_worker.drop_the_batch_s_handlers()
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+        def theirs(signum, frame):  # a `dask worker`'s own handler
+            pass
+
+        signal.signal(signal.SIGTERM, theirs)
+        dask_worker.drop_the_batch_s_handlers()
+        assert signal.getsignal(signal.SIGTERM) is theirs
+    finally:
+        signal.signal(signal.SIGTERM, before)
