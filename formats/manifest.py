@@ -338,12 +338,17 @@ def jobs_from_globs(
     ``OUT_DIR/walk.<format>`` — ``OUT_DIR/<character stem>/walk.<format>`` with more than
     one character — and with ``drawings`` a Quick, Draw! file gives one job per drawing it
     holds in that range, ``walk.d<N>.<format>`` (other stroke files hold one drawing and
-    give one job). InputError (exit 3) when a pattern finds nothing, a file or character
-    does not exist, or two jobs would write one output.
+    give one job). A file a pattern finds again, or a character given again (however
+    spelled: ``rigs/hero.glb``, ``./rigs/hero.glb``), counts once. InputError (exit 3)
+    when a pattern finds nothing, a file or character does not exist, two characters have
+    one stem (their outputs would share a folder), or two jobs would write one output.
     """
-    files = list(dict.fromkeys(_expand(patterns)))
+    files = _once(_expand(patterns))
+    characters = _once(characters)
     for character in characters:
         _check_input(character)
+    if len(characters) > 1:
+        _check_distinct_stems(characters, out_dir)
     jobs = []
     for strokes in files:
         numbers: Sequence[int | None] = [None]
@@ -367,6 +372,29 @@ def jobs_from_globs(
                 )
     check_distinct_outputs(jobs)
     return jobs
+
+
+def _once(paths: Iterable[str]) -> list[str]:
+    """``paths`` without those naming a file named before (as spelled first)."""
+    first: dict[str, str] = {}
+    for path in paths:
+        first.setdefault(os.path.normpath(os.path.abspath(path)), path)
+    return list(first.values())
+
+
+def _check_distinct_stems(characters: Sequence[str], out_dir: str) -> None:
+    """InputError when two characters have one stem: the outputs of several characters
+    are in ``OUT_DIR/<character stem>/``, which would be theirs both."""
+    seen: dict[str, str] = {}
+    for character in characters:
+        stem = Path(character).stem
+        if stem in seen:
+            raise InputError(
+                f"has the stem of the character {seen[stem]}: the outputs of both would be "
+                f"in {Path(out_dir) / stem} (rename one, or list the jobs in a manifest)",
+                file=character,
+            )
+        seen[stem] = character
 
 
 def _expand(patterns: Sequence[str]) -> Iterator[str]:

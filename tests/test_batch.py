@@ -557,6 +557,30 @@ def test_globs_that_find_nothing_and_unwritable_reports(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
+def test_characters_with_one_stem_are_refused_and_one_given_twice_counts_once(
+    tmp_path, monkeypatch
+):
+    for folder in ("v1", "v2"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "hero.glb").write_bytes(HUMANOID.read_bytes())
+    monkeypatch.chdir(tmp_path)
+    strokes = STROKES / "humanoid_keys.json"
+    result = invoke("batch", strokes, "-c", "v1/hero.glb", "-c", "v2/hero.glb", "--out-dir", "out")
+    assert (result.exit_code, result.output) == (
+        3,
+        "sketchanim: error: v2/hero.glb: has the stem of the character v1/hero.glb: the "
+        "outputs of both would be in out/hero (rename one, or list the jobs in a manifest)\n",
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v1", "v2"]  # nothing made
+    # One file under two spellings, as a character and as a stroke file: one job.
+    result = invoke("batch", strokes, f"{STROKES}/./humanoid_keys.json", "-c", "v1/hero.glb",
+                    "-c", "./v1/hero.glb", "--out-dir", "out", "-j", "1")  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("1 converted, 0 failed, 0 skipped in ")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        ".humanoid_keys.glb.sketchanim.json", "humanoid_keys.glb"]  # fmt: skip
+
+
 def test_a_job_that_raises_is_an_internal_error_and_the_worker_goes_on(tmp_path, monkeypatch):
     from sketchanim.cli import batch_runner
 
