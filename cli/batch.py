@@ -199,7 +199,7 @@ def batch(
     itself (before any job runs), 2 usage, 130/143 interrupted.
     """
     from sketchanim.engine.batch import BatchSummary, shard_jobs
-    from sketchanim.formats.batch_files import prepare_report_path
+    from sketchanim.formats.batch_files import prepare_report_path, refuse_report_over_inputs
 
     if use_dask and scheduler is not None:
         raise click.UsageError("--dask starts a cluster, --scheduler uses one: not both")
@@ -208,6 +208,8 @@ def batch(
     all_jobs = _plan(
         inputs, manifest, characters, out_dir, output_format, drawings, options, limits
     )
+    if report is not None:
+        refuse_report_over_inputs(report, all_jobs, manifest)
     indices = list(range(len(all_jobs)))
     if shard is not None:
         indices = shard_jobs(indices, *shard)

@@ -25,9 +25,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sketchanim.engine.errors import OutputError
+from sketchanim.engine.errors import OutputError, UsageError
 
-from .files import write_atomically
+from .files import same_file, write_atomically
 
 STATE_FORMAT = "sketchanim.batch-state"
 REPORT_FORMAT = "sketchanim.batch-report"
@@ -142,6 +142,39 @@ def prepare_report_path(path: str | os.PathLike[str]) -> None:
             f"cannot write output: cannot make folder {str(folder)!r}: {err.strerror or err}",
             file=str(path),
         ) from None
+
+
+def refuse_report_over_inputs(
+    report: str | os.PathLike[str],
+    jobs: Sequence[Any],
+    manifest: str | os.PathLike[str] | None = None,
+) -> None:
+    """A :class:`UsageError` (exit status 2) when the report would be written over the
+    manifest, a job's stroke file or character (a symlink or a hard link to one included)
+    or a job's sidecar: sketchanim never overwrites its inputs, nor what it writes besides.
+    ``jobs`` are the whole job list (each with ``strokes``, ``character``, ``output`` and
+    ``origin``), not only a shard's: every file is checked once, and only a report that
+    exists already can be an input."""
+    if os.path.exists(report):
+        named: dict[str, str] = {}
+        if manifest is not None:
+            named[str(manifest)] = "the manifest"
+        for job in jobs:
+            named.setdefault(job.strokes, f"the stroke file of {job.origin}")
+            named.setdefault(job.character, f"the character of {job.origin}")
+        for path, what in named.items():
+            if same_file(report, path):
+                raise UsageError(
+                    f"the report {report} is {what}; sketchanim never overwrites its inputs"
+                )
+    name, target = Path(report).name, None
+    for job in jobs:
+        sidecar = sidecar_path(job.output)
+        if sidecar.name != name:  # (a name compared before any path is resolved)
+            continue
+        target = target or os.path.realpath(report)
+        if os.path.realpath(sidecar) == target:
+            raise UsageError(f"the report {report} is the sidecar of {job.output} ({job.origin})")
 
 
 def write_report(

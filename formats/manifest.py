@@ -91,7 +91,8 @@ def read_manifest(
         check_distinct_outputs(jobs)
     except InputError as err:
         raise err.located(file=str(path)) from None
-    return jobs
+    # (what a report and later messages name: the manifest and the row)
+    return [dataclasses.replace(job, origin=f"{path}: {job.origin}") for job in jobs]
 
 
 def _rows(data: bytes, suffix: str) -> Iterator[tuple[str, dict[str, Any]]]:

@@ -581,6 +581,42 @@ def test_characters_with_one_stem_are_refused_and_one_given_twice_counts_once(
         ".humanoid_keys.glb.sketchanim.json", "humanoid_keys.glb"]  # fmt: skip
 
 
+def test_a_report_never_overwrites_an_input_nor_a_sidecar(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "shot.json").write_bytes((STROKES / "humanoid_keys.json").read_bytes())
+    (tmp_path / "rigs").mkdir()
+    (tmp_path / "rigs" / "hero.glb").write_bytes(HUMANOID.read_bytes())
+    os.link(tmp_path / "shot.json", tmp_path / "linked.json")
+    write_manifest(tmp_path / "jobs.csv", [("shot.json", "rigs/hero.glb", "out/a.glb")])
+    inputs = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    never = "; sketchanim never overwrites its inputs"
+    for report, says in [
+        ("shot.json", "the report shot.json is the stroke file of jobs.csv: row 1 (line 2)"
+         + never),
+        ("linked.json", "the report linked.json is the stroke file of jobs.csv: row 1 (line 2)"
+         + never),  # a hard link to it
+        ("out/.a.glb.sketchanim.json",
+         "the report out/.a.glb.sketchanim.json is the sidecar of out/a.glb (jobs.csv: row 1 "
+         "(line 2))"),
+    ]:  # fmt: skip
+        result = invoke("batch", "--manifest", "jobs.csv", "--report", report)
+        assert (result.exit_code, result.output) == (2, f"sketchanim: error: {says}\n")
+    manifest = tmp_path / "jobs.json"
+    manifest.write_text(
+        '[{"strokes": "shot.json", "character": "rigs/hero.glb", "output": "b.glb"}]'
+    )
+    result = invoke("batch", "--manifest", "jobs.json", "--report", "jobs.json")
+    assert (result.exit_code, result.output) == (
+        2, f"sketchanim: error: the report jobs.json is the manifest{never}\n")  # fmt: skip
+    assert {p: p.read_bytes() for p in inputs} == inputs  # nothing overwritten
+    assert not (tmp_path / "out" / "a.glb").exists() and not (tmp_path / "b.glb").exists()
+    # A report of its own: each job named by the manifest and the row.
+    result = invoke("batch", "--manifest", "jobs.csv", "--report", "out/report.json", "-j", "1")
+    assert result.exit_code == 0, result.output
+    (job,) = json.loads((tmp_path / "out" / "report.json").read_text())["jobs"]
+    assert job["origin"] == "jobs.csv: row 1 (line 2)"
+
+
 def test_a_job_that_raises_is_an_internal_error_and_the_worker_goes_on(tmp_path, monkeypatch):
     from sketchanim.cli import batch_runner
 

@@ -97,7 +97,9 @@ def test_a_local_cluster_gives_the_outputs_and_report_of_local_workers(tmp_path,
         assert stderr.startswith("sketchanim: error: "), stderr
         reports[mode] = json.loads(report.read_text())
     local, dask = (comparable(reports[m]) for m in ("local", "dask"))
-    assert [{**j, "output": j["output"].replace("/local/", "/dask/")} for j in local[0]] == dask[0]
+    moved = [{k: v.replace("/local/", "/dask/") if k in ("output", "origin") else v
+              for k, v in j.items()} for j in local[0]]  # fmt: skip
+    assert moved == dask[0]
     assert local[1] == dask[1]
     assert all(j["attempts"] is None for j in reports["dask"]["jobs"])
     for _, _, output in rows[:2] + rows[3:]:
