@@ -88,7 +88,7 @@ def read_manifest(
         except InputError as err:
             raise err.located(file=str(path), where=where) from None
     try:
-        check_distinct_outputs(jobs)
+        check_outputs(jobs)
     except InputError as err:
         raise err.located(file=str(path)) from None
     # (what a report and later messages name: the manifest and the row)
@@ -304,17 +304,39 @@ def _stretch_limits(value: Any) -> tuple[float, float] | None:
         raise InputError(f"stretch_limits {err}") from None
 
 
-def check_distinct_outputs(jobs: Iterable[Job]) -> None:
-    """InputError when two jobs write one output (the same path, once made absolute)."""
+def check_outputs(jobs: Sequence[Job]) -> None:
+    """InputError when two jobs write one output, or a job writes another's stroke file or
+    character (paths compared once made absolute). Jobs run in no set order, so the other
+    would read that file before or after it is written, as it happened: a job's output
+    that another job reads is for a batch of its own, run first. (A job whose output is
+    its own input fails alone, as ``convert`` refuses it.)"""
     seen: dict[str, Job] = {}
     for job in jobs:
-        key = os.path.normpath(os.path.abspath(job.output))
+        key = _absolute(job.output)
         if key in seen:
             first = seen[key]
             raise InputError(
                 f"output {job.output!r} is also the output of {first.origin}", where=job.origin
             )
         seen[key] = job
+    read_by: dict[str, list[tuple[str, Job]]] = {}
+    for job in jobs:
+        for path, what in ((job.strokes, "stroke file"), (job.character, "character")):
+            readers = read_by.setdefault(_absolute(path), [])
+            if len(readers) < 2:  # (enough to find one job that is not the writer)
+                readers.append((what, job))
+    for key, job in seen.items():
+        other = next(((w, r) for w, r in read_by.get(key, ()) if r is not job), None)
+        if other is not None:
+            raise InputError(
+                f"output {job.output!r} is the {other[0]} of {other[1].origin}: jobs run in no "
+                "set order (convert it in a batch of its own, first)",
+                where=job.origin,
+            )
+
+
+def _absolute(path: str) -> str:
+    return os.path.normpath(os.path.abspath(path))
 
 
 # globs --------------------------------------------------------------------------------------
@@ -371,7 +393,7 @@ def jobs_from_globs(
                         limits=limits,
                     )
                 )
-    check_distinct_outputs(jobs)
+    check_outputs(jobs)
     return jobs
 
 

@@ -394,6 +394,9 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
         ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb"}}, '
          '{{"strokes": "{s}", "character": "{c}", "output": "./a.glb"}}]',
          "jobs.json: row 2 ([1]): output '{d}/a.glb' is also the output of row 1 ([0])"),
+        ("jobs.csv", "strokes,character,output\n{s},{l},{c}\n{s},{c},b.glb\n",
+         "jobs.csv: row 1 (line 2): output '{c}' is the character of row 2 (line 3): jobs run "
+         "in no set order (convert it in a batch of its own, first)"),
         ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb", '
          '"preserve_volume": true}}]',
          "jobs.json: row 1 ([0]): preserve_volume needs stretch scale"),
@@ -412,7 +415,8 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
     ],
 )  # fmt: skip
 def test_a_manifest_that_is_wrong_is_refused_before_any_job(tmp_path, name, text, message):
-    fill = {"s": STROKES / "humanoid_keys.json", "c": HUMANOID, "d": tmp_path}
+    fill = {"s": STROKES / "humanoid_keys.json", "c": HUMANOID, "d": tmp_path,
+            "l": CHARACTERS / "lamp.glb"}  # fmt: skip
     manifest = tmp_path / name
     manifest.write_text(text.format(**fill))
     result = invoke("batch", "--manifest", manifest)
