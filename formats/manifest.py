@@ -80,19 +80,15 @@ def read_manifest(
             file=str(path),
         )
     rows = read_input(path, lambda data: list(_rows(data, suffix)), limits=limits)
-    folder = path.parent
+    paths = _Paths(path.parent)
     jobs = []
     for where, row in rows:
         try:
-            jobs.append(dataclasses.replace(_job(row, where, folder, defaults), limits=limits))
+            jobs.append(_job(row, f"{path}: {where}", paths, defaults, limits))
         except InputError as err:
             raise err.located(file=str(path), where=where) from None
-    try:
-        check_outputs(jobs)
-    except InputError as err:
-        raise err.located(file=str(path)) from None
-    # (what a report and later messages name: the manifest and the row)
-    return [dataclasses.replace(job, origin=f"{path}: {job.origin}") for job in jobs]
+    check_outputs(jobs)  # (its message names the manifest and both rows)
+    return jobs
 
 
 def _rows(data: bytes, suffix: str) -> Iterator[tuple[str, dict[str, Any]]]:
@@ -197,32 +193,50 @@ def _check_keys(row: dict[str, Any], known: Sequence[str], what: str, *, where: 
             raise InputError(f"unknown {what} {key!r}{hint}", where=where)
 
 
-def _job(row: dict[str, Any], where: str, folder: Path, defaults: JobOptions) -> Job:
+def _job(
+    row: dict[str, Any], origin: str, paths: _Paths, defaults: JobOptions, limits: Limits
+) -> Job:
     """One row as a job: values checked and typed (CSV text or JSON values)."""
     for name in PATH_FIELDS:
         if name not in row:
             raise InputError(f"no {name!r}; a row needs strokes, character and output")
     if row["output"] == "-":
         raise InputError("output '-' (standard output) is for convert; a batch writes files")
-    paths = {name: _path(row[name], name, folder) for name in PATH_FIELDS}
+    files = {name: paths.joined(row[name], name) for name in PATH_FIELDS}
     for name in ("strokes", "character"):
-        reason = _missing(paths[name])
+        reason = paths.missing(files[name])
         if reason:
-            raise InputError(f"{name} {paths[name]!r}: {reason}")
+            raise InputError(f"{name} {files[name]!r}: {reason}")
     values = {
         RENAMED.get(name, name): _option(name, row[name]) for name in OPTION_FIELDS if name in row
     }
-    options = dataclasses.replace(defaults, **values)
+    options = dataclasses.replace(defaults, **values) if values else defaults
     if options.preserve_volume and options.stretch != "scale":
         raise InputError("preserve_volume needs stretch scale")
-    return Job(origin=where, options=options, **paths)
+    return Job(origin=origin, options=options, limits=limits, **files)
 
 
-def _path(value: Any, name: str, folder: Path) -> str:
-    if not isinstance(value, str) or not value.strip():
-        raise InputError(f"{name!r} must be a path (a non-empty string)")
-    path = Path(value)
-    return str(path if path.is_absolute() else folder / path)
+class _Paths:
+    """A manifest's paths joined to its folder, and whether its inputs exist, each path
+    worked out once (a manifest names a few characters in thousands of rows)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self._joined: dict[str, str] = {}
+        self._missing: dict[str, str] = {}
+
+    def joined(self, value: Any, name: str) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise InputError(f"{name!r} must be a path (a non-empty string)")
+        if value not in self._joined:
+            path = Path(value)
+            self._joined[value] = str(path if path.is_absolute() else self.folder / path)
+        return self._joined[value]
+
+    def missing(self, path: str) -> str:
+        if path not in self._missing:
+            self._missing[path] = _missing(path)
+        return self._missing[path]
 
 
 def _missing(path: str) -> str:
@@ -310,9 +324,10 @@ def check_outputs(jobs: Sequence[Job]) -> None:
     would read that file before or after it is written, as it happened: a job's output
     that another job reads is for a batch of its own, run first. (A job whose output is
     its own input fails alone, as ``convert`` refuses it.)"""
+    absolute = _Absolute()
     seen: dict[str, Job] = {}
     for job in jobs:
-        key = _absolute(job.output)
+        key = absolute(job.output)
         if key in seen:
             first = seen[key]
             raise InputError(
@@ -322,7 +337,7 @@ def check_outputs(jobs: Sequence[Job]) -> None:
     read_by: dict[str, list[tuple[str, Job]]] = {}
     for job in jobs:
         for path, what in ((job.strokes, "stroke file"), (job.character, "character")):
-            readers = read_by.setdefault(_absolute(path), [])
+            readers = read_by.setdefault(absolute(path), [])
             if len(readers) < 2:  # (enough to find one job that is not the writer)
                 readers.append((what, job))
     for key, job in seen.items():
@@ -335,8 +350,13 @@ def check_outputs(jobs: Sequence[Job]) -> None:
             )
 
 
-def _absolute(path: str) -> str:
-    return os.path.normpath(os.path.abspath(path))
+class _Absolute(dict[str, str]):
+    """Paths made absolute and normal, each once."""
+
+    def __call__(self, path: str) -> str:
+        if path not in self:
+            self[path] = os.path.normpath(os.path.abspath(path))
+        return self[path]
 
 
 # globs --------------------------------------------------------------------------------------

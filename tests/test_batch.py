@@ -393,10 +393,11 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
          "jobs.json: row 1 (jobs[0]): unknown field 'strech'; closest: stretch"),
         ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb"}}, '
          '{{"strokes": "{s}", "character": "{c}", "output": "./a.glb"}}]',
-         "jobs.json: row 2 ([1]): output '{d}/a.glb' is also the output of row 1 ([0])"),
+         "jobs.json: row 2 ([1]): output '{d}/a.glb' is also the output of {d}/jobs.json: "
+         "row 1 ([0])"),
         ("jobs.csv", "strokes,character,output\n{s},{l},{c}\n{s},{c},b.glb\n",
-         "jobs.csv: row 1 (line 2): output '{c}' is the character of row 2 (line 3): jobs run "
-         "in no set order (convert it in a batch of its own, first)"),
+         "jobs.csv: row 1 (line 2): output '{c}' is the character of {d}/jobs.csv: row 2 "
+         "(line 3): jobs run in no set order (convert it in a batch of its own, first)"),
         ("jobs.json", '[{{"strokes": "{s}", "character": "{c}", "output": "a.glb", '
          '"preserve_volume": true}}]',
          "jobs.json: row 1 ([0]): preserve_volume needs stretch scale"),

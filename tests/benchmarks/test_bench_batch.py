@@ -181,6 +181,20 @@ def test_real_rig_conversions(benchmark, mode, real_rows, tmp_path, request):
     print(f"\n{mode}: per file on a cached character, median ms: {medians}")
 
 
+@pytest.mark.benchmark(group="batch: planning")
+def test_reading_a_manifest_of_20000_rows(benchmark, tmp_path):
+    """A shot list's worth of rows on a few characters: what ``batch`` does before its
+    first job (each row's paths joined and checked, the outputs checked against each
+    other and the inputs)."""
+    from sketchanim.formats.manifest import read_manifest
+
+    pairs = [(FIXTURES / "strokes" / s, FIXTURES / "characters" / c) for s, c in SMALL]
+    rows = [(*pairs[k % len(pairs)], f"out/{k:05d}.glb") for k in range(20000)]
+    manifest = write_manifest(tmp_path / "jobs.csv", rows)
+    jobs = benchmark(read_manifest, manifest)
+    assert len(jobs) == 20000
+
+
 @pytest.fixture(scope="module", autouse=True)
 def print_the_ratios():
     """After the module's benchmarks: the issue's ratios from their runs."""
