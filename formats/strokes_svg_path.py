@@ -34,6 +34,11 @@ MOVE, LINE, CLOSE, QUADRATIC, CUBIC, ARC = range(6)
 
 #: Dense parameter steps per sample, for the table that inverts a curve's arc length.
 ARC_STEPS_PER_SAMPLE = 16
+#: The samples a curve's table is that dense for: a longer curve (over 8,000 px at the
+#: reader's 2 px spacing, far beyond any canvas) gets a table of this many times
+#: :data:`ARC_STEPS_PER_SAMPLE` points, enough to place its samples within 0.01 px, at a
+#: cost that no longer grows with its length.
+DENSE_TABLE_SAMPLES = 4096
 #: Chords a curve's length is first estimated with (to count its samples before any is
 #: made).
 ESTIMATE_STEPS = 64
@@ -438,11 +443,12 @@ class Placed:
     def _curve_samples(self) -> tuple[FloatArray, FloatArray, NDArray[np.int64], FloatArray]:
         """Every curve sampled at ``n`` equal arc-length steps, ``n = max(2, ⌈length /
         spacing⌉)`` with the length measured on a dense table of
-        :data:`ARC_STEPS_PER_SAMPLE` × the estimated count: the samples ``(M, 2)``, their
+        :data:`ARC_STEPS_PER_SAMPLE` × the estimated count (at most
+        :data:`DENSE_TABLE_SAMPLES` of it): the samples ``(M, 2)``, their
         arc-length fractions ``k / n`` (``k = 1 … n``, curve after curve), each curve's
         ``n`` and its length."""
         estimate = np.maximum(2, np.ceil(self.estimates / self.spacing)).astype(np.int64)
-        dense_counts = ARC_STEPS_PER_SAMPLE * estimate + 1
+        dense_counts = ARC_STEPS_PER_SAMPLE * np.minimum(estimate, DENSE_TABLE_SAMPLES) + 1
         xy, fractions, counts, lengths = [], [], [], []
         for batch in _batches(dense_counts):
             size = dense_counts[batch]

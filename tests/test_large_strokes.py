@@ -171,9 +171,30 @@ def test_a_curve_longer_than_a_batch_samples_as_if_made_at_once(monkeypatch):
     whole = strokes_svg_path.Placed(outline, (1, 0, 0, 1, 0, 0), 0.5).sample()
     monkeypatch.setattr(strokes_svg_path, "BATCH_POINTS", 997)  # a prime: ragged pieces
     pieces = strokes_svg_path.Placed(outline, (1, 0, 0, 1, 0, 0), 0.5).sample()
-    assert len(whole.points) > 10_000  # its dense table holds 16 times as many points
+    assert len(whole.points) > 10_000  # its dense table: 16 points a sample, up to 4096
     for field in ("points", "node_at", "arc"):
         assert getattr(whole, field).tobytes() == getattr(pieces, field).tobytes(), field
+
+
+@pytest.mark.parametrize(
+    "d",
+    [
+        "M 0 0 C 3000 -9000 7000 9000 50000 400",
+        "M 230 347 S 174 354 1000000 347",  # one curve's end moved to x = 10^6 (by the fuzz)
+        "M 0 0 Q 100000 0 0 1",  # turning back at a near-cusp
+        "M 0 0 A 50000 50000 0 0 1 100000 0",
+    ],
+)
+def test_a_curve_past_the_dense_table_s_length_samples_as_with_a_table_of_its_own(monkeypatch, d):
+    outline = strokes_svg_path.parse_path_data(d)
+    placed = strokes_svg_path.Placed(outline, (1, 0, 0, 1, 0, 0), 2.0)
+    capped = placed.sample()
+    assert len(capped.points) > strokes_svg_path.DENSE_TABLE_SAMPLES
+    monkeypatch.setattr(strokes_svg_path, "DENSE_TABLE_SAMPLES", 10**9)  # 16 a sample
+    full = strokes_svg_path.Placed(outline, (1, 0, 0, 1, 0, 0), 2.0).sample()
+    assert capped.points.shape == full.points.shape
+    assert np.abs(capped.points - full.points).max() < 1e-2  # px
+    assert np.abs(capped.arc - full.arc).max() < 1e-2
 
 
 def test_hops_planned_once_give_the_lines_planned_at_every_pass():
