@@ -1,7 +1,8 @@
 """Huge strokes, whole process (issue 10 item 3: within the limits, time and memory grow
 linearly with the input; a 5 MB SVG path converts in seconds, under 1 GiB): one path of
-400,000 random lines (5.5 MB), one of 150,000 small cubics (5.4 MB) and an InkML trace of
-990,000 samples (33 MB), each converted onto the lamp. The child's peak resident memory
+400,000 random lines (5.5 MB), one of 150,000 small cubics (5.4 MB), an InkML trace of
+990,000 samples (33 MB), and a 200-byte path with one curve 10^6 px long (500,000
+samples), each converted onto the lamp. The child's peak resident memory
 is recorded in ``extra_info`` (``peak_rss_mib``).
 Run: python -m pytest tests/benchmarks/test_bench_scale.py --benchmark-only"""
 
@@ -66,8 +67,18 @@ def pen_trace(path: Path, n: int = 990_000) -> Path:
     return path
 
 
+def one_long_curve(path: Path) -> Path:
+    """A few hundred bytes drawing 2 million px: the shared ``delfem2_shape0.svg`` with one
+    curve's end moved to x = 10^6, as the fuzz found it (500,000 samples at the reader's
+    2 px; its arc-length table is bounded, see strokes_svg_path.DENSE_TABLE_SAMPLES)."""
+    d = "M230.74,347.73 C353.5,332.28,442.93,238,442.93,238 L318.54,151.8,180.33,242.45 "
+    path.write_text(SVG.format(d=d + "S174.08,354.86,1000000,347.73 Z"))
+    return path
+
+
 MAKERS = {"random_lines.svg": random_lines, "small_cubics.svg": small_cubics}
 MAKERS["pen_trace.inkml"] = pen_trace
+MAKERS["one_long_curve.svg"] = one_long_curve
 
 
 @pytest.fixture(scope="module")
