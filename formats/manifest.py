@@ -457,12 +457,14 @@ def _expand(patterns: Sequence[str]) -> Iterator[str]:
 
 
 def _drawings_of(path: str, drawings: tuple[int, int | None], limits: Limits) -> list[int | None]:
-    """The drawing numbers of a Quick, Draw! file in ``drawings``; a file that cannot be
-    read gives one job (for its first drawing asked for) whose error the report shows."""
+    """The drawing numbers of a Quick, Draw! file in ``drawings``. A file that cannot be
+    read, or holds no drawing in the range, gives one job (for the first drawing asked
+    for) whose error the report shows ("there is no drawing 60: the file has 50 …"),
+    rather than no job and no word of it."""
     from .quickdraw_drawings import count_drawings_quickdraw
 
     try:
         count = count_drawings_quickdraw(path, limits=limits)
     except InputError:
         return [drawings[0]]
-    return list(drawing_numbers(drawings, count))
+    return list(drawing_numbers(drawings, count)) or [drawings[0]]

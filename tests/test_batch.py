@@ -222,6 +222,20 @@ def test_globs_on_several_characters_and_quickdraw_drawings(tmp_path, gltf_valid
     ]  # fmt: skip
 
 
+def test_a_quickdraw_file_without_a_drawing_in_the_range_is_one_failed_job(tmp_path):
+    drawings = tmp_path / "doodles.ndjson"
+    drawings.write_text(quickdraw_lines(3))
+    report = tmp_path / "report.json"
+    done = batch(drawings, "-c", HUMANOID, "--out-dir", tmp_path / "out", "--drawings", "5-9",
+                 "--report", report, "-j", "1")  # fmt: skip
+    assert done.returncode == 3, done.stderr
+    message = f"{drawings}: there is no drawing 5: the file has 3 drawings (0 to 2)"
+    assert done.stderr.splitlines()[0] == f"sketchanim: error: {message}"
+    (job,) = json.loads(report.read_text())["jobs"]
+    assert (job["status"], job["drawing"], job["message"]) == ("input-error", 5, message)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
 def test_bad_jobs_fail_alone_and_the_worst_exit_status_wins(tmp_path, gltf_validator):
     broken = tmp_path / "broken.json"
     broken.write_text('{"format": "sketchanim.strokes", "version": 1, "strokes": [')
