@@ -202,7 +202,8 @@ def run_job(job: Job, skip_up_to_date: bool = False) -> JobResult:
         if loaded:
             inputs.update((os.path.abspath(p), _DIGESTS(p)) for p in loaded[-1][0].source_files)
         if None not in inputs.values():
-            write_sidecar(job.output, key, {p: d for p, d in inputs.items() if d is not None})
+            found = {p: d for p, d in inputs.items() if d is not None}
+            write_sidecar(job.output, key, found, summary.assets)
         return result(OK, warnings=summary.warnings, timings=summary.timings)
     except InputError as err:
         return result(INPUT_ERROR, message=_one_line(err))

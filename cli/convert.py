@@ -38,6 +38,8 @@ class ConvertSummary:
     notes: tuple[str, ...] = ()
     timings: tuple[tuple[str, float], ...] = ()
     details: tuple[str, ...] = ()
+    #: The files written beside the output (a USD file's textures), from its folder.
+    assets: tuple[str, ...] = ()
 
 
 def body_line_option(text: str | None, skeleton: Skeleton, sketch: Sketch) -> BodyLineRef | None:
@@ -173,7 +175,7 @@ def run_convert(
     if result.optimized is not None:
         solver_lines, details = optimize_summary(result, character.skeleton)
         lines.extend(solver_lines)
-    warnings = (*sketch.warnings, *result.warnings, *written)
+    warnings = (*sketch.warnings, *result.warnings, *written.warnings)
     if preview is not None and preview_as is not None:
         from .render import render_preview
 
@@ -186,6 +188,7 @@ def run_convert(
         notes=sketch.notes,
         timings=timings,
         details=tuple(details),
+        assets=written.assets,
     )
 
 

@@ -7,12 +7,15 @@ it (the output's own bytes stay those ``convert`` writes)::
     {"format": "sketchanim.batch-state", "version": 1,
      "key": "<job_key: paths, options, sketchanim version>",
      "inputs": {"shots/walk.json": "<sha256>", "rigs/hero.glb": "<sha256>", ...},
-     "output": "<sha256 of out/walk.glb>"}
+     "output": "<sha256 of out/walk.glb>",
+     "assets": {"walk_textures/skin.png": "<sha256>", ...}}
 
 An output is up to date when its sidecar's key is the job's, every input it lists (the
 stroke file, the character and the files the character was read from) still has the
-digest it lists, and the output still has its digest: content, not modification times, so
-a touched or re-checked-out file is not redone and an edited one always is.
+digest it lists, and the output still has its digest, and so does every file written
+beside it (``assets``, by their paths from the output's folder: a USD text or crate
+file's textures; none for other formats): content, not modification times, so a touched
+or re-checked-out file is not redone and an edited or missing one always is.
 """
 
 from __future__ import annotations
@@ -91,11 +94,17 @@ class DigestCache:
         return digest
 
 
-def write_sidecar(output: str, key: str, inputs: Mapping[str, str]) -> None:
+def write_sidecar(
+    output: str, key: str, inputs: Mapping[str, str], assets: Sequence[str] = ()
+) -> None:
     """Record that ``output`` (a regular file just written) was made by the job ``key``
-    from ``inputs`` (path -> digest). Nothing is written beside a device or FIFO."""
+    from ``inputs`` (path -> digest), with ``assets`` beside it (paths from its folder).
+    Nothing is written beside a device or FIFO, nor when an asset cannot be digested."""
     output_digest = file_digest(output)
     if output_digest is None:
+        return
+    written = {name: file_digest(Path(output).parent / name) for name in assets}
+    if None in written.values():
         return
     state = {
         "format": STATE_FORMAT,
@@ -103,6 +112,7 @@ def write_sidecar(output: str, key: str, inputs: Mapping[str, str]) -> None:
         "key": key,
         "inputs": dict(inputs),
         "output": output_digest,
+        "assets": written,
     }
     write_atomically(sidecar_path(output), (json.dumps(state, indent=1) + "\n").encode())
 
@@ -120,6 +130,12 @@ def is_up_to_date(output: str, key: str, digest: Callable[[str], str | None]) ->
     if state.get("key") != key or not isinstance(inputs, dict) or not inputs:
         return False
     if any(digest(str(path)) != value for path, value in inputs.items()):
+        return False
+    assets = state.get("assets", {})
+    if not isinstance(assets, dict):
+        return False
+    folder = Path(output).parent
+    if any(file_digest(folder / str(name)) != value for name, value in assets.items()):
         return False
     return file_digest(output) == state.get("output")
 

@@ -4,6 +4,7 @@ svgelements: USD's import cost is paid only for USD files)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -171,6 +172,16 @@ def output_format(path: str | Path, override: str | None = None) -> str:
     return OUTPUT_FORMATS[suffix]
 
 
+@dataclass(frozen=True)
+class Written:
+    """What :func:`write_clip` wrote: ``warnings`` (what the format could not hold) and
+    ``assets``, the files it wrote beside the output (a USD text or crate file's textures),
+    each by its path from the output's folder."""
+
+    warnings: tuple[str, ...] = ()
+    assets: tuple[str, ...] = ()
+
+
 def write_clip(
     path: str | Path,
     character: Character,
@@ -181,9 +192,9 @@ def write_clip(
     keep_animations: bool = False,
     bvh_order: str = "ZXY",
     assets_beside: bool = True,
-) -> tuple[str, ...]:
-    """Write ``clip`` on ``character`` to ``path`` in format ``output``; returns warnings
-    (what the format could not hold).
+) -> Written:
+    """Write ``clip`` on ``character`` to ``path`` in format ``output``; returns what the
+    format could not hold, and the files written beside the output (:class:`Written`).
 
     ``assets_beside=False`` says that ``path`` is a stand-in whose folder is not where the
     output ends up (standard output): a USD text or crate file then leaves its textures
@@ -191,14 +202,16 @@ def write_clip(
     if output in ("glb", "gltf"):
         from .gltf import write_clip_gltf
 
-        return tuple(
-            write_clip_gltf(
-                path,
-                character,
-                clip,
-                animation_name=animation_name,
-                keep_animations=keep_animations,
-                binary=output == "glb",
+        return Written(
+            tuple(
+                write_clip_gltf(
+                    path,
+                    character,
+                    clip,
+                    animation_name=animation_name,
+                    keep_animations=keep_animations,
+                    binary=output == "glb",
+                )
             )
         )
     if output in USD_OUTPUTS:
@@ -216,11 +229,11 @@ def write_clip(
             keep_animations=keep_animations,
             assets_beside=assets_beside,
         )
-        return tuple(report.warnings)
+        return Written(tuple(report.warnings), tuple(report.assets))
     if output == "bvh":
         from .bvh import write_clip_bvh
 
-        return tuple(write_clip_bvh(path, character, clip, rotation_order=bvh_order))
+        return Written(tuple(write_clip_bvh(path, character, clip, rotation_order=bvh_order)))
     raise OutputError(f"unknown output format {output!r}", file=str(path))
 
 

@@ -409,10 +409,14 @@ class UsdReport:
         What the file could not hold.
     animations : list of str
         The paths of the ``SkelAnimation`` prims sketchanim wrote (the ones it checks).
+    assets : list of str
+        The files written beside the output (a text or crate file's textures), each by its
+        path from the output's folder (``out_textures/skin.png``).
     """
 
     warnings: list[str] = field(default_factory=list)
     animations: list[str] = field(default_factory=list)
+    assets: list[str] = field(default_factory=list)
 
 
 def write_clip_usd(
@@ -462,6 +466,7 @@ def write_clip_usd(
                 _write_usdz(path, stage, files)
             else:
                 _write_layer(path, stage, files)
+                report.assets = [asset.relative for asset in files]
     except OutputError as err:
         raise err.located(file=str(path)) from None
     # What usd-core warned of while the output was made (a metadata value it could not copy).

@@ -27,7 +27,7 @@ from batch_support import (
     write_manifest,
 )
 from click.testing import CliRunner
-from conftest import FIXTURES
+from conftest import FIXTURES, shared_or_skip
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -365,6 +365,33 @@ def test_skip_up_to_date_redoes_exactly_the_jobs_whose_inputs_changed(tmp_path):
         "humanoid_pose": OK,
     }
     assert set(run("--fps", "25").values()) == {OK}  # other options: another output
+
+
+def test_skip_up_to_date_redoes_a_usd_output_whose_textures_changed(tmp_path):
+    shared = shared_or_skip()
+    character = shared / "characters" / "CesiumMan.glb"  # (one texture)
+    strokes = shared / "strokes" / "svg" / "delfem2_shape0.svg"  # (on the nearest chain)
+    out = tmp_path / "out"
+    texture = out / "delfem2_shape0_textures" / "image0.jpg"
+
+    def run():
+        done = batch(strokes, "-c", character, "--out-dir", out,
+                     "--format", "usda", "--skip-up-to-date", "-q", "-j", "1")  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        return done.stderr.split(" in ")[0]
+
+    assert run() == "1 converted, 0 failed, 0 skipped"
+    sidecar = json.loads((out / ".delfem2_shape0.usda.sketchanim.json").read_text())
+    assert list(sidecar["assets"]) == ["delfem2_shape0_textures/image0.jpg"]
+    written = texture.read_bytes()
+    assert run() == "0 converted, 0 failed, 1 skipped"
+    texture.unlink()
+    assert run() == "1 converted, 0 failed, 0 skipped"  # a texture gone: redone
+    assert texture.read_bytes() == written
+    texture.write_bytes(written + b"edited")
+    assert run() == "1 converted, 0 failed, 0 skipped"  # a texture edited: redone
+    assert texture.read_bytes() == written
+    assert run() == "0 converted, 0 failed, 1 skipped"
 
 
 def test_shards_of_a_batch_run_every_job_once(tmp_path):

@@ -484,10 +484,11 @@ def test_textures_are_left_out_where_nothing_can_go_beside_the_output(source, tm
     else:
         character = read_character_usd(write_feature_stage(tmp_path / "in" / "feature.usda"))
     out = tmp_path / "out.usda"
-    warnings = write_clip(
+    written = write_clip(
         out, character, clip_for(character).clip, output="usda", assets_beside=False
     )
-    assert warnings == (
+    assert written.assets == ()
+    assert written.warnings == (
         "textures are not written: a USD text or crate file on standard output or a device "
         "cannot have its 1 texture files beside it; use .usdz for a self-contained file",
     )
@@ -606,8 +607,8 @@ def test_what_the_usd_reader_passes_over_is_a_warning_of_the_gltf_writer(tmp_pat
     if not rig.is_file():
         pytest.skip(f"{rig} is absent")
     character = read_character_usd(rig)
-    warnings = write_clip(tmp_path / "out.glb", character, clip_for(character).clip, output="glb")
-    assert warnings == tuple(
+    written = write_clip(tmp_path / "out.glb", character, clip_for(character).clip, output="glb")
+    assert written.warnings == tuple(
         f"the character's {kind} prim /Root/{name} (only Mesh prims are read) cannot be "
         "written to glTF from USD"
         for kind, name in (
@@ -789,5 +790,5 @@ def test_what_the_usd_mesh_reader_leaves_out_is_said(tmp_path, edit, dropped):
     rig = edit_feature_stage(tmp_path / "in", edit)
     character = read_character_usd(rig)
     assert character.meshes().dropped == (dropped,)
-    warnings = write_clip(tmp_path / "out.glb", character, clip_for(character).clip, output="glb")
-    assert warnings == (f"the character's {dropped} cannot be written to glTF from USD",)
+    written = write_clip(tmp_path / "out.glb", character, clip_for(character).clip, output="glb")
+    assert written.warnings == (f"the character's {dropped} cannot be written to glTF from USD",)
