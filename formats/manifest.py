@@ -160,6 +160,7 @@ def _csv_rows(text: str) -> Iterator[tuple[str, dict[str, Any]]]:
     except csv.Error as err:
         raise InputError(f"is not valid CSV: {err}", where="line 1") from None
     header = [name.strip() for name in header]
+    _check_separator(header)
     _check_keys(dict.fromkeys(header), FIELDS, "column", where="line 1")
     missing = [name for name in PATH_FIELDS if name not in header]
     if missing:
@@ -183,6 +184,26 @@ def _csv_rows(text: str) -> Iterator[tuple[str, dict[str, Any]]]:
             yield where, {name: value for name, value in values.items() if value != ""}
     except csv.Error as err:
         raise InputError(f"is not valid CSV: {err}", where=f"line {reader.line_num}") from None
+
+
+#: What a spreadsheet may separate its cells with instead of commas (a locale whose
+#: decimal mark is the comma saves "CSV" with semicolons).
+OTHER_SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "bars"}
+
+
+def _check_separator(header: list[str]) -> None:
+    """InputError naming the separator when the header is one cell that another separator
+    would have made into known columns (a CSV manifest is separated by commas)."""
+    if len(header) != 1:
+        return
+    for separator, name in OTHER_SEPARATORS.items():
+        cells = [cell.strip() for cell in header[0].split(separator)]
+        if len(cells) > 1 and set(cells) <= set(FIELDS):
+            raise InputError(
+                f"the header is separated by {name}; a CSV manifest's cells are separated "
+                f"by commas ({','.join(cells)})",
+                where="line 1",
+            )
 
 
 def _check_keys(row: dict[str, Any], known: Sequence[str], what: str, *, where: str) -> None:

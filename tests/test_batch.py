@@ -420,6 +420,9 @@ def test_shards_of_a_batch_run_every_job_once(tmp_path):
     [
         ("jobs.csv", "strokes,character,output,fsp\n",
          "jobs.csv: line 1: unknown column 'fsp'; closest: fps"),
+        ("jobs.csv", "strokes;character;output;fps\n{s};{c};a.glb;24\n",
+         "jobs.csv: line 1: the header is separated by semicolons; a CSV manifest's cells "
+         "are separated by commas (strokes,character,output,fps)"),
         ("jobs.csv", "strokes,character\n",
          "jobs.csv: line 1: no 'output' column; a manifest's columns include strokes, "
          "character and output"),
