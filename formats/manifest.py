@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import difflib
+import functools
 import glob
 import io
 import json
@@ -345,7 +346,7 @@ def check_outputs(jobs: Sequence[Job]) -> None:
     would read that file before or after it is written, as it happened: a job's output
     that another job reads is for a batch of its own, run first. (A job whose output is
     its own input fails alone, as ``convert`` refuses it.)"""
-    absolute = _Absolute()
+    absolute = functools.cache(_absolute)  # (a few characters in thousands of rows)
     seen: dict[str, Job] = {}
     for job in jobs:
         key = absolute(job.output)
@@ -371,13 +372,9 @@ def check_outputs(jobs: Sequence[Job]) -> None:
             )
 
 
-class _Absolute(dict[str, str]):
-    """Paths made absolute and normal, each once."""
-
-    def __call__(self, path: str) -> str:
-        if path not in self:
-            self[path] = os.path.normpath(os.path.abspath(path))
-        return self[path]
+def _absolute(path: str) -> str:
+    """``path`` made absolute and normal: two spellings of one path compare equal."""
+    return os.path.normpath(os.path.abspath(path))
 
 
 # globs --------------------------------------------------------------------------------------
@@ -442,7 +439,7 @@ def _once(paths: Iterable[str]) -> list[str]:
     """``paths`` without those naming a file named before (as spelled first)."""
     first: dict[str, str] = {}
     for path in paths:
-        first.setdefault(os.path.normpath(os.path.abspath(path)), path)
+        first.setdefault(_absolute(path), path)
     return list(first.values())
 
 
